@@ -1,0 +1,376 @@
+"""Labelled datasets: the A* expert's rollouts as a table, presets, and files.
+
+One row per step of each run's A* path (the goal cell excluded), with the paper's Table 1
+columns plus ``optimal_actions``, the bitmask of every optimal move at that cell (the recorded
+``action``, A*'s choice, is always one of them).
+
+Run ``r`` of a dataset with seed ``s`` draws from
+``Generator(PCG64(SeedSequence(s).spawn(runs)[r]))``, so the table is the same for any number
+of workers and :func:`rebuild_world` rebuilds any run's world from (config, run_id).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from . import __version__
+from ._rng import fill_random, pcg64_seeded
+from .errors import ConfigError, DatasetError, WorldGenerationError
+from .expert import _COST, _DX, _DY, TOL, legal, trace_path
+from .sensors import bearing, ray_counts
+from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
+
+SENSOR_COLUMNS = [f"sensor_{i}" for i in range(8)]
+PAPER_COLUMNS = ["timestamp", "run_id", "position_x", "position_y", *SENSOR_COLUMNS,
+                 "distance_to_goal", "goal_direction", "action"]
+COLUMNS = PAPER_COLUMNS + ["optimal_actions"]
+DTYPES = {"timestamp": "int64", "run_id": "int64", "position_x": "int16", "position_y": "int16",
+          **{c: "int16" for c in SENSOR_COLUMNS}, "distance_to_goal": "float64",
+          "goal_direction": "float64", "action": "int8", "optimal_actions": "uint8"}
+FORMATS = ("parquet", "csv")
+METADATA_KEY = b"gridnav"
+ProgressFn = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to generate. Validated on construction (ConfigError names the field)."""
+
+    runs: int
+    """Number of worlds (runs), each driven once from start to goal by the expert (> 0)."""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    """How each run's world is drawn."""
+    seed: int = 0
+    """Root of every run's random stream (0 <= seed < 2**63)."""
+    workers: int = 1
+    """Worker processes; the output does not depend on it."""
+
+    def __post_init__(self):
+        for name, lo, hi in (("runs", 1, 2**40), ("seed", 0, 2**63 - 1), ("workers", 1, 256)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+                raise ConfigError(name, v, f"an integer in [{lo}, {hi}]")
+        if not isinstance(self.world, WorldConfig):
+            raise ConfigError("world", self.world, "a WorldConfig")
+
+    def to_dict(self) -> dict:
+        return {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DatasetConfig":
+        return cls(runs=d["runs"], world=WorldConfig.from_dict(d["world"]), seed=d["seed"], workers=d.get("workers", 1))
+
+
+PRESETS: dict[str, DatasetConfig] = {
+    "paper-3k": DatasetConfig(runs=3000),
+    "paper-10k": DatasetConfig(runs=10000),
+    "paper-10k-3walls": DatasetConfig(runs=10000, world=WorldConfig(wall_count=3)),
+}
+"""The paper's Table 2 datasets (goal direction is a training-time choice, not a file)."""
+
+
+def preset(name: str) -> DatasetConfig:
+    """The named preset; ConfigError listing the known names otherwise."""
+    if name not in PRESETS:
+        raise ConfigError("preset", name, "one of " + ", ".join(PRESETS))
+    return PRESETS[name]
+
+
+def run_rng(seed: int, run_id: int) -> np.random.Generator:
+    """Run ``run_id``'s generator: a child of ``SeedSequence(seed)``."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run_id,))))
+
+
+def rebuild_world(config: DatasetConfig, run_id: int):
+    """The exact world of run ``run_id`` of a dataset generated with ``config``."""
+    if not 0 <= run_id < config.runs:
+        raise ConfigError("run_id", run_id, f"an integer in [0, {config.runs - 1}]")
+    return generate_world(config.world, run_rng(config.seed, run_id))
+
+
+@njit(cache=True)
+def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
+                 block_size, o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
+    """Generate runs lo..hi-1 into the row buffers. Returns (next run, rows written): stops early
+    when the buffers are full, or at a run whose world cannot be generated (fail[0] = run,
+    fail[1:3] = attempts failing the distance / connectivity constraint)."""
+    cap = o_run.shape[0]
+    ncell = size * size
+    occ = np.empty((size, size), dtype=np.bool_)
+    g = np.empty(ncell)
+    parent = np.empty(ncell, dtype=np.int64)
+    closed = np.empty(ncell, dtype=np.bool_)
+    kf = np.empty(8 * ncell + 1)
+    kg = np.empty(8 * ncell + 1)
+    ks = np.empty(8 * ncell + 1, dtype=np.int64)
+    knode = np.empty(8 * ncell + 1, dtype=np.int64)
+    heap = np.empty(8 * ncell + 1, dtype=np.int64)
+    px = np.empty(ncell, dtype=np.int64)
+    py = np.empty(ncell, dtype=np.int64)
+    sg = np.empty(4, dtype=np.int64)
+    block = np.empty(block_size)
+    sens = np.empty((1, 8), dtype=np.int64)
+    rows = 0
+    for r in range(lo, hi):
+        st = pcg64_seeded(seed, r)
+        status = 1
+        far = 0
+        link = 0
+        for _ in range(max_attempts):
+            fill_random(st, block)
+            status = build_world(block, size, prob, walls, wmin, wmax, min_dist, rule, True, occ, sg,
+                                 g, parent, closed, kf, kg, ks, knode, heap)
+            if status == 0:
+                break
+            if status == 1:
+                far += 1
+            else:
+                link += 1
+        if status != 0:
+            fail[0] = r
+            fail[1] = far
+            fail[2] = link
+            return r, rows
+        n = trace_path(parent, sg[1] * size + sg[0], size, px, py)
+        if rows + n - 1 > cap:
+            return r, rows
+        for k in range(n - 1):
+            x = px[k]
+            y = py[k]
+            o_run[rows] = r
+            o_x[rows] = x
+            o_y[rows] = y
+            ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
+            o_sens[rows] = sens[0]
+            mask = 0
+            for i in range(8):
+                if legal(occ, x, y, i, rule):
+                    t = (y + _DY[i]) * size + x + _DX[i]
+                    if closed[t] and abs(g[t] + _COST[i] - g[y * size + x]) <= TOL:
+                        mask |= 1 << i
+                    if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
+                        o_act[rows] = i
+            o_mask[rows] = mask
+            o_gx[rows] = sg[2]
+            o_gy[rows] = sg[3]
+            rows += 1
+    return hi, rows
+
+
+def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
+    """Rows of runs lo..hi-1 (timestamp left at 0), in run order."""
+    w = config.world
+    args = kernel_args(w)
+    parts = []
+    r = lo
+    while r < hi:
+        cap = max((hi - r) * 16, w.size * w.size)
+        buf = dict(run=np.empty(cap, np.int64), x=np.empty(cap, np.int64), y=np.empty(cap, np.int64),
+                   sens=np.empty((cap, 8), np.int64), act=np.empty(cap, np.int64),
+                   mask=np.empty(cap, np.int64), gx=np.empty(cap, np.int64), gy=np.empty(cap, np.int64))
+        fail = np.full(3, -1, dtype=np.int64)
+        nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size, *buf.values(), fail)
+        if fail[0] >= 0:
+            raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
+        parts.append({k: v[:rows] for k, v in buf.items()})
+        r = nxt
+    b = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    dx = (b["gx"] - b["x"]).astype(np.float64)
+    dy = (b["gy"] - b["y"]).astype(np.float64)
+    cols = {"timestamp": np.zeros(len(b["run"]), np.int64), "run_id": b["run"],
+            "position_x": b["x"], "position_y": b["y"],
+            **{c: b["sens"][:, i] for i, c in enumerate(SENSOR_COLUMNS)},
+            "distance_to_goal": np.hypot(dx, dy), "goal_direction": bearing(dx, dy),
+            "action": b["act"], "optimal_actions": b["mask"]}
+    return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
+
+
+def _chunk_job(job):
+    config, lo, hi = job
+    return _chunk_frame(config, lo, hi)
+
+
+def _chunks(config: DatasetConfig, chunk_runs: int) -> list[tuple[int, int]]:
+    if config.workers > 1:  # enough chunks to keep every worker busy
+        chunk_runs = min(chunk_runs, max(256, -(-config.runs // (4 * config.workers))))
+    return [(lo, min(lo + chunk_runs, config.runs)) for lo in range(0, config.runs, chunk_runs)]
+
+
+def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
+                progress: ProgressFn | None = None) -> Iterator[pd.DataFrame]:
+    """The dataset as consecutive frames of at most ``chunk_runs`` runs each, in run order, with
+    global timestamps; memory stays bounded by the chunk size whatever ``config.runs`` is."""
+    jobs = [(config, lo, hi) for lo, hi in _chunks(config, chunk_runs)]
+    offset = 0
+    done = 0
+
+    def emit(frame, hi_lo):
+        nonlocal offset, done
+        frame["timestamp"] = np.arange(offset, offset + len(frame), dtype=np.int64)
+        offset += len(frame)
+        done += hi_lo[1] - hi_lo[0]
+        if progress is not None:
+            progress(done, config.runs)
+        return frame
+
+    if config.workers == 1 or len(jobs) == 1:
+        for job in jobs:
+            yield emit(_chunk_job(job), job[1:])
+        return
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    with ctx.Pool(min(config.workers, len(jobs))) as pool:
+        for job, frame in zip(jobs, pool.imap(_chunk_job, jobs)):
+            yield emit(frame, job[1:])
+
+
+def _metadata(config: DatasetConfig) -> dict:
+    return {"config": config.to_dict(), "seed": config.seed, "gridnav_version": __version__}
+
+
+def generate_dataset(config: DatasetConfig, progress: ProgressFn | None = None) -> pd.DataFrame:
+    """The whole dataset as one frame; its ``attrs['gridnav']`` holds config, seed and version."""
+    frames = list(iter_chunks(config, progress=progress))
+    df = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+    df.attrs["gridnav"] = _metadata(config)
+    return df
+
+
+def _format_for(path: Path, fmt: str | None) -> str:
+    if fmt is None:
+        fmt = "csv" if path.suffix.lower() == ".csv" else "parquet"
+    if fmt not in FORMATS:
+        raise ConfigError("format", fmt, "one of " + ", ".join(FORMATS))
+    return fmt
+
+
+def _check_out(path: Path) -> None:
+    if path.is_dir():
+        raise DatasetError(f"out: {str(path)!r} is a folder; give a file path")
+
+
+class _AtomicFile:
+    """A temporary file beside ``path``, renamed onto it on success and removed on any failure."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __enter__(self) -> Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=self.path.parent)
+        os.close(fd)
+        self.tmp = Path(tmp)
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        else:
+            self.tmp.unlink(missing_ok=True)
+        return False
+
+
+def _arrow_table(df: pd.DataFrame, meta: dict | None):
+    import pyarrow as pa
+
+    table = pa.Table.from_pandas(df[COLUMNS], preserve_index=False)
+    schema_meta = dict(table.schema.metadata or {})
+    schema_meta.pop(b"pandas", None)
+    if meta is not None:
+        schema_meta[METADATA_KEY] = json.dumps(meta).encode()
+    return table.replace_schema_metadata(schema_meta)
+
+
+def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
+    """Write ``df`` to ``path`` atomically: Parquet (default, metadata in the file) or CSV (the
+    paper's column names plus optimal_actions; no metadata). Returns the path."""
+    path = Path(path)
+    fmt = _format_for(path, format)
+    _check_out(path)
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise DatasetError(f"dataset: missing columns {', '.join(missing)}")
+    with _AtomicFile(path) as tmp:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            pq.write_table(_arrow_table(df, df.attrs.get("gridnav")), tmp)
+        else:
+            df[COLUMNS].to_csv(tmp, index=False)
+    return path
+
+
+def write_dataset(config: DatasetConfig, path, format: str | None = None,
+                  progress: ProgressFn | None = None, chunk_runs: int = 20000) -> tuple[Path, int]:
+    """Generate ``config`` straight to ``path`` chunk by chunk (bounded memory, atomic: an
+    interrupted write leaves nothing at ``path``). Returns (path, rows)."""
+    path = Path(path)
+    fmt = _format_for(path, format)
+    _check_out(path)
+    rows = 0
+    with _AtomicFile(path) as tmp:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            writer = None
+            try:
+                for frame in iter_chunks(config, chunk_runs, progress):
+                    table = _arrow_table(frame, _metadata(config))
+                    if writer is None:
+                        writer = pq.ParquetWriter(tmp, table.schema)
+                    writer.write_table(table)
+                    rows += len(frame)
+            finally:
+                if writer is not None:
+                    writer.close()
+        else:
+            with open(tmp, "w", newline="") as fh:
+                for i, frame in enumerate(iter_chunks(config, chunk_runs, progress)):
+                    frame.to_csv(fh, index=False, header=i == 0)
+                    rows += len(frame)
+    return path, rows
+
+
+def load_dataset(path) -> pd.DataFrame:
+    """Read a dataset written by gridnav (Parquet or CSV); DatasetError if it is not one."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"data: no such file {str(path)!r}")
+    if path.is_dir():
+        raise DatasetError(f"data: {str(path)!r} is a folder, not a dataset file")
+    meta = None
+    try:
+        if path.suffix.lower() == ".csv":
+            df = pd.read_csv(path, float_precision="round_trip")
+        else:
+            import pyarrow.parquet as pq
+
+            table = pq.read_table(path)
+            raw = (table.schema.metadata or {}).get(METADATA_KEY)
+            meta = json.loads(raw) if raw else None
+            df = table.to_pandas()
+    except Exception as exc:  # any reader failure means: not a dataset we can read
+        raise DatasetError(f"data: {str(path)!r} is not a readable gridnav dataset ({type(exc).__name__})") from None
+    missing = [c for c in PAPER_COLUMNS if c not in df.columns]
+    if missing:
+        raise DatasetError(f"data: {str(path)!r} is not a gridnav dataset (missing columns: {', '.join(missing)})")
+    df = df.astype({c: t for c, t in DTYPES.items() if c in df.columns})
+    if meta is not None:
+        df.attrs["gridnav"] = meta
+    return df
+
+
+def dataset_config(df: pd.DataFrame) -> DatasetConfig | None:
+    """The DatasetConfig a loaded frame was generated with, or None (e.g. from CSV)."""
+    meta = df.attrs.get("gridnav")
+    return DatasetConfig.from_dict(meta["config"]) if meta else None

@@ -1,0 +1,54 @@
+"""The 8 moves of the grid: the one source of truth for index <-> (dx, dy) <-> name.
+
+Index order is N, NE, E, SE, S, SW, W, NW (clockwise from north). Action ``i`` and
+sensor ``i`` look the same way. ``x`` points east and ``y`` north, in cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import ConfigError
+
+NAMES: tuple[str, ...] = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
+"""Direction names by index."""
+
+DX = np.array([0, 1, 1, 1, 0, -1, -1, -1], dtype=np.int64)
+"""East component of each move, in cells."""
+
+DY = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)
+"""North component of each move, in cells."""
+
+IS_DIAGONAL = (DX != 0) & (DY != 0)
+"""True for NE, SE, SW, NW."""
+
+STEP_LENGTH = np.where(IS_DIAGONAL, math.sqrt(2.0), 1.0)
+"""Length of one move in world units: 1 orthogonal, sqrt(2) diagonal (also its A* cost)."""
+
+DIAGONAL_RULES: tuple[str, ...] = ("free", "no-corner-cut")
+"""``free``: a diagonal move needs only its target cell free (the paper's rule).
+``no-corner-cut``: both orthogonal neighbours it passes must be free too."""
+
+INDEX: dict[str, int] = {name: i for i, name in enumerate(NAMES)}
+
+
+def delta(action: int) -> tuple[int, int]:
+    """(dx, dy) of move ``action`` (0..7)."""
+    return int(DX[action]), int(DY[action])
+
+
+def from_delta(dx: int, dy: int) -> int:
+    """Index of the move with components (dx, dy); ValueError if it is not one of the 8."""
+    for i in range(8):
+        if DX[i] == dx and DY[i] == dy:
+            return i
+    raise ValueError(f"({dx}, {dy}) is not one of the 8 moves")
+
+
+def rule_code(diagonal: str) -> int:
+    """0 for ``free``, 1 for ``no-corner-cut``; ConfigError naming the allowed rules otherwise."""
+    if diagonal not in DIAGONAL_RULES:
+        raise ConfigError("diagonal", diagonal, "one of " + ", ".join(DIAGONAL_RULES))
+    return DIAGONAL_RULES.index(diagonal)

@@ -1,0 +1,31 @@
+"""The library's exception types. Each message is one line that names the problem."""
+
+from __future__ import annotations
+
+
+class GridnavError(Exception):
+    """Base of every error gridnav raises on purpose."""
+
+
+class ConfigError(GridnavError, ValueError):
+    """A configuration field holds a value outside its allowed range."""
+
+    def __init__(self, field: str, value: object, allowed: str):
+        self.field, self.value, self.allowed = field, value, allowed
+        super().__init__(f"{field}: {value!r} is not allowed; expected {allowed}")
+
+
+class WorldGenerationError(GridnavError, RuntimeError):
+    """The generator could not meet a constraint within its bounded number of attempts."""
+
+
+class NoPathError(GridnavError, RuntimeError):
+    """There is no path between two cells under the given diagonal rule."""
+
+
+class DatasetError(GridnavError, ValueError):
+    """A file is missing, unreadable, or not a gridnav dataset."""
+
+
+class MapError(GridnavError, ValueError):
+    """An ASCII map is malformed (ragged rows, unknown characters, missing S or G)."""

@@ -1,0 +1,333 @@
+"""The A* expert: optimal paths, the goal distance field, and every optimal move at every cell.
+
+Moves are 8-connected with cost 1 (orthogonal) and sqrt(2) (diagonal); legality follows the
+diagonal rule (``free`` or ``no-corner-cut``, see :mod:`gridnav.directions`). Both rules give
+symmetric move sets, so a Dijkstra pass from the goal gives every cell's cost-to-go.
+
+A* runs from the goal back to the start, so one search yields both the path and the exact
+cost-to-go of every cell it closes (which is what labels the optimal moves). Tie-breaking
+(documented, deterministic): the open list is a binary heap ordered by ``f = g + h`` (float64; g
+the cost from the goal, h the Euclidean distance to the start), then by larger ``g``, then by
+insertion order; neighbours are generated in direction order N, NE, E, SE, S, SW, W, NW, and a
+cell's successor toward the goal changes only on a strictly smaller ``g``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .directions import DX, DY, STEP_LENGTH, rule_code
+from .errors import NoPathError
+
+_DX = DX.copy()
+_DY = DY.copy()
+_COST = STEP_LENGTH.copy()
+TOL = 1e-9
+"""Two path costs closer than this are equal (distinct costs a + b*sqrt(2) on grids up to a few
+hundred cells apart differ by far more)."""
+
+
+@njit(cache=True, inline="always")
+def legal(occ, x, y, i, rule):
+    """Whether move ``i`` from free cell (x, y) is allowed under ``rule`` (0 free, 1 no-corner-cut)."""
+    h, w = occ.shape
+    nx = x + _DX[i]
+    ny = y + _DY[i]
+    if nx < 0 or ny < 0 or nx >= w or ny >= h or occ[ny, nx]:
+        return False
+    if rule == 1 and _DX[i] != 0 and _DY[i] != 0:
+        if occ[y, nx] or occ[ny, x]:
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def _before(kf, kg, ks, a, b):
+    if kf[a] != kf[b]:
+        return kf[a] < kf[b]
+    if kg[a] != kg[b]:
+        return kg[a] > kg[b]
+    return ks[a] < ks[b]
+
+
+@njit(cache=True)
+def _heap_push(heap, n, kf, kg, ks, item):
+    heap[n] = item
+    i = n
+    while i > 0:
+        p = (i - 1) >> 1
+        if _before(kf, kg, ks, heap[i], heap[p]):
+            heap[i], heap[p] = heap[p], heap[i]
+            i = p
+        else:
+            break
+    return n + 1
+
+
+@njit(cache=True)
+def _heap_pop(heap, n, kf, kg, ks):
+    top = heap[0]
+    n -= 1
+    heap[0] = heap[n]
+    i = 0
+    while True:
+        l = 2 * i + 1
+        if l >= n:
+            break
+        c = l
+        if l + 1 < n and _before(kf, kg, ks, heap[l + 1], heap[l]):
+            c = l + 1
+        if _before(kf, kg, ks, heap[c], heap[i]):
+            heap[i], heap[c] = heap[c], heap[i]
+            i = c
+        else:
+            break
+    return top, n
+
+
+class Workspace:
+    """Scratch arrays for :func:`search_kernel` on grids of ``ncell`` cells (reused across calls)."""
+
+    def __init__(self, ncell: int):
+        cap = 8 * ncell + 1
+        self.g = np.empty(ncell)
+        self.parent = np.empty(ncell, dtype=np.int64)
+        self.closed = np.empty(ncell, dtype=np.bool_)
+        self.kf = np.empty(cap)
+        self.kg = np.empty(cap)
+        self.ks = np.empty(cap, dtype=np.int64)
+        self.knode = np.empty(cap, dtype=np.int64)
+        self.heap = np.empty(cap, dtype=np.int64)
+
+    def arrays(self):
+        return self.g, self.parent, self.closed, self.kf, self.kg, self.ks, self.knode, self.heap
+
+
+@njit(cache=True)
+def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode, heap):
+    """A* from the goal back to the start (heuristic: Euclidean distance to the start).
+
+    Returns the optimal cost (inf when unreachable). Afterwards ``parent`` leads from the start
+    to the goal along the chosen optimal path and ``g[c]`` (c = y*w + x) is c's exact
+    cost-to-go for every closed cell. With ``complete`` the search goes on until every cell with
+    f <= cost is closed, so every cell on any optimal path is closed with its exact cost-to-go.
+    """
+    h, w = occ.shape
+    ncell = h * w
+    for k in range(ncell):
+        g[k] = np.inf
+        parent[k] = -1
+        closed[k] = False
+    s = sy * w + sx
+    goal = gy * w + gx
+    g[goal] = 0.0
+    kf[0] = math.hypot(gx - sx, gy - sy)
+    kg[0] = 0.0
+    ks[0] = 0
+    knode[0] = goal
+    n = _heap_push(heap, 0, kf, kg, ks, 0)
+    pushes = 1
+    best = np.inf
+    while n > 0:
+        e, n = _heap_pop(heap, n, kf, kg, ks)
+        if kf[e] > best + TOL:
+            break
+        u = knode[e]
+        if closed[u]:
+            continue
+        closed[u] = True
+        if u == s:
+            best = g[s]
+            if not complete:
+                break
+        ux = u % w
+        uy = u // w
+        for i in range(8):
+            if not legal(occ, ux, uy, i, rule):
+                continue
+            vx = ux + _DX[i]
+            vy = uy + _DY[i]
+            v = vy * w + vx
+            if closed[v]:
+                continue
+            ng = g[u] + _COST[i]
+            if ng < g[v]:
+                g[v] = ng
+                parent[v] = u
+                kf[pushes] = ng + math.hypot(sx - vx, sy - vy)
+                kg[pushes] = ng
+                ks[pushes] = pushes
+                knode[pushes] = v
+                n = _heap_push(heap, n, kf, kg, ks, pushes)
+                pushes += 1
+    return best
+
+
+@njit(cache=True)
+def trace_path(parent, s, w, path_x, path_y):
+    """Write the path start..goal from a finished :func:`search_kernel`; returns its length."""
+    n = 0
+    v = s
+    while v != -1:
+        path_x[n] = v % w
+        path_y[n] = v // w
+        n += 1
+        v = parent[v]
+    return n
+
+
+@njit(cache=True)
+def dijkstra_kernel(occ, gx, gy, rule, dist):
+    """Cost-to-go from every cell to (gx, gy) into ``dist`` [y, x] (inf where unreachable)."""
+    h, w = occ.shape
+    for y in range(h):
+        for x in range(w):
+            dist[y, x] = np.inf
+    cap = 8 * h * w + 1
+    hk = np.empty(cap)
+    hn = np.empty(cap, dtype=np.int64)
+    dist[gy, gx] = 0.0
+    hk[0] = 0.0
+    hn[0] = gy * w + gx
+    n = 1
+    while n > 0:
+        d = hk[0]
+        u = hn[0]
+        n -= 1
+        lk = hk[n]
+        ln = hn[n]
+        i = 0
+        while True:
+            c = 2 * i + 1
+            if c >= n:
+                break
+            if c + 1 < n and hk[c + 1] < hk[c]:
+                c += 1
+            if hk[c] < lk:
+                hk[i] = hk[c]
+                hn[i] = hn[c]
+                i = c
+            else:
+                break
+        hk[i] = lk
+        hn[i] = ln
+        ux = u % w
+        uy = u // w
+        if d > dist[uy, ux]:
+            continue
+        for k in range(8):
+            if not legal(occ, ux, uy, k, rule):
+                continue
+            vx = ux + _DX[k]
+            vy = uy + _DY[k]
+            nd = d + _COST[k]
+            if nd < dist[vy, vx]:
+                dist[vy, vx] = nd
+                j = n
+                n += 1
+                while j > 0:
+                    p = (j - 1) >> 1
+                    if hk[p] > nd:
+                        hk[j] = hk[p]
+                        hn[j] = hn[p]
+                        j = p
+                    else:
+                        break
+                hk[j] = nd
+                hn[j] = vy * w + vx
+
+
+@njit(cache=True, inline="always")
+def optimal_mask_at(occ, dist, x, y, rule):
+    """Bitmask (bit i = move i) of the moves from (x, y) that lie on some optimal path."""
+    d = dist[y, x]
+    m = 0
+    if not (d < np.inf) or d == 0.0:
+        return 0
+    for i in range(8):
+        if legal(occ, x, y, i, rule):
+            t = dist[y + _DY[i], x + _DX[i]]
+            if abs(t + _COST[i] - d) <= TOL:
+                m |= 1 << i
+    return m
+
+
+@njit(cache=True)
+def _mask_field(occ, dist, rule, out):
+    h, w = occ.shape
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = 0 if occ[y, x] else optimal_mask_at(occ, dist, x, y, rule)
+
+
+def _occ(occupancy) -> np.ndarray:
+    occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
+    if occ.ndim != 2:
+        raise ValueError(f"occupancy: expected a 2-D array indexed [y, x], got shape {occ.shape}")
+    return occ
+
+
+def _cell(occ, cell, name) -> tuple[int, int]:
+    x, y = int(cell[0]), int(cell[1])
+    h, w = occ.shape
+    if not (0 <= x < w and 0 <= y < h):
+        raise ValueError(f"{name}: ({x}, {y}) lies outside the {w}x{h} grid")
+    if occ[y, x]:
+        raise ValueError(f"{name}: ({x}, {y}) is a blocked cell")
+    return x, y
+
+
+def astar(occupancy, start, goal, diagonal: str = "free") -> list[tuple[int, int]]:
+    """Optimal path from ``start`` to ``goal`` as (x, y) cells, both ends included.
+
+    Raises :class:`NoPathError` when the goal cannot be reached under ``diagonal``.
+    """
+    path, _ = astar_with_cost(occupancy, start, goal, diagonal)
+    return path
+
+
+def astar_with_cost(occupancy, start, goal, diagonal: str = "free"):
+    """(path, cost) as :func:`astar`; cost in world units (cells)."""
+    occ = _occ(occupancy)
+    sx, sy = _cell(occ, start, "start")
+    gx, gy = _cell(occ, goal, "goal")
+    ws = Workspace(occ.size)
+    cost = search_kernel(occ, sx, sy, gx, gy, rule_code(diagonal), False, *ws.arrays())
+    if not cost < np.inf:
+        raise NoPathError(f"no path from {(sx, sy)} to {(gx, gy)} under diagonal rule {diagonal!r}")
+    w = occ.shape[1]
+    px = np.empty(occ.size, dtype=np.int64)
+    py = np.empty(occ.size, dtype=np.int64)
+    n = trace_path(ws.parent, sy * w + sx, w, px, py)
+    return [(int(px[k]), int(py[k])) for k in range(n)], float(cost)
+
+
+def distance_field(occupancy, goal, diagonal: str = "free") -> np.ndarray:
+    """Optimal cost from every cell to ``goal`` -> float64 [y, x]; inf where blocked/unreachable."""
+    occ = _occ(occupancy)
+    gx, gy = _cell(occ, goal, "goal")
+    dist = np.empty(occ.shape)
+    dijkstra_kernel(occ, gx, gy, rule_code(diagonal), dist)
+    return dist
+
+
+def optimal_moves(occupancy, goal, diagonal: str = "free", dist=None) -> np.ndarray:
+    """Bitmask of every optimal move at every cell -> uint8 [y, x] (bit i = direction i).
+
+    0 at the goal, at blocked cells and at cells that cannot reach the goal. ``dist`` may pass
+    a precomputed :func:`distance_field` for the same arguments.
+    """
+    occ = _occ(occupancy)
+    if dist is None:
+        dist = distance_field(occ, goal, diagonal)
+    out = np.zeros(occ.shape, dtype=np.uint8)
+    _mask_field(occ, np.ascontiguousarray(dist, dtype=np.float64), rule_code(diagonal), out)
+    return out
+
+
+def mask_to_actions(mask: int) -> list[int]:
+    """The direction indices set in a bitmask."""
+    return [i for i in range(8) if mask >> i & 1]

@@ -1,0 +1,242 @@
+"""Grid worlds and their generator.
+
+A world is a square occupancy grid indexed ``occupancy[y, x]`` (True = blocked), with a start
+and a goal cell. Cell (x, y) covers [x, x+1) x [y, y+1) in world units; x east, y north.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numba import njit
+
+from .directions import DIAGONAL_RULES, rule_code
+from .errors import ConfigError, MapError, WorldGenerationError
+from .expert import Workspace, search_kernel
+
+PAIR_CANDIDATES = 16
+"""Start/goal candidate pairs drawn per attempt (rejection sampling on one world)."""
+
+def _check_int(name, value, lo, hi=None):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(name, value, "an integer")
+    if value < lo or (hi is not None and value > hi):
+        raise ConfigError(name, value, f"an integer in [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}")
+
+
+def _check_float(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(name, value, "a number")
+    if not (lo <= float(value) <= hi):  # also rejects NaN
+        raise ConfigError(name, value, f"a number in [{lo:g}, {hi:g}]")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """How random worlds are drawn. Validated on construction (ConfigError names the field)."""
+
+    size: int = 20
+    """Side of the square grid, in cells (>= 2)."""
+    obstacle_prob: float = 0.1
+    """Probability that each cell holds a single-cell obstacle, in [0, 1]."""
+    wall_count: int = 0
+    """Straight walls (horizontal or vertical) added after the obstacles."""
+    wall_min_len: int = 3
+    """Shortest wall, in cells."""
+    wall_max_len: int = 10
+    """Longest wall, in cells (<= size when walls are drawn)."""
+    min_start_goal_distance: float = 8.0
+    """Least Euclidean distance between start and goal cell centres, in cells."""
+    diagonal: str = "free"
+    """Diagonal rule under which start and goal must be connected: free or no-corner-cut."""
+    max_attempts: int = 100
+    """Worlds drawn before giving up with WorldGenerationError."""
+
+    def __post_init__(self):
+        _check_int("size", self.size, 2, 1000)
+        _check_float("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
+        _check_int("wall_count", self.wall_count, 0)
+        _check_int("wall_min_len", self.wall_min_len, 1)
+        _check_int("wall_max_len", self.wall_max_len, 1)
+        if self.wall_max_len < self.wall_min_len:
+            raise ConfigError("wall_max_len", self.wall_max_len, f">= wall_min_len ({self.wall_min_len})")
+        if self.wall_count > 0 and self.wall_max_len > self.size:
+            raise ConfigError("wall_max_len", self.wall_max_len, f"<= size ({self.size}) so walls fit inside the grid")
+        far = (self.size - 1) * math.sqrt(2.0)
+        _check_float("min_start_goal_distance", self.min_start_goal_distance, 0.0, far)
+        if self.diagonal not in DIAGONAL_RULES:
+            raise ConfigError("diagonal", self.diagonal, "one of " + ", ".join(DIAGONAL_RULES))
+        _check_int("max_attempts", self.max_attempts, 1)
+
+    @property
+    def block_size(self) -> int:
+        """Uniform draws one generation attempt consumes."""
+        return self.size * self.size + 4 * self.wall_count + 4 * PAIR_CANDIDATES
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "WorldConfig":
+        return cls(**d)
+
+
+@dataclass(frozen=True, eq=False)
+class GridWorld:
+    """A grid (``occupancy[y, x]``, True = blocked) with a start and a goal (x, y) cell."""
+
+    occupancy: np.ndarray
+    start: tuple[int, int]
+    goal: tuple[int, int]
+
+    @property
+    def size(self) -> int:
+        return int(self.occupancy.shape[1])
+
+    def __eq__(self, other):
+        if not isinstance(other, GridWorld):
+            return NotImplemented
+        return (
+            self.start == other.start
+            and self.goal == other.goal
+            and np.array_equal(self.occupancy, other.occupancy)
+        )
+
+    def render(self, path=None) -> str:
+        """ASCII picture, north at the top: ``#`` blocked, ``.`` free, ``S`` start, ``G`` goal,
+        ``*`` the cells of ``path`` (a sequence of (x, y))."""
+        h, w = self.occupancy.shape
+        rows = [["#" if self.occupancy[y, x] else "." for x in range(w)] for y in range(h)]
+        for x, y in path or ():
+            rows[y][x] = "*"
+        rows[self.start[1]][self.start[0]] = "S"
+        rows[self.goal[1]][self.goal[0]] = "G"
+        return "\n".join("".join(r) for r in reversed(rows))
+
+    def __str__(self) -> str:
+        return self.render()
+
+    @classmethod
+    def from_ascii(cls, text: str) -> "GridWorld":
+        """Parse a map drawn as :meth:`render` draws it (north up; ``*`` counts as free)."""
+        lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+        if not lines:
+            raise MapError("map: empty")
+        width = len(lines[0])
+        occ = np.zeros((len(lines), width), dtype=bool)
+        found: dict[str, list] = {"S": [], "G": []}
+        for r, line in enumerate(lines):
+            if len(line) != width:
+                raise MapError(f"map: row {r + 1} has {len(line)} cells, expected {width} (ragged rows)")
+            y = len(lines) - 1 - r
+            for x, ch in enumerate(line):
+                if ch == "#":
+                    occ[y, x] = True
+                elif ch in "SG":
+                    found[ch].append((x, y))
+                elif ch not in ".*":
+                    raise MapError(f"map: unknown character {ch!r} at row {r + 1}, column {x + 1}; allowed: # . S G *")
+        for ch, name in (("S", "start"), ("G", "goal")):
+            if len(found[ch]) != 1:
+                raise MapError(f"map: expected exactly one {ch} ({name}), found {len(found[ch])}")
+        return cls(occ, found["S"][0], found["G"][0])
+
+
+@njit(cache=True)
+def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ, out,
+                g, parent, closed, kf, kg, ks, knode, heap):
+    """One generation attempt from the uniforms ``u`` (layout: size*size obstacle draws, 4 per
+    wall, 4 per start/goal candidate). Fills ``occ`` and ``out = [sx, sy, gx, gy]`` with the
+    first candidate pair that is free, at least ``min_dist`` apart and connected under ``rule``;
+    the expert's search for that pair is left in the workspace arrays (see ``search_kernel``).
+
+    Returns 0 on success, 1 when no candidate pair is free and far enough apart, 2 when such
+    pairs exist but none is connected.
+    """
+    k = 0
+    for y in range(size):
+        for x in range(size):
+            occ[y, x] = u[k] < prob
+            k += 1
+    for _ in range(walls):
+        horizontal = u[k] < 0.5
+        length = wmin + int(u[k + 1] * (wmax - wmin + 1))
+        along = int(u[k + 2] * (size - length + 1))
+        across = int(u[k + 3] * size)
+        k += 4
+        for j in range(length):
+            if horizontal:
+                occ[across, along + j] = True
+            else:
+                occ[along + j, across] = True
+    status = 1
+    for _ in range(PAIR_CANDIDATES):
+        sx = int(u[k] * size)
+        sy = int(u[k + 1] * size)
+        gx = int(u[k + 2] * size)
+        gy = int(u[k + 3] * size)
+        k += 4
+        if occ[sy, sx] or occ[gy, gx] or (sx == gx and sy == gy):
+            continue
+        if math.sqrt((sx - gx) ** 2 + (sy - gy) ** 2) < min_dist:
+            continue
+        cost = search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode, heap)
+        if not cost < np.inf:
+            status = 2
+            continue
+        out[0] = sx
+        out[1] = sy
+        out[2] = gx
+        out[3] = gy
+        return 0
+    return status
+
+
+def kernel_args(config: WorldConfig) -> tuple:
+    """The scalar arguments of :func:`build_world` for ``config``."""
+    return (
+        config.size,
+        float(config.obstacle_prob),
+        config.wall_count,
+        config.wall_min_len,
+        config.wall_max_len,
+        float(config.min_start_goal_distance),
+        rule_code(config.diagonal),
+    )
+
+
+def failure_message(config: WorldConfig, far_failures: int, link_failures: int) -> str:
+    """The WorldGenerationError text after every attempt failed."""
+    if far_failures >= link_failures:
+        what = (
+            f"no free start and goal cells at distance >= {config.min_start_goal_distance:g} "
+            f"(obstacle_prob={config.obstacle_prob:g}, wall_count={config.wall_count})"
+        )
+    else:
+        what = f"no start and goal connected under diagonal rule {config.diagonal!r}"
+    return f"{what} in {config.max_attempts} attempts"
+
+
+def generate_world(config: WorldConfig, rng: np.random.Generator) -> GridWorld:
+    """Draw a random world: obstacles, then walls, then a connected start/goal pair.
+
+    Each attempt consumes ``config.block_size`` uniforms from ``rng``; after
+    ``config.max_attempts`` failed attempts, raises :class:`WorldGenerationError` naming the
+    constraint that failed.
+    """
+    size = config.size
+    occ = np.empty((size, size), dtype=np.bool_)
+    ws = Workspace(size * size)
+    out = np.empty(4, dtype=np.int64)
+    block = np.empty(config.block_size)
+    args = kernel_args(config)
+    failures = [0, 0, 0]
+    for _ in range(config.max_attempts):
+        rng.random(out=block)
+        status = build_world(block, *args, False, occ, out, *ws.arrays())
+        if status == 0:
+            return GridWorld(occ.copy(), (int(out[0]), int(out[1])), (int(out[2]), int(out[3])))
+        failures[status] += 1
+    raise WorldGenerationError(failure_message(config, failures[1], failures[2]))
