@@ -1,0 +1,118 @@
+"""The rollout backend interface, and its exact grid implementation.
+
+A backend holds one world and an agent in it: ``reset(cell)`` puts the agent on a cell centre,
+``step(action)`` tries one of the 8 moves and reports an :class:`Outcome`, ``cell`` and
+``position`` say where the agent is, ``read_sensors(points)`` gives range readings in the grid's
+unit (free cells). Evaluation, recording and video take any backend, so "grid vs physics" is
+one argument. The physics implementation lives in ``physics.PhysicsWorld``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .directions import DX, DY, rule_code
+from .errors import ConfigError
+from .sensors import grid_sensors
+from .world import GridWorld
+
+STATUSES = ("arrived", "collision", "timeout")
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one ``step`` did."""
+
+    status: str
+    """``arrived`` (the agent is on the target cell centre), ``collision`` (it touched something
+    and was put back on the cell it left) or ``timeout`` (it did not arrive in time)."""
+    cell: tuple[int, int]
+    """The agent's cell after the step."""
+    contact: tuple[float, float] | None = None
+    """Where the collision happened, in world units (None unless status is collision)."""
+    hit: object = None
+    """What was hit: the blocked (x, y) cell or ``"boundary"`` on the grid; the pymunk Shape in
+    physics (None unless status is collision)."""
+    sim_time: float = 0.0
+    """Simulated seconds the step took (0 on the grid)."""
+    trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """(K, 2) agent centres visited during the step, world units (physics sub-steps)."""
+
+
+@runtime_checkable
+class Backend(Protocol):
+    world: GridWorld
+
+    def reset(self, cell) -> None: ...
+
+    def step(self, action: int) -> Outcome: ...
+
+    @property
+    def cell(self) -> tuple[int, int]: ...
+
+    @property
+    def position(self) -> tuple[float, float]: ...
+
+    def read_sensors(self, points=None) -> np.ndarray: ...
+
+
+def cell_centre(cell) -> tuple[float, float]:
+    """World coordinates of a cell's centre."""
+    return float(cell[0]) + 0.5, float(cell[1]) + 0.5
+
+
+class GridBackend:
+    """The exact grid: a move succeeds when it is legal under ``diagonal``, else it collides and
+    the agent stays. Positions are cell centres; sensors are :func:`grid_sensors` (as floats)."""
+
+    def __init__(self, world: GridWorld, diagonal: str = "free"):
+        self.world = world
+        self.diagonal = diagonal
+        self._rule = rule_code(diagonal)
+        self._cell = tuple(world.start)
+
+    def reset(self, cell=None) -> None:
+        cell = self.world.start if cell is None else cell
+        x, y = int(cell[0]), int(cell[1])
+        occ = self.world.occupancy
+        if not (0 <= x < occ.shape[1] and 0 <= y < occ.shape[0]) or occ[y, x]:
+            raise ConfigError("cell", (x, y), "a free cell inside the grid")
+        self._cell = (x, y)
+
+    @property
+    def cell(self) -> tuple[int, int]:
+        return self._cell
+
+    @property
+    def position(self) -> tuple[float, float]:
+        return cell_centre(self._cell)
+
+    def step(self, action: int) -> Outcome:
+        if not 0 <= int(action) < 8:
+            raise ConfigError("action", action, "an integer in [0, 7]")
+        x, y = self._cell
+        dx, dy = int(DX[action]), int(DY[action])
+        nx, ny = x + dx, y + dy
+        occ = self.world.occupancy
+        h, w = occ.shape
+        hit: object = None
+        if not (0 <= nx < w and 0 <= ny < h):
+            hit = "boundary"
+        elif occ[ny, nx]:
+            hit = (nx, ny)
+        elif self._rule == 1 and dx and dy and (occ[y, nx] or occ[ny, x]):
+            hit = (nx, y) if occ[y, nx] else (x, ny)
+        if hit is not None:
+            cx, cy = cell_centre((x, y))
+            contact = (cx + 0.5 * dx, cy + 0.5 * dy)
+            return Outcome("collision", (x, y), contact, hit)
+        self._cell = (nx, ny)
+        return Outcome("arrived", (nx, ny))
+
+    def read_sensors(self, points=None) -> np.ndarray:
+        """(N, 8) readings at the given cells (default: the agent's cell)."""
+        cells = np.array([self._cell]) if points is None else np.floor(np.asarray(points, dtype=float)).astype(np.int64)
+        return grid_sensors(self.world.occupancy, cells.reshape(-1, 2)).astype(np.float64)
