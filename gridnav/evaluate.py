@@ -1,0 +1,373 @@
+"""Closed-loop evaluation: policies driving in new worlds, episodes stepped in lockstep.
+
+Every step, all unfinished episodes are observed together and the policy is asked once for all
+of their moves (one batched ``predict``). Episodes run on any backend (:mod:`gridnav.backend`):
+the exact grid or the pymunk world, chosen by name. Evaluation worlds come from the stream
+``SeedSequence(seed, spawn_key=(EVAL_STREAM, i))``; dataset runs use one-element spawn keys, so
+no evaluation world can repeat a training world's draws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+
+from .backend import GridBackend
+from .directions import DIAGONAL_RULES, STEP_LENGTH
+from .errors import ConfigError
+from .expert import distance_field, optimal_moves
+from .sensors import bearing
+from .world import GridWorld, WorldConfig, generate_world
+
+EVAL_STREAM = 0x6576616C  # "eval"
+BACKENDS = ("grid", "physics")
+OUTCOMES = ("success", "collision", "loop", "timeout")
+DEVIATION_BUCKETS = ("0-1", "2-3", "4+")
+
+
+def eval_rng(seed: int, index: int, stream: int = EVAL_STREAM) -> np.random.Generator:
+    """Generator of evaluation world ``index``: disjoint from every dataset run's stream."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(stream, index))))
+
+
+def eval_worlds(config: WorldConfig, n: int, seed: int, stream: int = EVAL_STREAM) -> list[GridWorld]:
+    """``n`` fresh worlds for evaluation (or any use that must not reuse training worlds)."""
+    return [generate_world(config, eval_rng(seed, i, stream)) for i in range(n)]
+
+
+# ----------------------------------------------------------------------------- policies
+
+class Policy(Protocol):
+    """A batch of observations -> a batch of moves."""
+
+    name: str
+
+    def reset(self, worlds: Sequence[GridWorld], diagonal: str) -> None:
+        """Called once before the episodes start; ``worlds[i]`` is episode i's world."""
+
+    def act(self, obs: dict[str, np.ndarray], episodes: np.ndarray) -> np.ndarray:
+        """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
+
+
+class ExpertPolicy:
+    """The A* expert: at every cell, an optimal move from the goal distance field (the one
+    closest in bearing to the goal, ties to the lower index) under the backend's rule."""
+
+    name = "expert"
+
+    def reset(self, worlds, diagonal):
+        self._moves = [optimal_moves(w.occupancy, w.goal, diagonal) for w in worlds]
+        self._goals = [w.goal for w in worlds]
+
+    def act(self, obs, episodes):
+        out = np.empty(len(episodes), dtype=np.int64)
+        for k, e in enumerate(episodes):
+            x, y = int(obs["cell_x"][k]), int(obs["cell_y"][k])
+            out[k] = pick_optimal(int(self._moves[e][y, x]), obs["goal_direction"][k])
+        return out
+
+
+def pick_optimal(mask: int, goal_dir: float) -> int:
+    """The move in ``mask`` whose heading is closest to ``goal_dir`` (ties: lower index); 0 if
+    the mask is empty."""
+    best, best_err = 0, math.inf
+    for i in range(8):
+        if mask >> i & 1:
+            err = abs((i * math.pi / 4 - goal_dir + math.pi) % (2 * math.pi) - math.pi)
+            if err < best_err - 1e-12:
+                best, best_err = i, err
+    return best
+
+
+class RandomPolicy:
+    """Uniform random moves; episode i draws from its own stream, so batching cannot change it."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0):
+        self.seed = seed
+
+    def reset(self, worlds, diagonal):
+        self._rngs = [np.random.default_rng([self.seed, i]) for i in range(len(worlds))]
+
+    def act(self, obs, episodes):
+        return np.array([self._rngs[e].integers(8) for e in episodes], dtype=np.int64)
+
+
+class ModelPolicy:
+    """A fitted classifier with its feature set: one ``predict`` per step for all rows."""
+
+    def __init__(self, model, feature_set: str | None = None, name: str | None = None):
+        self.model = model
+        self.feature_set = feature_set or model.feature_set
+        self.name = name or getattr(model, "model_name", "model")
+
+    def reset(self, worlds, diagonal):
+        pass
+
+    def act(self, obs, episodes):
+        from .features import feature_matrix
+
+        return np.asarray(self.model.predict(feature_matrix(obs, self.feature_set)), dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- episodes
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How episodes run and end."""
+
+    backend: str = "grid"
+    """``grid`` or ``physics``."""
+    diagonal: str = "free"
+    """Diagonal rule of the grid backend and of the expert (physics worlds use no-corner-cut
+    for the expert's optimum, since a circle cannot squeeze past a corner)."""
+    on_collision: str = "end"
+    """``end`` the episode on a collision (the paper's simulator) or ``stay`` and go on."""
+    loop_window: int = 5
+    """An arrival on a cell seen within the last this many positions ends the episode as a
+    loop (0 disables)."""
+    step_cap_factor: float = 3.0
+    """Step cap = ceil(factor x the optimal path's number of moves)."""
+    physics: object = None
+    """A physics.PhysicsConfig for the physics backend (None: its defaults)."""
+
+    def __post_init__(self):
+        if self.backend not in BACKENDS:
+            raise ConfigError("backend", self.backend, "one of " + ", ".join(BACKENDS))
+        if self.diagonal not in DIAGONAL_RULES:
+            raise ConfigError("diagonal", self.diagonal, "one of " + ", ".join(DIAGONAL_RULES))
+        if self.on_collision not in ("end", "stay"):
+            raise ConfigError("on_collision", self.on_collision, "end or stay")
+        if isinstance(self.loop_window, bool) or not isinstance(self.loop_window, int) or self.loop_window < 0:
+            raise ConfigError("loop_window", self.loop_window, "an integer >= 0")
+        if not self.step_cap_factor >= 1.0:
+            raise ConfigError("step_cap_factor", self.step_cap_factor, "a number >= 1")
+
+    @property
+    def expert_rule(self) -> str:
+        return "no-corner-cut" if self.backend == "physics" else self.diagonal
+
+
+@dataclass
+class Episode:
+    """One journey. Arrays are per step t (T steps) or per visited state (T + 1 states)."""
+
+    world: GridWorld
+    optimal_cost: float
+    """Optimal path length from start to goal, world units (the SPL's l)."""
+    optimal_moves: int
+    deviation: float
+    """Largest distance (cells) of an optimal path cell from the straight start-goal line."""
+    cells: list = field(default_factory=list)
+    """(T + 1) cells visited, the start first."""
+    positions: list = field(default_factory=list)
+    """(T + 1) agent centres, world units."""
+    actions: list = field(default_factory=list)
+    statuses: list = field(default_factory=list)
+    """Per step: arrived / collision / timeout (the backend's outcome)."""
+    optimal: list = field(default_factory=list)
+    """Per step: bitmask of the optimal moves at the cell the move started from."""
+    sensors: list = field(default_factory=list)
+    """Per step: the backend's 8 readings the policy saw."""
+    trajectory: list = field(default_factory=list)
+    """Per step: (K, 2) sub-step centres (physics; empty on the grid)."""
+    sim_time: list = field(default_factory=list)
+    outcome: str = "timeout"
+    path_length: float = 0.0
+    """Distance travelled, world units (arrived moves only)."""
+    final_cost_to_go: float = math.inf
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+def make_backend(world: GridWorld, config: EvalConfig):
+    """The backend named by ``config.backend`` for ``world``."""
+    if config.backend == "grid":
+        return GridBackend(world, config.diagonal)
+    import physics  # imported only when a physics episode is asked for
+
+    return physics.PhysicsWorld(world, config.physics)
+
+
+def path_deviation(path, start, goal) -> float:
+    """Largest perpendicular distance (cells) of the path's cells from the start-goal line."""
+    p = np.asarray(path, dtype=np.float64)
+    s = np.asarray(start, dtype=np.float64)
+    d = np.asarray(goal, dtype=np.float64) - s
+    n = math.hypot(*d)
+    if n == 0:
+        return 0.0
+    return float(np.max(np.abs(d[0] * (p[:, 1] - s[1]) - d[1] * (p[:, 0] - s[0])) / n))
+
+
+def deviation_bucket(dev: float) -> str:
+    return DEVIATION_BUCKETS[0] if dev < 2 else DEVIATION_BUCKETS[1] if dev < 4 else DEVIATION_BUCKETS[2]
+
+
+def _new_episode(world: GridWorld, rule: str) -> tuple[Episode, np.ndarray, np.ndarray]:
+    from .expert import astar_with_cost
+
+    path, cost = astar_with_cost(world.occupancy, world.start, world.goal, rule)
+    dist = distance_field(world.occupancy, world.goal, rule)
+    ep = Episode(world, cost, len(path) - 1, path_deviation(path, world.start, world.goal))
+    return ep, dist, optimal_moves(world.occupancy, world.goal, rule, dist)
+
+
+def observe(backends, goals) -> dict[str, np.ndarray]:
+    """The observation columns (sensor_0..7, distance_to_goal, goal_direction, cell_x, cell_y)
+    of each backend's agent; goal features from its cell."""
+    cells = np.array([b.cell for b in backends], dtype=np.int64).reshape(-1, 2)
+    sens = np.vstack([b.read_sensors() for b in backends]) if backends else np.zeros((0, 8))
+    g = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
+    dx, dy = g[:, 0] - cells[:, 0], g[:, 1] - cells[:, 1]
+    obs = {f"sensor_{i}": sens[:, i] for i in range(8)}
+    obs.update(distance_to_goal=np.hypot(dx, dy), goal_direction=bearing(dx, dy),
+               cell_x=cells[:, 0], cell_y=cells[:, 1])
+    return obs
+
+
+def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
+                 lockstep: bool = True, progress: Callable[[int, int], None] | None = None) -> list[Episode]:
+    """Drive ``policy`` from start toward goal in every world. ``lockstep`` steps all episodes
+    together (one policy call per step); otherwise one episode at a time, one call per step
+    (the slow reference that must give the same episodes)."""
+    policy.reset(worlds, config.expert_rule)
+    if lockstep:
+        groups = [list(range(len(worlds)))]
+    else:
+        groups = [[i] for i in range(len(worlds))]
+    episodes: list[Episode | None] = [None] * len(worlds)
+    done = 0
+    for group in groups:
+        for i, ep in zip(group, _run_group(policy, worlds, group, config)):
+            episodes[i] = ep
+        done += len(group)
+        if progress is not None:
+            progress(done, len(worlds))
+    return episodes  # type: ignore[return-value]
+
+
+def _run_group(policy, worlds, ids, config):
+    eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
+    for i in ids:
+        ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
+        b = make_backend(worlds[i], config)
+        b.reset(worlds[i].start)
+        ep.cells.append(tuple(b.cell))
+        ep.positions.append(tuple(b.position))
+        eps.append(ep)
+        dists.append(dist)
+        masks.append(mask)
+        backends.append(b)
+        caps.append(math.ceil(config.step_cap_factor * ep.optimal_moves))
+        recent.append([tuple(b.cell)])
+    active = list(range(len(ids)))
+    while active:
+        obs = observe([backends[k] for k in active], [eps[k].world.goal for k in active])
+        actions = policy.act(obs, np.array([ids[k] for k in active], dtype=np.int64))
+        still = []
+        for row, k in enumerate(active):
+            ep, b, a = eps[k], backends[k], int(actions[row])
+            x, y = b.cell
+            ep.actions.append(a)
+            ep.optimal.append(int(masks[k][y, x]))
+            ep.sensors.append(np.array([obs[f"sensor_{i}"][row] for i in range(8)]))
+            out = b.step(a)
+            ep.statuses.append(out.status)
+            ep.trajectory.append(out.trajectory)
+            ep.sim_time.append(out.sim_time)
+            ep.cells.append(tuple(b.cell))
+            ep.positions.append(tuple(b.position))
+            end = None
+            if out.status == "arrived":
+                ep.path_length += float(STEP_LENGTH[a])
+                if tuple(b.cell) == tuple(ep.world.goal):
+                    end = "success"
+                elif config.loop_window and tuple(b.cell) in recent[k][-config.loop_window:]:
+                    end = "loop"
+                recent[k].append(tuple(b.cell))
+            elif out.status == "collision":
+                if config.on_collision == "end":
+                    end = "collision"
+            else:
+                end = "timeout"
+            if end is None and ep.steps >= caps[k]:
+                end = "timeout"
+            if end is None:
+                still.append(k)
+            else:
+                ep.outcome = end
+                cx, cy = b.cell
+                ep.final_cost_to_go = float(dists[k][cy, cx])
+        active = still
+    return eps
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def episode_table(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
+    """Per-episode arrays: success, spl, soft_spl, collision, loop, timeout, steps, deviation."""
+    l = np.array([e.optimal_cost for e in episodes])
+    p = np.array([e.path_length for e in episodes])
+    s = np.array([e.success for e in episodes], dtype=float)
+    eff = np.where(np.maximum(l, p) > 0, l / np.maximum(np.maximum(l, p), 1e-12), 1.0)
+    d_end = np.array([e.final_cost_to_go for e in episodes])
+    progress = np.clip(1.0 - np.where(np.isfinite(d_end), d_end, l) / np.maximum(l, 1e-12), 0.0, 1.0)
+    return {
+        "success": s,
+        "spl": s * eff,
+        "soft_spl": progress * eff,
+        "collision": np.array([e.outcome == "collision" or "collision" in e.statuses for e in episodes], float),
+        "loop": np.array([e.outcome == "loop" for e in episodes], float),
+        "timeout": np.array([e.outcome == "timeout" for e in episodes], float),
+        "steps": np.array([e.steps for e in episodes], float),
+        "deviation": np.array([e.deviation for e in episodes]),
+    }
+
+
+METRICS = {"success_rate": "success", "spl": "spl", "soft_spl": "soft_spl", "collision_rate": "collision",
+           "loop_rate": "loop", "timeout_rate": "timeout", "mean_steps": "steps"}
+
+
+def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) -> dict:
+    """Metric means, 95% bootstrap intervals (resampling episodes) and the per-deviation-bucket
+    success and SPL. Rates are fractions of episodes; SPL as in Anderson et al. 2018."""
+    t = episode_table(episodes)
+    n = len(episodes)
+    out: dict = {"episodes": n}
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(n_boot, n)) if n else np.zeros((n_boot, 0), int)
+    for name, col in METRICS.items():
+        v = t[col]
+        out[name] = float(v.mean()) if n else math.nan
+        boots = v[idx].mean(axis=1) if n else np.array([math.nan])
+        out[name + "_ci"] = [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))]
+    buckets = {}
+    names = np.array([deviation_bucket(d) for d in t["deviation"]])
+    for b in DEVIATION_BUCKETS:
+        sel = names == b
+        buckets[b] = {"episodes": int(sel.sum()),
+                      "success_rate": float(t["success"][sel].mean()) if sel.any() else math.nan,
+                      "spl": float(t["spl"][sel].mean()) if sel.any() else math.nan}
+    out["by_deviation"] = buckets
+    return out
+
+
+def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: int = 1000, seed: int = 0,
+             config: EvalConfig = EvalConfig(), progress=None) -> tuple[dict, list[Episode]]:
+    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds."""
+    if isinstance(worlds, bool) or not isinstance(worlds, int) or worlds <= 0:
+        raise ConfigError("worlds", worlds, "an integer > 0")
+    ws = eval_worlds(world_config, worlds, seed)
+    episodes = run_episodes(policy, ws, config, progress=progress)
+    return summarize(episodes, seed=seed), episodes

@@ -1,0 +1,121 @@
+"""Independent reference implementations used by the core tests (plain Python / scipy).
+
+Nothing here imports gridnav's kernels: the directions are spelled out again from DESIGN.md so
+that a mistake in ``gridnav.directions`` cannot hide itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+# DESIGN.md: N, NE, E, SE, S, SW, W, NW as (dx, dy), x east, y north.
+MOVES = [(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)]
+SQRT2 = math.sqrt(2.0)
+COSTS = [SQRT2 if dx and dy else 1.0 for dx, dy in MOVES]
+
+
+def ray_walk(occ, x, y):
+    """Sensor readings at (x, y) by walking each ray cell by cell (occ indexed [y, x])."""
+    h, w = occ.shape
+    out = []
+    for dx, dy in MOVES:
+        n = 0
+        cx, cy = x + dx, y + dy
+        while 0 <= cx < w and 0 <= cy < h and not occ[cy][cx]:
+            n += 1
+            cx += dx
+            cy += dy
+        out.append(n)
+    return out
+
+
+def move_legal(occ, x, y, i, rule):
+    """Move i from free (x, y) under rule 'free' or 'no-corner-cut'."""
+    h, w = occ.shape
+    dx, dy = MOVES[i]
+    nx, ny = x + dx, y + dy
+    if not (0 <= nx < w and 0 <= ny < h) or occ[ny, nx]:
+        return False
+    if rule == "no-corner-cut" and dx != 0 and dy != 0:
+        if occ[y, nx] or occ[ny, x]:
+            return False
+    return True
+
+
+def move_graph(occ, rule):
+    """The directed move graph as a CSR matrix over cells c = y*w + x (edge u->v = legal move)."""
+    h, w = occ.shape
+    rows, cols, vals = [], [], []
+    for y in range(h):
+        for x in range(w):
+            if occ[y, x]:
+                continue
+            for i, (dx, dy) in enumerate(MOVES):
+                if move_legal(occ, x, y, i, rule):
+                    rows.append(y * w + x)
+                    cols.append((y + dy) * w + x + dx)
+                    vals.append(COSTS[i])
+    n = h * w
+    return csr_matrix((np.array(vals, dtype=float), (np.array(rows, dtype=np.int64),
+                       np.array(cols, dtype=np.int64))), shape=(n, n))
+
+
+def cost_to_go(occ, goal, rule):
+    """Optimal cost from every cell to ``goal`` -> [y, x] (inf where blocked/unreachable),
+    by scipy's Dijkstra on the reversed move graph (so no symmetry of the rules is assumed)."""
+    h, w = occ.shape
+    g = move_graph(occ, rule)
+    d = dijkstra(g.T.tocsr(), directed=True, indices=goal[1] * w + goal[0])
+    d = d.reshape(h, w)
+    d[occ] = np.inf
+    return d
+
+
+def cost_from(occ, start, rule):
+    """Optimal cost from ``start`` to every cell -> [y, x]."""
+    h, w = occ.shape
+    d = dijkstra(move_graph(occ, rule), directed=True, indices=start[1] * w + start[0])
+    return d.reshape(h, w)
+
+
+def optimal_mask_reference(occ, dist, rule, tol=1e-9):
+    """Bitmask of moves m with cost(m) + D(target) == D(cell), from a reference distance field."""
+    h, w = occ.shape
+    out = np.zeros((h, w), dtype=np.int64)
+    for y in range(h):
+        for x in range(w):
+            d = dist[y, x]
+            if occ[y, x] or not np.isfinite(d) or d == 0.0:
+                continue
+            m = 0
+            for i, (dx, dy) in enumerate(MOVES):
+                if move_legal(occ, x, y, i, rule) and abs(COSTS[i] + dist[y + dy, x + dx] - d) <= tol:
+                    m |= 1 << i
+            out[y, x] = m
+    return out
+
+
+def random_occupancy(rng, size, prob):
+    return rng.random((size, size)) < prob
+
+
+def random_free_cell(rng, occ):
+    free = np.argwhere(~occ)  # rows of (y, x)
+    y, x = free[rng.integers(len(free))]
+    return int(x), int(y)
+
+
+def check_path(occ, path, start, goal, rule):
+    """Assert every step of ``path`` is one legal move under ``rule``; return its cost."""
+    assert tuple(path[0]) == tuple(start)
+    assert tuple(path[-1]) == tuple(goal)
+    cost = 0.0
+    for (x0, y0), (x1, y1) in zip(path[:-1], path[1:]):
+        i = MOVES.index((x1 - x0, y1 - y0))  # ValueError if not one of the 8 moves
+        assert move_legal(occ, x0, y0, i, rule), f"illegal step {(x0, y0)} -> {(x1, y1)} under {rule}"
+        cost += COSTS[i]
+    return cost
