@@ -211,9 +211,113 @@ def cmd_demo(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- evaluate
+
+def _parser_evaluate(sub):
+    p = sub.add_parser("evaluate", help="closed-loop success, SPL and collisions of a policy in new worlds")
+    p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
+    p.add_argument("--worlds", type=_positive_int, default=1000)
+    p.add_argument("--backend", default="grid", help="grid (default) or physics")
+    p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+    p.add_argument("--walls", type=_int, default=0)
+    p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
+    p.add_argument("--seed", type=_int, default=0)
+    p.add_argument("--out", type=Path, help="markdown report")
+    p.add_argument("--json", type=Path, help="metrics as JSON")
+
+
+def load_policy(spec: str, seed: int = 0):
+    """``expert``, ``random`` or a saved model directory -> a Policy."""
+    from .evaluate import ExpertPolicy, ModelPolicy, RandomPolicy
+
+    if spec == "expert":
+        return ExpertPolicy()
+    if spec == "random":
+        return RandomPolicy(seed)
+    if not Path(spec).is_dir():
+        raise UsageError(f"--policy: {spec!r} is not expert, random, or a model directory")
+    from .models import load_model
+
+    return ModelPolicy(load_model(spec))
+
+
+def _check_out_file(path: Path | None, flag: str) -> None:
+    if path is not None and path.is_dir():
+        raise UsageError(f"{flag}: {str(path)!r} is a folder; give a file path")
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed into place."""
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def metrics_table(rows: dict[str, dict]) -> str:
+    """A markdown table of summaries, one row per label."""
+    head = "| policy | episodes | success | SPL | soft-SPL | collision | loop | timeout | mean steps |"
+    lines = [head, "|" + " --- |" * 9]
+    for label, m in rows.items():
+        ci = m.get("success_rate_ci", [float("nan")] * 2)
+        lines.append(f"| {label} | {m['episodes']} | {m['success_rate']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] | "
+                     f"{m['spl']:.3f} | {m['soft_spl']:.3f} | {m['collision_rate']:.3f} | {m['loop_rate']:.3f} | "
+                     f"{m['timeout_rate']:.3f} | {m['mean_steps']:.1f} |")
+    return "\n".join(lines)
+
+
+def deviation_table(rows: dict[str, dict]) -> str:
+    """Success by how far the optimal path strays from the straight start-goal line."""
+    from .evaluate import DEVIATION_BUCKETS
+
+    lines = ["| policy | " + " | ".join(f"dev {b}: success (n)" for b in DEVIATION_BUCKETS) + " |",
+             "|" + " --- |" * (1 + len(DEVIATION_BUCKETS))]
+    for label, m in rows.items():
+        cells = [f"{m['by_deviation'][b]['success_rate']:.3f} ({m['by_deviation'][b]['episodes']})"
+                 for b in DEVIATION_BUCKETS]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def cmd_evaluate(args) -> int:
+    import json
+
+    from .evaluate import EvalConfig, evaluate
+    from .world import WorldConfig
+
+    _check_out_file(args.out, "--out")
+    _check_out_file(args.json, "--json")
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
+    world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
+    policy = load_policy(args.policy, args.seed)
+    progress = Progress("evaluate", "episode")
+    try:
+        summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress)
+    finally:
+        progress.close()
+    label = f"{policy.name} ({args.backend})"
+    text = metrics_table({label: summary}) + "\n\n" + deviation_table({label: summary})
+    print(text)
+    if args.out:
+        write_text_atomic(args.out, f"# Closed-loop evaluation\n\n{args.worlds} worlds, walls {args.walls}, "
+                                    f"seed {args.seed}\n\n{text}\n")
+    if args.json:
+        record = {"policy": args.policy, "backend": args.backend, "walls": args.walls, "seed": args.seed, **summary}
+        write_text_atomic(args.json, json.dumps(record, indent=2))
+    return 0
+
+
 # ----------------------------------------------------------------------------- main
 
-COMMANDS = ("generate", "world", "info", "demo")
+COMMANDS = ("generate", "world", "info", "evaluate", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
