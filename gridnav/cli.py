@@ -246,22 +246,6 @@ def _check_out_file(path: Path | None, flag: str) -> None:
         raise UsageError(f"{flag}: {str(path)!r} is a folder; give a file path")
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file renamed into place."""
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def metrics_table(rows: dict[str, dict]) -> str:
     """A markdown table of summaries, one row per label."""
     head = "| policy | episodes | success | SPL | soft-SPL | collision | loop | timeout | mean steps |"
@@ -291,6 +275,7 @@ def cmd_evaluate(args) -> int:
     import json
 
     from .evaluate import EvalConfig, evaluate
+    from .files import write_text_atomic
     from .world import WorldConfig
 
     _check_out_file(args.out, "--out")

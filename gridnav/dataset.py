@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
-import tempfile
+import signal
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
@@ -27,6 +26,7 @@ from . import __version__
 from ._rng import fill_random, pcg64_seeded
 from .errors import ConfigError, DatasetError, WorldGenerationError
 from .expert import _COST, _DX, _DY, TOL, legal, trace_path
+from .files import AtomicFile
 from .sensors import bearing, ray_counts
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
 
@@ -195,6 +195,12 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
 
 
+def _worker_init():
+    # The parent owns interrupts: Ctrl-C reaches it and it terminates the pool (SIGTERM).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _chunk_job(job):
     config, lo, hi = job
     return _chunk_frame(config, lo, hi)
@@ -229,7 +235,7 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
         return
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ctx.Pool(min(config.workers, len(jobs))) as pool:
+    with ctx.Pool(min(config.workers, len(jobs)), initializer=_worker_init) as pool:
         for job, frame in zip(jobs, pool.imap(_chunk_job, jobs)):
             yield emit(frame, job[1:])
 
@@ -259,27 +265,6 @@ def _check_out(path: Path) -> None:
         raise DatasetError(f"out: {str(path)!r} is a folder; give a file path")
 
 
-class _AtomicFile:
-    """A temporary file beside ``path``, renamed onto it on success and removed on any failure."""
-
-    def __init__(self, path: Path):
-        self.path = path
-
-    def __enter__(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=self.path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
-        return False
-
-
 def _arrow_table(df: pd.DataFrame, meta: dict | None):
     import pyarrow as pa
 
@@ -300,7 +285,7 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise DatasetError(f"dataset: missing columns {', '.join(missing)}")
-    with _AtomicFile(path) as tmp:
+    with AtomicFile(path) as tmp:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 
@@ -318,7 +303,7 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
     fmt = _format_for(path, format)
     _check_out(path)
     rows = 0
-    with _AtomicFile(path) as tmp:
+    with AtomicFile(path) as tmp:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 

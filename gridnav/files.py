@@ -1,0 +1,35 @@
+"""Atomic file writes: nothing half-written is ever left at the destination."""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+
+
+class AtomicFile:
+    """A temporary file beside ``path``, renamed onto it on success and removed on any failure."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def __enter__(self) -> Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.path.parent / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
+        self.tmp.touch(exist_ok=False)  # unlike mkstemp, honours the umask
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        else:
+            self.tmp.unlink(missing_ok=True)
+        return False
+
+
+def write_text_atomic(path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file renamed into place."""
+    path = Path(path)
+    with AtomicFile(path) as tmp:
+        tmp.write_text(text)
+    return path
