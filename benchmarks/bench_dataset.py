@@ -94,7 +94,7 @@ def py_run(config: DatasetConfig, r: int):
             k += 4
             if occ[sy][sx] or occ[gy][gx] or (sx, sy) == (gx, gy):
                 continue
-            if math.sqrt((sx - gx) ** 2 + (sy - gy) ** 2) < w.min_start_goal_distance:
+            if (sx - gx) ** 2 + (sy - gy) ** 2 < w.min_start_goal_distance ** 2 - 1e-9:
                 continue
             cost, g, parent, closed = py_search(occ, size, (sx, sy), (gx, gy), rule)
             if cost < math.inf:

@@ -195,10 +195,14 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
 
 
+_INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+
+
 def _worker_init():
     # The parent owns interrupts: Ctrl-C reaches it and it terminates the pool (SIGTERM).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _INTERRUPTS)
 
 
 def _chunk_job(job):
@@ -235,7 +239,14 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
         return
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ctx.Pool(min(config.workers, len(jobs)), initializer=_worker_init) as pool:
+    # An interrupt that lands while the pool forks can be lost or orphan a worker: hold
+    # interrupts until every worker exists (they are delivered right after).
+    signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
+    try:
+        pool = ctx.Pool(min(config.workers, len(jobs)), initializer=_worker_init)
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _INTERRUPTS)
+    with pool:
         for job, frame in zip(jobs, pool.imap(_chunk_job, jobs)):
             yield emit(frame, job[1:])
 
@@ -336,7 +347,7 @@ def load_dataset(path) -> pd.DataFrame:
     meta = None
     try:
         if path.suffix.lower() == ".csv":
-            df = pd.read_csv(path, float_precision="round_trip")
+            df = pd.read_csv(path)  # pandas >= 3 parses floats exactly (round trip)
         else:
             import pyarrow.parquet as pq
 

@@ -27,5 +27,18 @@ class DatasetError(GridnavError, ValueError):
     """A file is missing, unreadable, or not a gridnav dataset."""
 
 
+class OutputPathError(GridnavError, OSError):
+    """An output path cannot be written (a folder where a file should go, or the reverse)."""
+
+
 class MapError(GridnavError, ValueError):
     """An ASCII map is malformed (ragged rows, unknown characters, missing S or G)."""
+
+
+class ModelFileError(GridnavError, ValueError):
+    """A saved model is missing, unreadable, tampered with, or in a format that could run code on
+    load (pickle), so it is refused."""
+
+
+class FeatureSetMismatchError(GridnavError, ValueError):
+    """A model is given features of another feature set than the one it was trained on."""

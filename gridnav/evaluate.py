@@ -190,13 +190,13 @@ class Episode:
         return self.outcome == "success"
 
 
-def make_backend(world: GridWorld, config: EvalConfig):
-    """The backend named by ``config.backend`` for ``world``."""
+def make_backend(world: GridWorld, config: EvalConfig, rng: np.random.Generator | None = None):
+    """The backend named by ``config.backend`` for ``world``; ``rng`` draws physics sensor noise."""
     if config.backend == "grid":
         return GridBackend(world, config.diagonal)
     import physics  # imported only when a physics episode is asked for
 
-    return physics.PhysicsWorld(world, config.physics)
+    return physics.PhysicsWorld(world, config.physics, rng=rng)
 
 
 def path_deviation(path, start, goal) -> float:
@@ -261,7 +261,7 @@ def _run_group(policy, worlds, ids, config):
     eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
     for i in ids:
         ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
-        b = make_backend(worlds[i], config)
+        b = make_backend(worlds[i], config, np.random.default_rng([EVAL_STREAM, i]))
         b.reset(worlds[i].start)
         ep.cells.append(tuple(b.cell))
         ep.positions.append(tuple(b.position))

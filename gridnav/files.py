@@ -6,6 +6,8 @@ import os
 import uuid
 from pathlib import Path
 
+from .errors import OutputPathError
+
 
 class AtomicFile:
     """A temporary file beside ``path``, renamed onto it on success and removed on any failure."""
@@ -14,7 +16,10 @@ class AtomicFile:
         self.path = Path(path)
 
     def __enter__(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            raise OutputPathError(f"out: {str(self.path.parent)!r} is not a folder (a file is in the way)") from None
         self.tmp = self.path.parent / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
         self.tmp.touch(exist_ok=False)  # unlike mkstemp, honours the umask
         return self.tmp

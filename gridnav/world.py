@@ -180,7 +180,7 @@ def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ,
         k += 4
         if occ[sy, sx] or occ[gy, gx] or (sx == gx and sy == gy):
             continue
-        if math.sqrt((sx - gx) ** 2 + (sy - gy) ** 2) < min_dist:
+        if (sx - gx) ** 2 + (sy - gy) ** 2 < min_dist * min_dist - 1e-9:  # exact at (size-1)*sqrt(2)
             continue
         cost = search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode, heap)
         if not cost < np.inf:

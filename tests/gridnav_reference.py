@@ -46,22 +46,35 @@ def move_legal(occ, x, y, i, rule):
     return True
 
 
+def legal_masks(occ, rule):
+    """legal[i][y, x]: move i from free cell (x, y) is allowed under ``rule`` (vectorised)."""
+    h, w = occ.shape
+    pad = np.ones((h + 2, w + 2), dtype=bool)  # outside the grid counts as blocked
+    pad[1:-1, 1:-1] = occ
+    out = []
+    for dx, dy in MOVES:
+        target = pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        ok = ~occ & ~target
+        if rule == "no-corner-cut" and dx != 0 and dy != 0:
+            side_x = pad[1:1 + h, 1 + dx:1 + dx + w]  # cell (x + dx, y)
+            side_y = pad[1 + dy:1 + dy + h, 1:1 + w]  # cell (x, y + dy)
+            ok &= ~side_x & ~side_y
+        out.append(ok)
+    return out
+
+
 def move_graph(occ, rule):
     """The directed move graph as a CSR matrix over cells c = y*w + x (edge u->v = legal move)."""
     h, w = occ.shape
     rows, cols, vals = [], [], []
-    for y in range(h):
-        for x in range(w):
-            if occ[y, x]:
-                continue
-            for i, (dx, dy) in enumerate(MOVES):
-                if move_legal(occ, x, y, i, rule):
-                    rows.append(y * w + x)
-                    cols.append((y + dy) * w + x + dx)
-                    vals.append(COSTS[i])
+    for i, ok in enumerate(legal_masks(occ, rule)):
+        ys, xs = np.nonzero(ok)
+        dx, dy = MOVES[i]
+        rows.append(ys * w + xs)
+        cols.append((ys + dy) * w + xs + dx)
+        vals.append(np.full(len(ys), COSTS[i]))
     n = h * w
-    return csr_matrix((np.array(vals, dtype=float), (np.array(rows, dtype=np.int64),
-                       np.array(cols, dtype=np.int64))), shape=(n, n))
+    return csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
 
 def cost_to_go(occ, goal, rule):
@@ -85,17 +98,16 @@ def cost_from(occ, start, rule):
 def optimal_mask_reference(occ, dist, rule, tol=1e-9):
     """Bitmask of moves m with cost(m) + D(target) == D(cell), from a reference distance field."""
     h, w = occ.shape
+    dpad = np.full((h + 2, w + 2), np.inf)
+    dpad[1:-1, 1:-1] = dist
+    here = np.isfinite(dist) & ~occ & (dist != 0.0)
     out = np.zeros((h, w), dtype=np.int64)
-    for y in range(h):
-        for x in range(w):
-            d = dist[y, x]
-            if occ[y, x] or not np.isfinite(d) or d == 0.0:
-                continue
-            m = 0
-            for i, (dx, dy) in enumerate(MOVES):
-                if move_legal(occ, x, y, i, rule) and abs(COSTS[i] + dist[y + dy, x + dx] - d) <= tol:
-                    m |= 1 << i
-            out[y, x] = m
+    for i, ok in enumerate(legal_masks(occ, rule)):
+        dx, dy = MOVES[i]
+        target = dpad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        with np.errstate(invalid="ignore"):
+            hit = ok & here & (np.abs(COSTS[i] + target - dist) <= tol)
+        out[hit] |= 1 << i
     return out
 
 

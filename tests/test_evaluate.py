@@ -187,3 +187,20 @@ def test_cli_evaluate_bad_input(argv, needle, capsys):
     assert main(["evaluate", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_expert_is_perfect_in_physics():
+    summary, episodes = evaluate(ExpertPolicy(), WorldConfig(wall_count=2, diagonal="no-corner-cut"), worlds=40,
+                                 seed=6, config=EvalConfig(backend="physics"))
+    assert summary["success_rate"] == 1.0 and summary["spl"] == 1.0 and summary["collision_rate"] == 0.0
+    assert all(set(e.statuses) == {"arrived"} and len(e.trajectory[0]) > 0 for e in episodes)
+
+
+def test_noisy_physics_sensors_are_reproducible():
+    import physics
+
+    config = EvalConfig(backend="physics", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    worlds = eval_worlds(WorldConfig(diagonal="no-corner-cut"), 5, seed=2)
+    a, b = (run_episodes(ExpertPolicy(), worlds, config) for _ in range(2))
+    assert all(np.array_equal(np.array(x.sensors), np.array(y.sensors)) for x, y in zip(a, b))
+    assert any(not np.allclose(np.array(x.sensors), np.rint(np.array(x.sensors))) for x in a)

@@ -1,0 +1,166 @@
+"""gridnav.backend.GridBackend: legal moves arrive, illegal ones collide and leave the agent in place."""
+
+import numpy as np
+import pytest
+
+from gridnav import ConfigError, GridWorld, WorldConfig, astar, generate_world, grid_sensors
+from gridnav.backend import Backend, GridBackend, Outcome
+from gridnav.directions import from_delta
+from gridnav_reference import MOVES, move_legal
+
+# S (1, 1) has blocked cells north (1, 2) and east (2, 1); G sits in the SE corner.
+MAP = """
+....
+.#..
+.S#.
+...G
+"""
+
+N, NE, E, SE, S, SW, W, NW = range(8)
+
+
+@pytest.fixture
+def world():
+    return GridWorld.from_ascii(MAP)
+
+
+def test_is_a_backend(world):
+    b = GridBackend(world)
+    assert isinstance(b, Backend)
+    assert b.cell == (1, 1) and b.position == (1.5, 1.5)
+
+
+@pytest.mark.parametrize("rule", ["free", "no-corner-cut"])
+@pytest.mark.parametrize("action, hit", [(N, (1, 2)), (E, (2, 1))])
+def test_move_into_blocked_cell_collides(world, rule, action, hit):
+    b = GridBackend(world, rule)
+    o = b.step(action)
+    assert isinstance(o, Outcome)
+    assert o.status == "collision" and o.cell == (1, 1) and o.hit == hit
+    dx, dy = MOVES[action]
+    assert o.contact == (1.5 + 0.5 * dx, 1.5 + 0.5 * dy)
+    assert b.cell == (1, 1) and b.position == (1.5, 1.5)
+
+
+@pytest.mark.parametrize("action, target, hit", [
+    (NE, (2, 2), (2, 1)),  # squeezes between (2, 1) and (1, 2)
+    (SE, (2, 0), (2, 1)),  # cuts the corner of (2, 1)
+    (NW, (0, 2), (1, 2)),  # cuts the corner of (1, 2)
+])
+def test_corner_cut_collides_only_under_no_corner_cut(world, action, target, hit):
+    b = GridBackend(world, "no-corner-cut")
+    o = b.step(action)
+    assert o.status == "collision" and o.cell == (1, 1) and b.cell == (1, 1)
+    assert o.hit == hit
+    f = GridBackend(world, "free")
+    o = f.step(action)
+    assert o.status == "arrived" and o.cell == target and f.cell == target
+    assert f.position == (target[0] + 0.5, target[1] + 0.5)
+    assert o.hit is None and o.contact is None
+
+
+@pytest.mark.parametrize("rule", ["free", "no-corner-cut"])
+def test_legal_moves_arrive(world, rule):
+    for action, target in [(S, (1, 0)), (SW, (0, 0)), (W, (0, 1))]:
+        b = GridBackend(world, rule)
+        o = b.step(action)
+        assert o.status == "arrived" and o.cell == target and b.cell == target
+
+
+@pytest.mark.parametrize("rule", ["free", "no-corner-cut"])
+@pytest.mark.parametrize("cell, actions", [
+    ((0, 0), [SE, S, SW, W, NW]),
+    ((3, 0), [NE, E, SE, S, SW]),
+    ((0, 3), [N, NE, SW, W, NW]),
+    ((3, 3), [N, NE, E, SE, NW]),
+])
+def test_moves_off_the_grid_collide_with_the_boundary(world, rule, cell, actions):
+    b = GridBackend(world, rule)
+    for a in actions:
+        b.reset(cell)
+        o = b.step(a)
+        assert o.status == "collision" and o.hit == "boundary" and o.cell == cell and b.cell == cell
+
+
+@pytest.mark.parametrize("rule", ["free", "no-corner-cut"])
+def test_random_moves_match_the_rule(rule):
+    rng = np.random.default_rng(12)
+    for _ in range(40):
+        w = generate_world(WorldConfig(size=10, obstacle_prob=0.3, min_start_goal_distance=3.0),
+                           np.random.default_rng(int(rng.integers(2**31))))
+        b = GridBackend(w, rule)
+        free = np.argwhere(~w.occupancy)
+        for _ in range(50):
+            y, x = free[rng.integers(len(free))]
+            cell = (int(x), int(y))
+            a = int(rng.integers(8))
+            b.reset(cell)
+            o = b.step(a)
+            if move_legal(w.occupancy, cell[0], cell[1], a, rule):
+                assert o.status == "arrived" and o.cell == (cell[0] + MOVES[a][0], cell[1] + MOVES[a][1])
+            else:
+                assert o.status == "collision" and o.cell == cell
+            assert b.cell == o.cell
+
+
+@pytest.mark.parametrize("rule", ["free", "no-corner-cut"])
+def test_following_the_astar_path_arrives_at_the_goal(rule):
+    config = WorldConfig(obstacle_prob=0.25, wall_count=2, diagonal=rule)
+    for seed in range(200):
+        w = generate_world(config, np.random.default_rng(seed))
+        path = astar(w.occupancy, w.start, w.goal, rule)
+        b = GridBackend(w, rule)
+        b.reset()
+        assert b.cell == w.start
+        for (x0, y0), (x1, y1) in zip(path[:-1], path[1:]):
+            o = b.step(from_delta(x1 - x0, y1 - y0))
+            assert o.status == "arrived" and o.cell == (x1, y1)
+        assert b.cell == w.goal
+
+
+def test_free_path_in_a_no_corner_cut_backend_collides_exactly_at_corner_cuts():
+    collided = 0
+    for seed in range(200):
+        w = generate_world(WorldConfig(obstacle_prob=0.3), np.random.default_rng(seed))
+        path = astar(w.occupancy, w.start, w.goal, "free")
+        b = GridBackend(w, "no-corner-cut")
+        for (x0, y0), (x1, y1) in zip(path[:-1], path[1:]):
+            a = from_delta(x1 - x0, y1 - y0)
+            b.reset((x0, y0))
+            o = b.step(a)
+            if move_legal(w.occupancy, x0, y0, a, "no-corner-cut"):
+                assert o.status == "arrived"
+            else:
+                assert o.status == "collision" and o.cell == (x0, y0)
+                collided += 1
+    assert collided > 0
+
+
+def test_read_sensors(world):
+    b = GridBackend(world)
+    got = b.read_sensors()
+    assert got.dtype == np.float64
+    assert got.tolist() == grid_sensors(world.occupancy, np.array([[1, 1]])).astype(float).tolist()
+    assert got.tolist() == [[0.0, 2.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]]  # NE ray passes the squeeze
+    pts = b.read_sensors([(3.5, 0.5), (0.2, 3.9)])  # world coordinates -> their cells
+    assert pts.tolist() == grid_sensors(world.occupancy, np.array([[3, 0], [0, 3]])).astype(float).tolist()
+
+
+def test_reset_and_step_validation(world):
+    b = GridBackend(world)
+    for bad in [(1, 2), (4, 0), (-1, 0), (0, 4)]:
+        with pytest.raises(ConfigError) as info:
+            b.reset(bad)
+        assert info.value.field == "cell"
+    assert b.cell == (1, 1)
+    for bad in [-1, 8]:
+        with pytest.raises(ConfigError) as info:
+            b.step(bad)
+        assert info.value.field == "action"
+    b.reset((3, 3))
+    assert b.cell == (3, 3)
+    b.reset()
+    assert b.cell == world.start
+    with pytest.raises(ConfigError) as info:
+        GridBackend(world, "sideways")
+    assert info.value.field == "diagonal"
