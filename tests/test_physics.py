@@ -1,0 +1,466 @@
+"""physics.PhysicsWorld: geometry, exact sensors, the corner degeneracy, the move controller.
+
+Expected values come from hand-built ASCII worlds or from independent models written here (a
+corner walk for the sensors, segment-to-box distances for the trajectories), never from the
+code under test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pytest
+
+from gridnav import ConfigError, GridWorld, MapError, WorldConfig, generate_world, grid_sensors
+from gridnav.backend import Backend, Outcome
+from gridnav.directions import DX, DY, IS_DIAGONAL, NAMES, STEP_LENGTH
+from physics import PhysicsConfig, PhysicsWorld, expert_replay, merged_rectangles, replay_path
+from physics.world import AGENT_CATEGORY, SENSOR_FILTER
+
+SQRT2 = math.sqrt(2.0)
+
+# Centre (3, 3); every ray stops at a known cell and no ray passes a blocked cell's corner first.
+#   N: (3,4) (3,5) free, (3,6) blocked -> 2      NE: (4,4) (5,5) (6,6), edge -> 3
+#   E: (4,3) free, (5,3) blocked -> 1            SE: (4,2) free, (5,1) blocked -> 1
+#   S: (3,2) (3,1) (3,0), edge -> 3              SW: (2,2) (1,1) (0,0), edge -> 3
+#   W: (2,3) (1,3) free, (0,3) blocked -> 2      NW: (2,4) (1,5) (0,6), edge -> 3
+CLEAN = """
+...#...
+.......
+.......
+#..S.#.
+.......
+.....#.
+......G
+"""
+CLEAN_FREE = [2, 3, 1, 1, 3, 3, 2, 3]
+
+# A squeeze world: the free path goes E, NE (between (1,1) blocked and (2,0) free), N.
+SQUEEZE = """
+..G
+##.
+S..
+"""
+
+
+def random_world(rng, lo=3, hi=13) -> GridWorld:
+    size = int(rng.integers(lo, hi))
+    walls = int(rng.integers(0, 3))
+    cfg = WorldConfig(size=size, obstacle_prob=float(rng.uniform(0.0, 0.45)), wall_count=walls,
+                      wall_min_len=1, wall_max_len=min(size, 5), min_start_goal_distance=1.0)
+    return generate_world(cfg, rng)
+
+
+def free_cells(world) -> np.ndarray:
+    ys, xs = np.nonzero(~world.occupancy)
+    return np.stack([xs, ys], axis=1).astype(np.int64)
+
+
+def corner_model(occ, x, y, i) -> int:
+    """Independent model of the line sensor at the centre of (x, y): the ray stops at the first
+    lattice point it passes (after k + 0.5 steps) that touches a blocked cell or the outside.
+    Axis rays touch only the cell ahead; diagonal rays touch the next diagonal cell and both
+    off-diagonal cells sharing that corner."""
+    h, w = occ.shape
+    dx, dy = int(DX[i]), int(DY[i])
+
+    def blocked(cx, cy):
+        return not (0 <= cx < w and 0 <= cy < h) or bool(occ[cy, cx])
+
+    k = 0
+    while True:
+        nx, ny = x + (k + 1) * dx, y + (k + 1) * dy
+        if blocked(nx, ny) or (dx and dy and (blocked(nx, ny - dy) or blocked(nx - dx, ny))):
+            return k
+        k += 1
+
+
+# ----------------------------------------------------------------------------- config
+
+@pytest.mark.parametrize("field, value", [
+    ("agent_radius", 0.0), ("agent_radius", -0.1), ("agent_radius", 0.5), ("agent_radius", 0.7),
+    ("agent_radius", float("nan")), ("agent_radius", "0.3"), ("agent_radius", True),
+    ("dt", 0.0), ("dt", -1.0), ("substeps", 0), ("substeps", 1.5), ("substeps", True),
+    ("sensor_noise_std", -0.01), ("max_speed", 0.0), ("max_speed", 100.0), ("step_timeout", 0.0),
+    ("slop", -1e-9), ("sensor_range", 0.0), ("ray_radius", -0.1), ("ray_radius", 0.3),
+])
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ConfigError) as exc:
+        PhysicsConfig(**{field: value})
+    assert exc.value.field == field
+    assert str(exc.value).startswith(f"{field}: ")
+    assert "\n" not in str(exc.value)
+
+
+def test_config_defaults_and_fastest():
+    c = PhysicsConfig()
+    assert (c.agent_radius, c.ray_radius, c.sensor_noise_std, c.sensor_range) == (0.3, 0.0, 0.0, None)
+    assert c.substep_travel <= c.agent_radius
+    f = PhysicsConfig.fastest()
+    assert f.substep_travel == pytest.approx(f.agent_radius, rel=1e-12)
+    assert PhysicsConfig.from_dict(c.to_dict()) == c
+
+
+def test_bad_world_config_and_rng():
+    w = GridWorld.from_ascii(CLEAN)
+    with pytest.raises(ConfigError, match="^world: "):
+        PhysicsWorld(w.occupancy)
+    with pytest.raises(ConfigError, match="^config: "):
+        PhysicsWorld(w, {"agent_radius": 0.3})
+    with pytest.raises(ConfigError, match="^rng: "):
+        PhysicsWorld(w, PhysicsConfig(sensor_noise_std=0.1))
+    with pytest.raises(ConfigError, match="^rng: "):
+        PhysicsWorld(w, rng=np.random.RandomState(0))
+
+
+@pytest.mark.parametrize("text, what", [
+    ("S..\n..\n..G", "ragged"), ("S.x\n...\n..G", "unknown character"),
+    ("...\n...\n..G", "S"), ("S..\n...\n...", "G"),
+])
+def test_bad_ascii_map(text, what):
+    with pytest.raises(MapError, match=what):
+        GridWorld.from_ascii(text)
+
+
+def test_unknown_diagonal_rule():
+    pw = PhysicsWorld(GridWorld.from_ascii(SQUEEZE))
+    with pytest.raises(ConfigError, match="^diagonal: "):
+        expert_replay(pw, "diagonal")
+    with pytest.raises(ConfigError, match="^diagonal: "):
+        replay_path(pw, [(0, 0), (1, 0)], rule="no-corner")
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def test_space_layout():
+    w = GridWorld.from_ascii(CLEAN)
+    pw = PhysicsWorld(w)
+    assert isinstance(pw, Backend)
+    assert pw.world is w
+    static = pw.space.static_body
+    assert all(s.body is static for s in pw.obstacles + pw.boundary)
+    assert len(pw.boundary) == 4 and all(isinstance(s, pymunk.Segment) for s in pw.boundary)
+    assert sum(s.area for s in pw.obstacles) == pytest.approx(w.occupancy.sum())
+    assert pw.agent_body.body_type == pymunk.Body.KINEMATIC
+    assert pw.agent_shape.radius == 0.3
+    assert pw.agent_shape.filter.categories == AGENT_CATEGORY
+    assert SENSOR_FILTER.mask & AGENT_CATEGORY == 0
+    assert set(pw.space.shapes) == set(pw.obstacles + pw.boundary + (pw.agent_shape,))
+    # the sensors skip the agent: a ray from outside straight through it hits the wall behind
+    pw.reset((3, 3))
+    hit = pw.space.segment_query_first((1.5, 3.5), (6.0, 3.5), 0.0, SENSOR_FILTER)
+    assert hit is not None and hit.shape in pw.obstacles and hit.point.x == pytest.approx(5.0)
+    hit = pw.space.segment_query_first((1.5, 3.5), (6.0, 3.5), 0.0, pymunk.ShapeFilter())
+    assert hit.shape is pw.agent_shape and hit.point.x == pytest.approx(3.2)
+
+
+def test_merged_rectangles_cover_exactly_the_blocked_cells():
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        occ = rng.random((int(rng.integers(1, 12)), int(rng.integers(1, 12)))) < rng.uniform(0, 0.8)
+        cover = np.zeros(occ.shape, dtype=int)
+        for x0, y0, x1, y1 in merged_rectangles(occ):
+            cover[y0:y1, x0:x1] += 1
+        assert np.array_equal(cover, occ.astype(int))  # disjoint, and exactly the blocked cells
+    assert merged_rectangles(np.array([[1, 1, 0], [1, 1, 0], [0, 1, 1]], bool)) == [(0, 0, 2, 2), (1, 2, 3, 3)]
+
+
+def test_point_queries_see_the_grid():
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        w = random_world(rng)
+        pw = PhysicsWorld(w)
+        h, wd = w.occupancy.shape
+        for y in range(h):
+            for x in range(wd):
+                hits = pw.space.point_query((x + 0.5, y + 0.5), 0.0, SENSOR_FILTER)
+                assert bool(hits) == bool(w.occupancy[y, x])
+
+
+# ----------------------------------------------------------------------------- sensors
+
+def test_exact_distances_on_a_clean_world():
+    pw = PhysicsWorld(GridWorld.from_ascii(CLEAN))
+    rays = pw.sensor_rays([(3.5, 3.5)], exact=True)
+    free = np.array(CLEAN_FREE, dtype=float)
+    assert rays.readings[0].tolist() == CLEAN_FREE
+    expected = [(f + 0.5) * (SQRT2 if IS_DIAGONAL[i] else 1.0) for i, f in enumerate(CLEAN_FREE)]
+    assert rays.distances[0].tolist() == expected  # exact: axis free + 0.5, diagonal (free + 0.5) * sqrt(2)
+    assert rays.exact[0].tolist() == CLEAN_FREE
+    assert rays.hit.all()
+    ends = np.array([3.5, 3.5]) + (free + 0.5)[:, None] * np.stack([DX, DY], 1)
+    assert np.array_equal(rays.hit_points[0], ends)
+    assert pw.read_sensors().tolist() == [CLEAN_FREE]  # default: the agent's centre (the start)
+    assert np.array_equal(pw.read_sensors(np.array([[3.5, 3.5]])), grid_sensors(pw.world.occupancy, [(3, 3)]))
+
+
+def test_corner_graze_is_a_hit():
+    w = GridWorld.from_ascii(SQUEEZE)
+    pw = PhysicsWorld(w)
+    # (1, 0): NE passes the corner (2, 1) of blocked (1, 1) -> 0 where the grid sees (2, 1) free
+    r = pw.read_sensors([(1.5, 0.5), (2.5, 1.5)])
+    g = grid_sensors(w.occupancy, [(1, 0), (2, 1)])
+    assert g.tolist() == [[0, 1, 1, 0, 0, 0, 1, 0], [1, 0, 0, 0, 1, 1, 0, 1]]
+    assert r.tolist() == [[0, 0, 1, 0, 0, 0, 1, 0], [1, 0, 0, 0, 1, 0, 0, 0]]
+    d = pw.sensor_rays([(1.5, 0.5)]).distances[0]
+    assert d[1] == 0.5 * SQRT2
+
+
+@pytest.mark.parametrize("n_worlds, seed", [pytest.param(60, 11, id="60-worlds"),
+                                            pytest.param(500, 12, id="500-worlds", marks=pytest.mark.slow)])
+def test_centre_readings_match_the_grid_except_corner_grazes(n_worlds, seed):
+    """Axis rays equal the grid everywhere; diagonal rays differ exactly where the independent
+    corner walk stops before the grid's first blocked cell, and then read what it says."""
+    rng = np.random.default_rng(seed)
+    differing = predicted = rays_total = 0
+    for _ in range(n_worlds):
+        w = random_world(rng)
+        occ = w.occupancy
+        cells = free_cells(w)
+        r = PhysicsWorld(w).read_sensors(cells + 0.5)
+        g = grid_sensors(occ, cells).astype(float)
+        model = np.array([[corner_model(occ, x, y, i) for i in range(8)] for x, y in cells], dtype=float)
+        assert np.array_equal(r[:, ~IS_DIAGONAL], g[:, ~IS_DIAGONAL])
+        assert np.array_equal(r, model)
+        assert np.array_equal(r != g, model < g)
+        differing += int((r != g).sum())
+        predicted += int((model < g).sum())
+        rays_total += r.size
+    assert differing == predicted > 0
+    assert rays_total > 8 * 10 * n_worlds
+
+
+def test_sensor_range_thickness_and_points():
+    w = GridWorld.from_ascii(CLEAN)
+    pw = PhysicsWorld(w, PhysicsConfig(sensor_range=2.0))
+    rays = pw.sensor_rays([(3.5, 3.5)], exact=True)
+    # S (distance 3.5) and the long diagonals (3.5 * sqrt 2) are cut at range 2.0
+    limit = [2.0 / s - 0.5 for s in STEP_LENGTH]
+    assert rays.readings[0].tolist() == [min(f, lim) for f, lim in zip(CLEAN_FREE, limit)]
+    assert rays.hit[0].tolist() == [f + 0.5 <= lim + 0.5 for f, lim in zip(CLEAN_FREE, limit)]
+    assert rays.exact[0].tolist() == CLEAN_FREE
+
+    thick = PhysicsWorld(w, PhysicsConfig(ray_radius=0.2)).sensor_rays([(3.5, 3.5)], exact=True)
+    # E: the circle of 0.2 touches the face x = 5 when its centre is at x = 4.8
+    assert thick.readings[0, 2] == pytest.approx(0.8, abs=1e-12)
+    # S: it touches the south edge when its centre is 0.2 above it: distance 3.3, reading 2.8
+    assert thick.readings[0, 4] == pytest.approx(2.8, abs=1e-12)
+    assert np.all(thick.readings <= thick.exact)
+
+    assert pw.read_sensors([(5.5, 3.5)]).tolist() == [[-0.5] * 8]  # inside a blocked cell
+    for bad in ([(-0.1, 1.0)], [(1.0, 7.5)], [(0.0, 1.0)], [(1.0, 7.0)], [(np.nan, 1.0)], np.zeros((2, 3))):
+        with pytest.raises(ConfigError, match="^points: "):
+            pw.read_sensors(bad)
+
+
+def test_noise_from_an_explicit_generator():
+    w = GridWorld.from_ascii(CLEAN)
+    cfg = PhysicsConfig(sensor_noise_std=0.05)
+    pts = free_cells(w) + 0.5
+    a = PhysicsWorld(w, cfg, rng=np.random.default_rng(5)).read_sensors(pts)
+    b = PhysicsWorld(w, cfg, rng=np.random.default_rng(5)).read_sensors(pts)
+    c = PhysicsWorld(w, cfg, rng=np.random.default_rng(6)).read_sensors(pts)
+    clean = PhysicsWorld(w).read_sensors(pts)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert np.all(a >= -0.5)
+    err = (a - clean) * STEP_LENGTH  # the noise is on the distance, in world units
+    assert abs(err.mean()) < 0.02 and 0.03 < err.std() < 0.07
+    pw = PhysicsWorld(w, cfg, rng=np.random.default_rng(5))
+    assert np.array_equal(pw.read_sensors(pts, rng=np.random.default_rng(6)), c)  # per-call override
+
+
+# ----------------------------------------------------------------------------- moves
+
+def test_step_outcomes_on_a_hand_built_world():
+    w = GridWorld.from_ascii(SQUEEZE)
+    pw = PhysicsWorld(w)
+    cfg = pw.config
+    assert pw.cell == (0, 0) and pw.position == (0.5, 0.5)
+
+    out = pw.step(2)  # E: arrives on (1, 0)
+    assert isinstance(out, Outcome) and out.status == "arrived" and out.cell == (1, 0) == pw.cell
+    assert pw.position == (1.5, 0.5)
+    n = math.ceil(1.0 / cfg.substep_travel - 1e-9)
+    assert out.trajectory.shape == (n + 1, 2)
+    assert out.trajectory[0].tolist() == [0.5, 0.5] and out.trajectory[-1].tolist() == [1.5, 0.5]
+    assert np.all(out.trajectory[:, 1] == 0.5) and np.all(np.diff(out.trajectory[:, 0]) > 0)
+    assert out.sim_time == pytest.approx(n * cfg.substep_dt)
+    assert out.contact is None and out.hit is None
+
+    out = pw.step(1)  # NE from (1, 0): the free-only squeeze past blocked (1, 1) collides
+    assert out.status == "collision" and out.cell == (1, 0) == pw.cell and pw.position == (1.5, 0.5)
+    # the circle meets the south face y = 1 of the (merged) box over (0, 1)-(1, 1) when its
+    # centre has climbed 1 - 0.5 - radius = 0.2: centre (1.7, 0.7), contact (1.7, 1.0)
+    assert out.contact == pytest.approx((1.5 + 0.5 - cfg.agent_radius, 1.0), abs=1e-12)
+    assert out.hit in pw.obstacles and pw.shape_box(out.hit) == (0.0, 1.0, 2.0, 2.0)
+    assert out.trajectory[-1] == pytest.approx((1.7, 0.7), abs=1e-12)
+
+    out = pw.step(0)  # N into blocked (1, 1): contact on its south face
+    assert out.status == "collision" and pw.cell == (1, 0)
+    assert out.contact == pytest.approx((1.5, 1.0), abs=1e-12)
+    assert out.trajectory[-1] == pytest.approx((1.5, 1.0 - cfg.agent_radius), abs=1e-12)
+
+    out = pw.step(4)  # S out of the world: the boundary segment
+    assert out.status == "collision" and out.hit is pw.boundary[0] and pw.cell == (1, 0)
+    assert out.contact == pytest.approx((1.5, 0.0), abs=1e-12)
+
+    pw.reset((2, 0))
+    assert [pw.step(a).status for a in (0, 0)] == ["arrived", "arrived"] and pw.cell == (2, 2) == w.goal
+    for bad in (8, -1, 1.0, True, "N"):
+        with pytest.raises(ConfigError, match="^action: "):
+            pw.step(bad)
+    for bad in ((0, 1), (3, 0), (0.5, 0), (0,)):
+        with pytest.raises(ConfigError, match="^cell: "):
+            pw.reset(bad)
+
+
+def test_timeout_returns_the_agent():
+    pw = PhysicsWorld(GridWorld.from_ascii(SQUEEZE), PhysicsConfig(max_speed=1.0, dt=0.1, substeps=1, step_timeout=0.25))
+    out = pw.step(2)  # needs 1.0 s, may take 0.25 s: two sub-steps of 0.1
+    assert out.status == "timeout" and pw.cell == (0, 0) and pw.position == (0.5, 0.5)
+    assert out.trajectory[:, 0].tolist() == pytest.approx([0.5, 0.6, 0.7])
+    assert out.sim_time == pytest.approx(0.2)
+
+
+def test_squeeze_replays():
+    pw = PhysicsWorld(GridWorld.from_ascii(SQUEEZE))
+    free = expert_replay(pw, "free")
+    assert free.path == ((0, 0), (1, 0), (2, 1), (2, 2))
+    assert [o.status for o in free.outcomes] == ["arrived", "collision"]
+    assert not free.completed and free.failed_move == 1 and pw.cell == (1, 0)
+    nc = expert_replay(pw, "no-corner-cut")
+    assert nc.path == ((0, 0), (1, 0), (2, 0), (2, 1), (2, 2))
+    assert nc.completed and pw.cell == (2, 2)
+    assert nc.sim_time == pytest.approx(sum(o.sim_time for o in nc.outcomes))
+    with pytest.raises(ConfigError, match="^path: "):
+        replay_path(pw, [(0, 0), (2, 0)])
+
+
+def _nc_legal(occ, x, y, a) -> bool:
+    h, w = occ.shape
+    dx, dy = int(DX[a]), int(DY[a])
+    nx, ny = x + dx, y + dy
+    if not (0 <= nx < w and 0 <= ny < h) or occ[ny, nx]:
+        return False
+    return not (dx and dy and (occ[y, nx] or occ[ny, x]))
+
+
+@pytest.mark.parametrize("n_worlds, seed", [pytest.param(15, 21, id="15-worlds"),
+                                            pytest.param(120, 22, id="120-worlds", marks=pytest.mark.slow)])
+def test_every_move_collides_exactly_when_no_corner_cut_forbids_it(n_worlds, seed):
+    """From every free cell, every one of the 8 moves: a move into a blocked cell, out of the
+    world or a free-only diagonal squeeze reports a collision and leaves the agent on its cell;
+    every other move arrives."""
+    rng = np.random.default_rng(seed)
+    squeezes = blocked = 0
+    for _ in range(n_worlds):
+        w = random_world(rng)
+        pw = PhysicsWorld(w)
+        occ = w.occupancy
+        for x, y in free_cells(w).tolist():
+            for a in range(8):
+                pw.reset((x, y))
+                out = pw.step(a)
+                legal = _nc_legal(occ, x, y, a)
+                assert out.status == ("arrived" if legal else "collision"), (w.render(), (x, y), NAMES[a])
+                if legal:
+                    assert pw.cell == (x + DX[a], y + DY[a]) and out.contact is None
+                else:
+                    assert pw.cell == (x, y) and pw.position == (x + 0.5, y + 0.5)
+                    assert out.contact is not None and out.hit in pw.obstacles + pw.boundary
+                    nx, ny = x + DX[a], y + DY[a]
+                    free_target = 0 <= nx < occ.shape[1] and 0 <= ny < occ.shape[0] and not occ[ny, nx]
+                    squeezes += free_target
+                    blocked += not free_target
+    assert squeezes > 0 and blocked > 0
+
+
+def test_no_corner_cut_expert_always_arrives_on_500_worlds():
+    rng = np.random.default_rng(31)
+    moves = 0
+    for _ in range(500):
+        size = int(rng.integers(6, 17))
+        cfg = WorldConfig(size=size, obstacle_prob=float(rng.uniform(0.0, 0.35)), wall_count=int(rng.integers(0, 3)),
+                          wall_min_len=2, wall_max_len=min(size, 6), min_start_goal_distance=size / 2,
+                          diagonal="no-corner-cut")
+        w = generate_world(cfg, rng)  # start and goal connected under no-corner-cut
+        pw = PhysicsWorld(w)
+        rep = expert_replay(pw, "no-corner-cut")
+        assert rep.completed, w.render(list(rep.path))
+        assert all(o.status == "arrived" for o in rep.outcomes) and len(rep.outcomes) == len(rep.path) - 1
+        assert pw.cell == w.goal and pw.position == (w.goal[0] + 0.5, w.goal[1] + 0.5)
+        moves += len(rep.outcomes)
+    assert moves > 500 * 3
+
+
+def _box_clearance(p0, p1, boxes):
+    """Distance between each segment p0[k]->p1[k] and each box (x0, y0, x1, y1): (K, M)."""
+    p0 = p0[:, None, :]
+    p1 = p1[:, None, :]
+    lo, hi = boxes[None, :, :2], boxes[None, :, 2:]
+
+    def point_box(p):
+        d = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+        return np.hypot(d[..., 0], d[..., 1])
+
+    def point_seg(q):
+        v = p1 - p0
+        t = np.clip(np.sum((q - p0) * v, -1) / np.maximum(np.sum(v * v, -1), 1e-300), 0, 1)
+        c = p0 + t[..., None] * v
+        return np.hypot(*(q - c).transpose(2, 0, 1))
+
+    corners = [np.stack([boxes[:, i], boxes[:, j]], 1)[None] for i, j in ((0, 1), (2, 1), (0, 3), (2, 3))]
+    d = np.minimum(point_box(p0), point_box(p1))
+    for c in corners:
+        d = np.minimum(d, point_seg(c))
+    # segments crossing a box (Liang-Barsky) are at distance 0
+    v = p1 - p0
+    t0 = np.zeros(d.shape)
+    t1 = np.ones(d.shape)
+    for ax in range(2):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (lo[..., ax] - p0[..., ax]) / v[..., ax]
+            b = (hi[..., ax] - p0[..., ax]) / v[..., ax]
+        par = v[..., ax] == 0
+        inside = (p0[..., ax] >= lo[..., ax]) & (p0[..., ax] <= hi[..., ax])
+        t0 = np.where(par, np.where(inside, t0, 2.0), np.maximum(t0, np.minimum(a, b)))
+        t1 = np.where(par, np.where(inside, t1, -1.0), np.minimum(t1, np.maximum(a, b)))
+    return np.where(t0 <= t1, 0.0, d)
+
+
+@pytest.mark.slow
+def test_no_tunnelling_or_escape_in_1e5_moves_at_max_speed():
+    cfg = PhysicsConfig.fastest()
+    assert cfg.substep_travel == pytest.approx(cfg.agent_radius)
+    r, slop = cfg.agent_radius, cfg.slop
+    rng = np.random.default_rng(41)
+    moves = collisions = 0
+    while moves < 100_000:
+        w = random_world(rng, 4, 16)
+        pw = PhysicsWorld(w, cfg)
+        occ = w.occupancy
+        h, wd = occ.shape
+        ys, xs = np.nonzero(occ)
+        boxes = np.stack([xs, ys, xs + 1, ys + 1], 1).astype(float)  # one box per cell: independent of the merge
+        trajs, acts = [], []
+        for a in rng.integers(0, 8, size=1000).tolist():
+            x, y = pw.cell
+            out = pw.step(a)
+            assert out.status == ("arrived" if _nc_legal(occ, x, y, a) else "collision")
+            cx, cy = pw.cell
+            assert not occ[cy, cx] and pw.position == (cx + 0.5, cy + 0.5)
+            collisions += out.status == "collision"
+            trajs.append(out.trajectory)
+            acts.append(a)
+        tr = np.vstack(trajs)  # never outside the world by more than the slop
+        assert tr.min() >= r - slop and tr[:, 0].max() <= wd - r + slop and tr[:, 1].max() <= h - r + slop
+        seg0 = np.vstack([t[:-1] for t in trajs])
+        seg1 = np.vstack([t[1:] for t in trajs])
+        travel = np.hypot(*(seg1 - seg0).T)
+        assert travel.max() <= cfg.substep_travel * (1 + 1e-9)  # per sub-step travel <= radius
+        if len(boxes):  # the swept circle of every sub-step stays clear of every blocked cell
+            assert _box_clearance(seg0, seg1, boxes).min() >= r - slop
+        moves += len(acts)
+    assert collisions > 10_000
