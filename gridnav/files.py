@@ -9,18 +9,34 @@ from pathlib import Path
 from .errors import OutputPathError
 
 
-class AtomicFile:
-    """A temporary file beside ``path``, renamed onto it on success and removed on any failure."""
+def check_out_path(path, suffix: str = "") -> Path:
+    """``path`` as a Path; OutputPathError (one line) if it is an existing folder or lies under a
+    file, checked before any work starts."""
+    p = Path(path)
+    if p.is_dir():
+        raise OutputPathError(f"out: {str(p)!r} is a folder; give a file path" + (f" ending in {suffix}" if suffix else ""))
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputPathError(f"out: {str(parent)!r} is a file, so {str(p)!r} cannot be created")
+            break
+    return p
 
-    def __init__(self, path):
+
+class AtomicFile:
+    """A temporary file beside ``path``, renamed onto it on success and removed on any failure.
+    The temporary name ends in ``suffix`` (for writers that pick a container by extension)."""
+
+    def __init__(self, path, suffix: str = ""):
         self.path = Path(path)
+        self.suffix = suffix
 
     def __enter__(self) -> Path:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except (FileExistsError, NotADirectoryError):
             raise OutputPathError(f"out: {str(self.path.parent)!r} is not a folder (a file is in the way)") from None
-        self.tmp = self.path.parent / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
+        self.tmp = self.path.parent / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part{self.suffix}"
         self.tmp.touch(exist_ok=False)  # unlike mkstemp, honours the umask
         return self.tmp
 

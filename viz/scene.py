@@ -1,0 +1,379 @@
+"""What recordings and videos show, computed once per episode: obstacle classes, colours,
+both backends' rays at every visited state, and the agent's motion in time.
+
+Units are world units (one cell = 1), times are seconds. An episode of T steps has T + 1
+states (the start, then the position after each move); state ``s < T`` is where move ``s``
+was chosen from, so its grid readings are the ones the policy saw on the grid backend.
+
+* **Wall cells**: a blocked cell that lies in a straight horizontal or vertical run of at
+  least :data:`WALL_RUN` blocked cells (the generator's shortest wall is 3); every other
+  blocked cell is a single obstacle.
+* **Grid rays** start at the centre of the agent's cell; ray ``i`` with reading ``n`` ends
+  ``(n + 0.5)`` move lengths along direction ``i``: on the face (orthogonal) or the corner
+  (diagonal) of the cell that stopped it, or on the world's edge.
+* **Physics rays** start at the agent's centre and end where the pymunk segment query hit
+  (``physics.PhysicsWorld``); their reading is in the grid's unit (free cells).
+* **Disagreement**: a ray whose grid and physics readings differ by more than
+  ``disagree_tol`` cells (default :data:`DISAGREE_TOL`).
+* **Time**: ``sim_time`` is the physics clock. The grid has no clock, so on the grid backend a
+  move is given a nominal duration of its length / :data:`GRID_SPEED`, the agent glides along
+  the straight line, and a collision is shown as a bump toward the contact and back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from gridnav.directions import DX, DY, NAMES, STEP_LENGTH
+from gridnav.sensors import grid_sensors
+
+WALL_RUN = 3
+"""Blocked cells in a straight run at least this long are drawn as wall."""
+DISAGREE_TOL = 0.5
+"""Grid and physics readings further apart than this (cells) count as disagreeing."""
+GRID_SPEED = 2.0
+"""Nominal agent speed on the grid backend, world units per second."""
+GRID_SUBSTEPS = 8
+"""Interpolated positions per move on the grid backend."""
+AGENT_RADIUS = 0.3
+"""Sphere radius when the backend has none (the physics agent's default), world units."""
+
+_DX = DX.copy()
+_DY = DY.copy()
+DIRS = np.stack([DX, DY], axis=1).astype(np.float64)
+"""(8, 2) move vectors (x east, y north); the diagonal ones have length sqrt(2)."""
+
+# Colours, RGB. Video code converts them to BGR.
+COLORS = {
+    "background": (246, 246, 243),
+    "floor": (232, 230, 222),
+    "grid": (200, 197, 188),
+    "border": (120, 116, 108),
+    "rim": (168, 163, 152),          # the low fence along the world's edge (3D view)
+    "obstacle": (72, 112, 168),      # single obstacles: steel blue
+    "wall": (168, 84, 58),           # walls: brick
+    "start": (46, 160, 76),
+    "goal": (236, 176, 24),
+    "agent": (122, 62, 178),         # purple
+    "trail": (122, 62, 178),
+    "expert": (30, 110, 230),
+    "disagree": (0, 220, 255),       # cyan: rays whose two readings differ
+    "text": (250, 250, 250),
+    "panel": (30, 30, 34),
+}
+
+SENSOR_COLORS = [
+    (230, 25, 75), (245, 130, 48), (210, 180, 20), (60, 180, 75),
+    (0, 130, 200), (70, 60, 200), (145, 30, 180), (240, 50, 230),
+]
+"""One colour per direction N..NW for the per-sensor plots."""
+
+
+def reading_colors(readings, max_reading: float = 8.0) -> np.ndarray:
+    """RGB uint8 colour of each reading: red (0, touching) through yellow to green (>= max)."""
+    t = np.clip(np.asarray(readings, dtype=np.float64) / max_reading, 0.0, 1.0)[..., None]
+    red, yellow, green = np.array([215, 48, 39.0]), np.array([240, 200, 40.0]), np.array([30, 150, 80.0])
+    lo = red + (yellow - red) * np.clip(2 * t, 0, 1)
+    out = np.where(t < 0.5, lo, yellow + (green - yellow) * np.clip(2 * t - 1, 0, 1))
+    return np.rint(out).astype(np.uint8)
+
+
+def wall_mask(occupancy: np.ndarray, run: int = WALL_RUN) -> np.ndarray:
+    """True at blocked cells in a straight horizontal or vertical run of >= ``run`` cells."""
+    occ = np.asarray(occupancy, dtype=bool)
+    out = np.zeros_like(occ)
+    for grid, res in ((occ, out), (occ.T, out.T)):
+        for r in range(grid.shape[0]):
+            row = np.concatenate(([False], grid[r], [False])).astype(np.int8)
+            d = np.diff(row)
+            starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+            for a, b in zip(starts, ends):
+                if b - a >= run:
+                    res[r, a:b] = True
+    return out
+
+
+def blocked_cells(occupancy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((N, 2) blocked (x, y) cells, (N,) bool is-wall), row-major order."""
+    ys, xs = np.nonzero(occupancy)
+    return np.stack([xs, ys], axis=1), wall_mask(occupancy)[ys, xs]
+
+
+@dataclass
+class RaySet:
+    """Eight rays at each of S states."""
+
+    origins: np.ndarray
+    """(S, 2) where the rays start."""
+    readings: np.ndarray
+    """(S, 8) readings in free cells."""
+    ends: np.ndarray
+    """(S, 8, 2) where each ray stopped (obstacle face or world edge)."""
+
+
+def grid_rays(occupancy: np.ndarray, cells) -> RaySet:
+    """Grid sensor rays from the centres of ``cells`` ((S, 2) integer (x, y))."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    readings = grid_sensors(occupancy, cells).astype(np.float64)
+    origins = cells + 0.5
+    ends = origins[:, None, :] + (readings + 0.5)[:, :, None] * DIRS[None, :, :]
+    return RaySet(origins, readings, ends)
+
+
+def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
+    """Physics sensor rays from ``positions`` ((S, 2) world units), cast in the pymunk twin
+    (``physics.PhysicsWorld.sensor_rays``). ``seen`` ((K, 8), K <= S) replaces the readings of
+    the first K states by the ones an episode recorded (with sensor noise they are the draws
+    the policy acted on); their ends then lie ``reading + 0.5`` move lengths along each ray."""
+    import physics
+
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    cfg = physics_config if physics_config is not None else physics.PhysicsConfig()
+    rng = np.random.default_rng(0) if cfg.sensor_noise_std > 0 else None
+    pw = physics.PhysicsWorld(world, cfg, rng=rng)
+    rays = pw.sensor_rays(positions)
+    readings = np.asarray(rays.readings, dtype=np.float64).reshape(-1, 8).copy()
+    ends = np.asarray(rays.hit_points, dtype=np.float64).reshape(-1, 8, 2).copy()
+    if seen is not None and len(seen):
+        seen = np.asarray(seen, dtype=np.float64).reshape(-1, 8)
+        k = len(seen)
+        readings[:k] = seen
+        ends[:k] = positions[:k, None, :] + (seen + 0.5)[:, :, None] * DIRS[None]
+    return RaySet(positions.copy(), readings, ends)
+
+
+@njit(cache=True)
+def _cast_kernel(occ, px, py, out_d):
+    """Distance along each of the 8 directions from (px[k], py[k]) to the first blocked cell's
+    boundary or the world's edge (a zero-thickness line; touching a corner counts as a hit)."""
+    h, w = occ.shape
+    for k in range(px.shape[0]):
+        for i in range(8):
+            dx = _DX[i]
+            dy = _DY[i]
+            x0 = px[k]
+            y0 = py[k]
+            cx = int(math.floor(x0))
+            cy = int(math.floor(y0))
+            # parameter t along (dx, dy) (not normalised) to the next vertical / horizontal line
+            if dx > 0:
+                tx = (cx + 1 - x0) / dx
+            elif dx < 0:
+                tx = (x0 - cx) / -dx
+            else:
+                tx = np.inf
+            if dy > 0:
+                ty = (cy + 1 - y0) / dy
+            elif dy < 0:
+                ty = (y0 - cy) / -dy
+            else:
+                ty = np.inf
+            t = 0.0
+            while True:
+                if abs(tx - ty) < 1e-12:
+                    t = tx
+                    nx, ny = cx + dx, cy + dy
+                    side = (0 <= nx < w and 0 <= cy < h and occ[cy, nx]) or (0 <= cx < w and 0 <= ny < h and occ[ny, cx])
+                    if side:
+                        break
+                    cx, cy = nx, ny
+                    tx += 1.0
+                    ty += 1.0
+                elif tx < ty:
+                    t = tx
+                    cx += dx
+                    tx += 1.0
+                else:
+                    t = ty
+                    cy += dy
+                    ty += 1.0
+                if not (0 <= cx < w and 0 <= cy < h) or occ[cy, cx]:
+                    break
+            out_d[k, i] = t
+
+
+def metric_rays(occupancy: np.ndarray, positions) -> RaySet:
+    """Exact line rays from ``positions`` against the unit cells and the world's edge; readings
+    in free cells (distance / move length - 0.5, so a cell centre reads as the grid does unless a
+    diagonal ray touches a corner). Geometry only: the reference the physics rays are checked
+    against, and the stand-in when no physics world can be built."""
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    t = np.empty((len(positions), 8))
+    _cast_kernel(np.ascontiguousarray(occupancy, dtype=np.bool_), np.ascontiguousarray(positions[:, 0]),
+                 np.ascontiguousarray(positions[:, 1]), t)
+    ends = positions[:, None, :] + t[:, :, None] * DIRS[None]
+    return RaySet(positions.copy(), t - 0.5, ends)
+
+
+def agent_radius(physics_config=None) -> float:
+    """The physics agent's radius (its config's, else the physics default)."""
+    if physics_config is not None:
+        return float(physics_config.agent_radius)
+    import physics
+
+    return float(physics.PhysicsConfig().agent_radius)
+
+
+@dataclass
+class Track:
+    """One episode prepared for drawing and logging."""
+
+    episode: object
+    """The gridnav.evaluate.Episode."""
+    backend: str
+    """``grid`` or ``physics``: where the episode ran."""
+    radius: float
+    """Agent radius, world units."""
+    positions: np.ndarray
+    """(S, 2) agent centre at each state."""
+    cells: np.ndarray
+    """(S, 2) agent cell at each state."""
+    times: np.ndarray
+    """(S,) sim_time at each state, seconds from the episode's start."""
+    sub_positions: np.ndarray
+    """(M, 2) agent centres between states (physics sub-steps, or the grid's glide)."""
+    sub_times: np.ndarray
+    """(M,) their times."""
+    sub_step: np.ndarray
+    """(M,) the move each sub-position belongs to."""
+    grid: RaySet
+    physics: RaySet | None
+    disagree: np.ndarray
+    """(S, 8) True where the two ray sets disagree (all False without physics rays)."""
+    expert_path: np.ndarray
+    """(P, 2) cells of the expert's A* path from start to goal."""
+    obstacles: np.ndarray
+    """(N, 2) blocked cells."""
+    is_wall: np.ndarray
+    """(N,) True for wall cells."""
+
+    @property
+    def states(self) -> int:
+        return len(self.positions)
+
+    @property
+    def steps(self) -> int:
+        return len(self.positions) - 1
+
+    def own_rays(self) -> RaySet:
+        """The rays of the backend the episode ran on."""
+        return self.physics if self.backend == "physics" and self.physics is not None else self.grid
+
+    def position_at(self, step: int, frac: float) -> np.ndarray:
+        """Agent centre a fraction ``frac`` in [0, 1] of the way through move ``step``."""
+        if frac <= 0.0 or step >= self.steps:
+            return self.positions[min(step, self.steps)]
+        sel = self.sub_step == step
+        pts = np.vstack([self.positions[step][None], self.sub_positions[sel]])
+        ts = np.concatenate([[self.times[step]], self.sub_times[sel]])
+        t = self.times[step] + frac * (ts[-1] - self.times[step]) if len(ts) > 1 else ts[0]
+        if len(ts) < 2 or ts[-1] <= ts[0]:
+            k = frac * (len(pts) - 1)
+            i = min(int(k), len(pts) - 2) if len(pts) > 1 else 0
+            return pts[i] + (pts[min(i + 1, len(pts) - 1)] - pts[i]) * (k - i)
+        return np.array([np.interp(t, ts, pts[:, 0]), np.interp(t, ts, pts[:, 1])])
+
+    def move_text(self, s: int) -> str:
+        """'NE (optimal: NE, E)' for state s < T; '' at the final state."""
+        ep = self.episode
+        if s >= self.steps:
+            return ""
+        a = ep.actions[s]
+        opt = [NAMES[i] for i in range(8) if ep.optimal[s] >> i & 1]
+        return f"{NAMES[a]} (optimal: {', '.join(opt) if opt else '-'})"
+
+
+def _grid_motion(ep, positions, radius):
+    """Nominal times and glide positions for a grid episode."""
+    T = len(ep.actions)
+    times = np.zeros(T + 1)
+    subs, sub_t, sub_k = [], [], []
+    frac = (np.arange(GRID_SUBSTEPS) + 1) / GRID_SUBSTEPS
+    for t in range(T):
+        a = ep.actions[t]
+        p0, p1 = positions[t], positions[t + 1]
+        if ep.statuses[t] == "arrived":
+            dur = STEP_LENGTH[a] / GRID_SPEED
+            pts = p0 + (p1 - p0) * frac[:, None]
+        else:  # a bump: toward the contact (half a move away) until the sphere touches, and back
+            d = DIRS[a]
+            reach = max(0.5 * math.hypot(*d) - radius, 0.05)
+            dur = 2 * reach / GRID_SPEED
+            out = np.minimum(frac * 2, 2 - frac * 2)
+            pts = p0 + (d / math.hypot(*d))[None, :] * (reach * out)[:, None]
+        times[t + 1] = times[t] + dur
+        subs.append(pts)
+        sub_t.append(times[t] + dur * frac)
+        sub_k.append(np.full(len(pts), t))
+    return times, subs, sub_t, sub_k
+
+
+def _physics_motion(ep, positions):
+    """Times of the physics sub-steps: a step's trajectory holds its K + 1 sub-step centres,
+    the first at the step's start, evenly spaced over its sim_time."""
+    T = len(ep.actions)
+    times = np.zeros(T + 1)
+    subs, sub_t, sub_k = [], [], []
+    for t in range(T):
+        dur = float(ep.sim_time[t]) if t < len(ep.sim_time) else 0.0
+        times[t + 1] = times[t] + dur
+        traj = np.asarray(ep.trajectory[t], dtype=np.float64).reshape(-1, 2) if t < len(ep.trajectory) else np.zeros((0, 2))
+        k = len(traj) - 1
+        if k >= 1:
+            inner = traj[1:]
+            ts = times[t] + dur * np.arange(1, k + 1) / k
+            if ep.statuses[t] != "arrived":
+                # the agent touched (or ran out of time) and was put back: end on its cell centre
+                inner = np.vstack([inner, positions[t + 1][None]])
+                ts = np.append(ts, times[t + 1])
+            subs.append(inner)
+            sub_t.append(ts)
+            sub_k.append(np.full(len(inner), t))
+    return times, subs, sub_t, sub_k
+
+
+def build_track(episode, backend: str = "grid", expert_rule: str = "free", physics_config=None,
+                with_physics: bool = True, disagree_tol: float = DISAGREE_TOL) -> Track:
+    """Everything a recording or a video of ``episode`` needs.
+
+    ``backend`` names where the episode ran; ``expert_rule`` the diagonal rule of the expert's
+    path; ``with_physics`` also casts the physics rays (both backends then have both ray sets).
+    """
+    from gridnav.expert import astar
+
+    world = episode.world
+    positions = np.asarray(episode.positions, dtype=np.float64).reshape(-1, 2)
+    cells = np.asarray(episode.cells, dtype=np.int64).reshape(-1, 2)
+    radius = agent_radius(physics_config) if (backend == "physics" or with_physics) else AGENT_RADIUS
+    if backend == "physics":
+        times, subs, sub_t, sub_k = _physics_motion(episode, positions)
+    else:
+        times, subs, sub_t, sub_k = _grid_motion(episode, positions, radius)
+    grid = grid_rays(world.occupancy, cells)
+    seen = episode.sensors if backend == "physics" else None
+    phys = physics_rays(world, positions, physics_config, seen) if with_physics else None
+    if phys is not None:
+        disagree = np.abs(grid.readings - phys.readings) > disagree_tol
+    else:
+        disagree = np.zeros_like(grid.readings, dtype=bool)
+    obstacles, is_wall = blocked_cells(world.occupancy)
+    path = np.asarray(astar(world.occupancy, world.start, world.goal, expert_rule), dtype=np.int64).reshape(-1, 2)
+    cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
+    return Track(episode, backend, radius, positions, cells, times,
+                 cat(subs, (0, 2)), cat(sub_t, (0,)), cat(sub_k, (0,)).astype(np.int64),
+                 grid, phys, disagree, path, obstacles, is_wall)
+
+
+def build_tracks(episodes, config=None, with_physics: bool = True, disagree_tol: float = DISAGREE_TOL) -> list[Track]:
+    """:func:`build_track` for episodes run under ``config`` (a gridnav.evaluate.EvalConfig;
+    None: its defaults), which names the backend, the expert's rule and the physics config."""
+    if config is None:
+        from gridnav.evaluate import EvalConfig
+
+        config = EvalConfig()
+    return [build_track(e, config.backend, config.expert_rule, config.physics, with_physics, disagree_tol)
+            for e in episodes]
