@@ -192,30 +192,101 @@ def cmd_info(args) -> int:
 # ----------------------------------------------------------------------------- demo
 
 def _parser_demo(sub):
-    p = sub.add_parser("demo", help="the main job: a small dataset, its summary and one world")
-    p.add_argument("--runs", type=_positive_int, default=1000)
+    p = sub.add_parser("demo", help="the main job: data, models, closed loop on grid and physics, fidelity, .rrd, mp4")
+    p.add_argument("--preset", default="paper-3k", help="training data (default paper-3k)")
+    p.add_argument("--runs", type=_positive_int, help="use only this many of the preset's runs")
+    p.add_argument("--models", default="rf,mlp", help="comma-separated models to train (default rf,mlp)")
+    p.add_argument("--worlds", type=_positive_int, default=300, help="evaluation worlds per backend")
+    p.add_argument("--episodes", type=_positive_int, default=3, help="episodes in the recording and the video")
     p.add_argument("--seed", type=_int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/demo"))
 
 
 def cmd_demo(args) -> int:
-    from .dataset import DatasetConfig, rebuild_world, write_dataset, load_dataset
+    """Every capability once, small enough for a few minutes: see the README's "The demo"."""
+    import physics
+    from viz.record import RecordConfig, record_episodes
+    from viz.scene import build_tracks
+    from viz.video import VideoConfig, write_video
+
+    from .dagger import fit
+    from .dataset import load_dataset, rebuild_world, write_dataset
+    from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, evaluate, run_episodes
     from .expert import astar
+    from .files import write_text_atomic
+    from .models import check_model_name, make_model, save_model
 
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")
-    config = DatasetConfig(runs=args.runs, seed=args.seed)
-    progress = Progress("dataset")
-    t0 = time.perf_counter()
-    try:
-        path, rows = write_dataset(config, args.out / "dataset.parquet", progress=progress)
-    finally:
-        progress.close()
-    print(f"dataset: {config.runs} runs, {rows} rows in {time.perf_counter() - t0:.2f} s -> {path}")
-    print(describe_dataset(load_dataset(path)))
-    world = rebuild_world(config, 0)
-    print("\nrun 0 with the expert's path (S start, G goal, * path, # blocked; north up):")
-    print(world.render(astar(world.occupancy, world.start, world.goal, config.world.diagonal)))
+    names = [check_model_name(m.strip()) for m in args.models.split(",") if m.strip()]
+    t_start = time.perf_counter()
+    base = dataset_config_from_args(args)
+    out, files = args.out, []
+
+    def stage(text):
+        print(f"[{time.perf_counter() - t_start:6.1f} s] {text}", flush=True)
+
+    # 1. data: the paper's rule for the grid, no-corner-cut labels for the physics world
+    data = {}
+    for rule in ("free", "no-corner-cut"):
+        config = replace(base, world=replace(base.world, diagonal=rule))
+        path, rows = write_dataset(config, out / f"{args.preset}-{rule}.parquet")
+        data[rule] = load_dataset(path)
+        files.append(path)
+        stage(f"dataset {rule}: {config.runs} runs, {rows} rows -> {path}")
+    print(describe_dataset(data["free"]))
+    world = rebuild_world(base, 0)
+    print("run 0 with the expert's path (S start, G goal, * path, # blocked; north up):")
+    print(world.render(astar(world.occupancy, world.start, world.goal)))
+
+    # 2. models, 3. closed loop: grid models on the grid, no-corner-cut models in physics
+    results, policies = {}, {}
+    for rule, backend in (("free", "grid"), ("no-corner-cut", "physics")):
+        ev = EvalConfig(backend=backend, diagonal=rule)
+        wc = replace(base.world, diagonal=ev.expert_rule)
+        summary, _ = evaluate(ExpertPolicy(), wc, args.worlds, args.seed, ev)
+        results[f"expert ({backend})"] = summary
+        for name in names:
+            t0 = time.perf_counter()
+            model = fit(lambda: make_model(name, random_state=args.seed), "dist+dir", data[rule])
+            fit_s = time.perf_counter() - t0
+            mdir = save_model(model, out / "models" / f"{name}-{rule}", "dist+dir",
+                              train_config={"dataset": replace(base, world=wc).to_dict()})
+            files.append(mdir)
+            policies[(name, backend)] = ModelPolicy(model, "dist+dir", name)
+            summary, _ = evaluate(policies[(name, backend)], wc, args.worlds, args.seed, ev)
+            results[f"{name} ({backend})"] = summary
+            stage(f"{name} on {rule} labels: fitted in {fit_s:.1f} s; {backend}: success "
+                  f"{summary['success_rate']:.3f}, SPL {summary['spl']:.3f}")
+
+    # 4. grid vs physics sensors and moves
+    fcfg = physics.FidelityConfig(seed=args.seed)
+    fsum, fpaths = physics.fidelity_report(replace(base, runs=min(base.runs, 500)), out / "fidelity", fcfg,
+                                           out / "fidelity" / "summary.json")
+    files.append(out / "fidelity" / "report.md")
+    stage(f"fidelity: axis agreement {fsum['axis_agreement']:.4f}, diagonal {fsum['diagonal_agreement']:.4f}, "
+          f"expert completion in physics free {fsum['expert_completion']['free']:.4f} / "
+          f"no-corner-cut {fsum['expert_completion']['no-corner-cut']:.4f}")
+
+    # 5. a recording and a video of the first model driving in physics
+    ev = EvalConfig(backend="physics", diagonal="no-corner-cut")
+    worlds = eval_worlds(replace(base.world, diagonal="no-corner-cut"), args.episodes, args.seed + 1)
+    policy = policies[(names[0], "physics")] if names else ExpertPolicy()
+    tracks = build_tracks(run_episodes(policy, worlds, ev), ev)
+    files += record_episodes(tracks, out / "demo.rrd", RecordConfig())
+    info = write_video(tracks, out / "demo.mp4", VideoConfig(view="both", width=960, height=480))
+    files.append(info.path)
+    stage(f"recording and video of {len(tracks)} {policy.name} episodes in physics")
+
+    table = metrics_table(results)
+    print("\n" + table + "\n\n" + deviation_table(results))
+    write_text_atomic(out / "results.md", f"# gridnav demo\n\n{table}\n\n{deviation_table(results)}\n")
+    files.append(out / "results.md")
+    print("\nfiles:")
+    for f in files:
+        print(f"  {f}")
+    print(f"open the recording with: rerun {out / 'demo.rrd'}")
+    stage("done")
     return 0
 
 
@@ -229,13 +300,15 @@ def _parser_evaluate(sub):
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
     p.add_argument("--walls", type=_int, default=0)
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
+    p.add_argument("--features", help="with a model: the feature set it must have been trained on")
     p.add_argument("--seed", type=_int, default=0)
     p.add_argument("--out", type=Path, help="markdown report")
     p.add_argument("--json", type=Path, help="metrics as JSON")
 
 
-def load_policy(spec: str, seed: int = 0):
-    """``expert``, ``random`` or a saved model directory -> a Policy."""
+def load_policy(spec: str, seed: int = 0, features: str | None = None):
+    """``expert``, ``random`` or a saved model directory -> a Policy; with ``features``, the
+    model must have been trained on that feature set."""
     from .evaluate import ExpertPolicy, ModelPolicy, RandomPolicy
 
     if spec == "expert":
@@ -244,9 +317,14 @@ def load_policy(spec: str, seed: int = 0):
         return RandomPolicy(seed)
     if not Path(spec).is_dir():
         raise UsageError(f"--policy: {spec!r} is not expert, random, or a model directory")
+    from .features import check_feature_set
     from .models import load_model
 
-    return ModelPolicy(load_model(spec))
+    model = load_model(spec)
+    if features is not None:
+        check_feature_set(features)
+        model.check_feature_set(features)
+    return ModelPolicy(model)
 
 
 def _check_out_file(path: Path | None, flag: str) -> None:
@@ -290,7 +368,7 @@ def cmd_evaluate(args) -> int:
     _check_out_file(args.json, "--json")
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
-    policy = load_policy(args.policy, args.seed)
+    policy = load_policy(args.policy, args.seed, args.features)
     progress = Progress("evaluate", "episode")
     try:
         summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress)
@@ -305,6 +383,111 @@ def cmd_evaluate(args) -> int:
     if args.json:
         record = {"policy": args.policy, "backend": args.backend, "walls": args.walls, "seed": args.seed, **summary}
         write_text_atomic(args.json, json.dumps(record, indent=2))
+    return 0
+
+
+# ----------------------------------------------------------------------------- dagger
+
+def _parser_dagger(sub):
+    p = sub.add_parser("dagger", help="DAgger against behaviour cloning and full-coverage expert data")
+    p.add_argument("--model", default="rf", help="rf, xgb, logreg, svm, nb, knn or mlp")
+    p.add_argument("--features", default="dist+dir")
+    p.add_argument("--iterations", type=_int, default=5)
+    p.add_argument("--runs", type=_positive_int, default=3000, help="training worlds")
+    p.add_argument("--walls", type=_int, default=0)
+    p.add_argument("--backend", default="grid", help="grid (default) or physics (labels use no-corner-cut)")
+    p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+    p.add_argument("--eval-worlds", type=_positive_int, default=500)
+    p.add_argument("--beta", type=_float, default=0.5, help="expert share of the mixture in iteration 1")
+    p.add_argument("--decay", type=_float, default=0.5, help="beta's factor per iteration")
+    p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
+    p.add_argument("--seed", type=_int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
+
+
+def _plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    it = [r["iteration"] for r in rows]
+    ax.plot(it, [r["success_rate"] for r in rows], "o-", label="DAgger (iteration 0 = behaviour cloning)")
+    lo = [r["success_rate_ci"][0] for r in rows]
+    hi = [r["success_rate_ci"][1] for r in rows]
+    ax.fill_between(it, lo, hi, alpha=0.2)
+    if full is not None:
+        ax.axhline(full["success_rate"], color="C2", ls="--", label="full-coverage expert data")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("success rate (95% CI)")
+    ax.set_xticks(it)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    from .files import AtomicFile
+
+    with AtomicFile(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+
+
+def cmd_dagger(args) -> int:
+    import json
+
+    from .dagger import DaggerConfig, dagger, fit, full_coverage_dataset
+    from .dataset import DatasetConfig
+    from .evaluate import EvalConfig, ModelPolicy, evaluate
+    from .features import check_feature_set
+    from .files import write_text_atomic
+    from .models import check_model_name, make_model, save_model
+    from .world import WorldConfig
+
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")
+    check_model_name(args.model)
+    check_feature_set(args.features)
+    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
+                          seed=args.seed)
+    config = DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
+                          eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
+    make = lambda: make_model(args.model, random_state=args.seed)  # noqa: E731
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+
+    def done(it):
+        save_model(it.model, args.out / f"iteration_{it.iteration}", args.features,
+                   train_config={"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows},
+                                 "dataset": train.to_dict()})
+        rows.append({"iteration": it.iteration, "beta": it.beta, "rows": it.rows, **it.summary})
+        print(f"iteration {it.iteration}  beta {it.beta:.3f}  rows {it.rows:>8}  success {it.summary['success_rate']:.3f}"
+              f"  SPL {it.summary['spl']:.3f}  collisions {it.summary['collision_rate']:.3f}"
+              f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    dagger(make, args.features, config, on_iteration=done)
+    full = None
+    if args.full_coverage:
+        df = full_coverage_dataset(train)
+        model = fit(make, args.features, df)
+        full, _ = evaluate(ModelPolicy(model, args.features), train.world, args.eval_worlds, args.seed, ev)
+        full["rows"] = len(df)
+        save_model(model, args.out / "full_coverage", args.features, train_config={"dataset": train.to_dict(),
+                                                                                   "full_coverage": True})
+        print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
+    result = {"model": args.model, "features": args.features, "backend": args.backend, "runs": args.runs,
+              "walls": args.walls, "iterations": rows, "full_coverage": full}
+    write_text_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
+    _plot_dagger(rows, full, args.out / "success.png")
+    table = ["| iteration | beta | rows | success | SPL | collision |", "| --- | --- | --- | --- | --- | --- |"]
+    table += [f"| {r['iteration']} | {r['beta']:.3f} | {r['rows']} | {r['success_rate']:.3f} | {r['spl']:.3f} | "
+              f"{r['collision_rate']:.3f} |" for r in rows]
+    if full:
+        table.append(f"| full coverage | - | {full['rows']} | {full['success_rate']:.3f} | {full['spl']:.3f} | "
+                     f"{full['collision_rate']:.3f} |")
+    write_text_atomic(args.out / "report.md", f"# DAgger: {args.model}, {args.features}, {args.backend}\n\n"
+                      + "\n".join(table) + "\n\n![success vs iteration](success.png)\n")
+    print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
     return 0
 
 
@@ -493,9 +676,191 @@ def cmd_fidelity(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- train, score
+
+def _parse_params(items) -> dict:
+    """``--param key=value`` pairs; values are JSON when they parse (10, 0.5, [64, 32]), else text."""
+    import json
+
+    params = {}
+    for item in items or ():
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--param: {item!r} is not key=value")
+        try:
+            params[key] = json.loads(text)
+        except json.JSONDecodeError:
+            params[key] = text
+    return params
+
+
+def _check_model_out(path: Path) -> None:
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--out: {str(path)!r} is a file; give a folder for the model")
+    if path.is_dir() and any(path.iterdir()) and not (path / "manifest.json").is_file():
+        raise UsageError(f"--out: {str(path)!r} is not empty and holds no gridnav model; refusing to overwrite it")
+
+
+def _parser_train(sub):
+    p = sub.add_parser("train", help="train one classifier on a dataset, score it, save it")
+    p.add_argument("--data", required=True, type=Path, help="a dataset file from `gridnav generate`")
+    p.add_argument("--model", required=True, help="rf, xgb, logreg, svm, nb, knn or mlp")
+    p.add_argument("--features", default="dist+dir", help="dist, dist+dir (default) or dist+dir-sincos")
+    p.add_argument("--split", default="row", help="row (the paper's protocol, default) or world (by run_id)")
+    p.add_argument("--seed", type=_int, default=42, help="split and model seed (default 42, the paper's)")
+    p.add_argument("--test-size", type=_float, default=0.2)
+    p.add_argument("--stratify", action="store_true", help="row split stratified by action (the paper's text)")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="model parameter, e.g. hidden_layers=[64,32]")
+    p.add_argument("--jobs", type=_positive_int, help="threads for the models that use them (default 1; see gridnav.models.make_model)")
+    p.add_argument("--out", required=True, type=Path, help="model folder (manifest.json + weights)")
+    p.add_argument("--json", type=Path, help="write the scores as JSON here")
+
+
+def cmd_train(args) -> int:
+    import json
+
+    from .dataset import dataset_config, load_dataset
+    from .experiments import TrainConfig, train_and_score
+    from .files import write_text_atomic
+    from .models import save_model
+
+    config = TrainConfig(model=args.model, features=args.features, split=args.split, seed=args.seed,
+                         test_size=args.test_size, stratify=args.stratify, params=_parse_params(args.param))
+    _check_model_out(args.out)
+    _check_out_file(args.json, "--json")
+    from .models import make_model
+
+    make_model(config.model, **{k: tuple(v) if k == "hidden_layers" else v for k, v in config.params.items()})
+    df = load_dataset(args.data)
+    print(f"training {config.model} on {len(df):,} rows of {args.data} ({config.features}, {config.split} split, "
+          f"seed {config.seed})", file=sys.stderr)
+    result = train_and_score(df, config, n_jobs=args.jobs)
+    summary = result.summary()
+    cfg = dataset_config(df)
+    train_config = {**config.to_dict(), "data": str(args.data), "n_train": result.n_train, "n_test": result.n_test,
+                    "dataset_config": cfg.to_dict() if cfg else None}
+    scores = {k: summary[k] for k in ("accuracy", "optimal_move_accuracy", "fit_seconds", "n_train", "n_test")}
+    path = save_model(result.model, args.out, config.features, train_config=train_config, model_name=config.model,
+                      metrics=scores)
+    print(f"{config.model} ({config.features}, {config.split} split): accuracy {result.accuracy:.4f}, any-optimal "
+          f"{result.optimal_move_accuracy:.4f}; {result.n_train:,} train / {result.n_test:,} test rows; fit "
+          f"{result.fit_seconds:.2f} s -> {path}")
+    if args.json:
+        write_text_atomic(args.json, json.dumps({**summary, "data": str(args.data), "out": str(path)}, indent=2) + "\n")
+    return 0
+
+
+def _parser_score(sub):
+    p = sub.add_parser("score", help="score a saved model on every row of a dataset")
+    p.add_argument("--model", required=True, type=Path, help="a model folder from `gridnav train`")
+    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--features", help="the feature set you expect the model to use (checked)")
+    p.add_argument("--json", type=Path)
+
+
+def cmd_score(args) -> int:
+    import json
+
+    import numpy as np
+
+    from .dataset import load_dataset
+    from .experiments import TRAIN_COLUMNS, check_columns, score_predictions
+    from .features import check_feature_set, feature_matrix
+    from .files import write_text_atomic
+    from .models import load_model, predict_model
+
+    _check_out_file(args.json, "--json")
+    if args.features is not None:
+        check_feature_set(args.features)
+    model = load_model(args.model)
+    if args.features is not None:
+        model.check_feature_set(args.features)
+    df = load_dataset(args.data)
+    check_columns(df, TRAIN_COLUMNS, "to score a model")
+    pred = predict_model(model, feature_matrix(df, model.feature_set))
+    s = score_predictions(np.asarray(df["action"]), pred, np.asarray(df["optimal_actions"]))
+    print(f"{model.model_name} ({model.feature_set}) on {len(df):,} rows of {args.data}: accuracy "
+          f"{s['accuracy']:.4f}, any-optimal {s['optimal_move_accuracy']:.4f}")
+    if args.json:
+        write_text_atomic(args.json, json.dumps({"model": str(args.model), "model_name": model.model_name,
+                                                 "features": model.feature_set, "data": str(args.data),
+                                                 "rows": len(df), **s}, indent=2) + "\n")
+    return 0
+
+
+# ----------------------------------------------------------------------------- reproduce, eda
+
+def _parser_reproduce(sub):
+    p = sub.add_parser("reproduce", help="the paper's Table 3 or Table 4: paper, ours, difference")
+    p.add_argument("table", help="table3 or table4")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="report folder (default reports/)")
+    p.add_argument("--data-dir", type=Path, default=Path("data"), help="dataset cache (default data/)")
+    p.add_argument("--split", help="row (the paper's protocol, default), world (the honest table) or both; "
+                                   "a later run merges into the same report")
+    p.add_argument("--models", help="comma-separated subset of rf,xgb,logreg,svm,nb,knn,mlp (table3)")
+    p.add_argument("--seed", type=_int, default=42)
+    p.add_argument("--workers", type=_positive_int, help="worker processes (default: all cores)")
+    p.add_argument("--runs", type=_positive_int, help="shrink every dataset to this many runs (a smoke test)")
+
+
+def cmd_reproduce(args) -> int:
+    from . import reproduce as rp
+
+    if args.table not in ("table3", "table4"):
+        raise UsageError(f"reproduce: {args.table!r} is not table3 or table4")
+    split = args.split or "row"
+    if split not in ("row", "world", "both"):
+        raise UsageError(f"--split: {split!r} is not row, world or both")
+    splits = ("row", "world") if split == "both" else (split,)
+    for flag, path in (("--out", args.out), ("--data-dir", args.data_dir)):
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"{flag}: {str(path)!r} exists and is not a folder")
+    if args.models and args.table == "table4":
+        raise UsageError("--models: only with table3 (table4 is the MLP)")
+    models = tuple(m.strip() for m in args.models.split(",")) if args.models else rp.MODEL_NAMES
+    for m in models:
+        rp.check_model_name(m)
+    t0 = time.perf_counter()
+
+    def progress(done, total, message):
+        print(f"[{done:>2}/{total}] {time.perf_counter() - t0:6.0f} s  {message}", file=sys.stderr, flush=True)
+
+    if args.table == "table3":
+        result = rp.run_table3(args.data_dir, models, splits, args.seed, args.workers, sensitivity="row" in splits,
+                               runs=args.runs, progress=progress)
+        written = rp.write_table3(result, args.out)
+    else:
+        result = rp.run_table4(args.data_dir, splits, args.seed, args.workers, runs=args.runs, progress=progress)
+        written = rp.write_table4(result, args.out)
+    print(written["paths"]["md"].read_text())
+    print(f"{args.table}: {result['wall_seconds']:.0f} s -> " + ", ".join(str(p) for p in written["paths"].values()))
+    return 0
+
+
+def _parser_eda(sub):
+    p = sub.add_parser("eda", help="the paper's Figures 1-4 and label-conflict analysis of a dataset")
+    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--out", type=Path, default=Path("reports/eda"), help="report folder (default reports/eda/)")
+
+
+def cmd_eda(args) -> int:
+    from .dataset import load_dataset
+    from .eda import eda_report
+
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")
+    df = load_dataset(args.data)
+    res = eda_report(df, args.out, label=str(args.data))
+    q = res["numbers"]["conflicts"]["quartile"]
+    print(f"{len(df):,} rows: conflicting binned patterns {q['sensors']['conflicting_share']:.1%} without goal "
+          f"direction (paper 31.7%), {q['sensors+goal_direction']['conflicting_share']:.1%} with it (paper 8.8%)")
+    print(f"-> {res['paths']['md']} (+ {len(res['paths']) - 1} more files)")
+    return 0
+
+
 # ----------------------------------------------------------------------------- main
 
-COMMANDS = ("generate", "world", "info", "evaluate", "demo", "record", "video", "fidelity")
+COMMANDS = ("generate", "world", "info", "evaluate", "dagger", "demo", "record", "video", "fidelity", "train", "score", "reproduce", "eda")
 
 
 def build_parser() -> argparse.ArgumentParser:

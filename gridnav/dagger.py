@@ -122,7 +122,9 @@ class Iteration:
 
 def fit(make_model: Callable[[], object], features: str, df: pd.DataFrame):
     """A fresh estimator from ``make_model`` fitted on ``df``'s feature set ``features``."""
-    return make_model().fit(feature_matrix(df, features), df["action"].to_numpy())
+    from .models import fit_model
+
+    return fit_model(make_model(), feature_matrix(df, features), df["action"].to_numpy())
 
 
 def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig = DaggerConfig(),

@@ -110,8 +110,9 @@ class ModelPolicy:
 
     def act(self, obs, episodes):
         from .features import feature_matrix
+        from .models import predict_model
 
-        return np.asarray(self.model.predict(feature_matrix(obs, self.feature_set)), dtype=np.int64)
+        return np.asarray(predict_model(self.model, feature_matrix(obs, self.feature_set)), dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- episodes
