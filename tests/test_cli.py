@@ -270,11 +270,21 @@ def test_info_summary(tmp_path, capsys):
 
 
 def test_demo(tmp_path, capsys):
-    rc, stdout, stderr = run_main(capsys, "demo", "--runs", 40, "--seed", 1, "--out", tmp_path / "demo")
+    out = tmp_path / "demo"
+    rc, stdout, stderr = run_main(capsys, "demo", "--runs", 60, "--seed", 1, "--worlds", 10, "--episodes", 1,
+                                  "--models", "rf", "--out", out)
     assert rc == 0, stderr
-    df = load_dataset(tmp_path / "demo" / "dataset.parquet")
-    assert df.equals(generate_dataset(DatasetConfig(runs=40, seed=1)))
-    assert "dataset: 40 runs" in stdout and f"rows {len(df)}" in stdout and "*" in stdout
+    df = load_dataset(out / "paper-3k-free.parquet")
+    assert df.equals(generate_dataset(DatasetConfig(runs=60, seed=1)))
+    ncc = load_dataset(out / "paper-3k-no-corner-cut.parquet")
+    assert ncc.attrs["gridnav"]["config"]["world"]["diagonal"] == "no-corner-cut"
+    for f in ("models/rf-free/manifest.json", "models/rf-no-corner-cut/manifest.json", "fidelity/report.md",
+              "fidelity/summary.json", "demo.rrd", "demo.mp4", "results.md"):
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    results = (out / "results.md").read_text()
+    for row in ("| expert (grid) | 10 | 1.000", "| rf (grid) | 10 |", "| expert (physics) | 10 | 1.000", "| rf (physics) | 10 |"):
+        assert row in results and row in stdout
+    assert f"rows {len(df)}" in stdout and "*" in stdout and "rerun " in stdout
 
 
 def test_demo_out_is_a_file(tmp_path, capsys):
