@@ -406,17 +406,13 @@ def _parser_dagger(sub):
 
 
 def _plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:
-    import matplotlib
+    from .plots import new_figure, save_png
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = new_figure(6, 4, dpi=120)
+    ax = fig.subplots()
     it = [r["iteration"] for r in rows]
     ax.plot(it, [r["success_rate"] for r in rows], "o-", label="DAgger (iteration 0 = behaviour cloning)")
-    lo = [r["success_rate_ci"][0] for r in rows]
-    hi = [r["success_rate_ci"][1] for r in rows]
-    ax.fill_between(it, lo, hi, alpha=0.2)
+    ax.fill_between(it, [r["success_rate_ci"][0] for r in rows], [r["success_rate_ci"][1] for r in rows], alpha=0.2)
     if full is not None:
         ax.axhline(full["success_rate"], color="C2", ls="--", label="full-coverage expert data")
     ax.set_xlabel("iteration")
@@ -425,11 +421,7 @@ def _plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()
-    from .files import AtomicFile
-
-    with AtomicFile(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def cmd_dagger(args) -> int:

@@ -30,6 +30,7 @@ import pandas as pd
 from .directions import NAMES
 from .errors import DatasetError
 from .features import FEATURE_SETS, SENSORS, feature_matrix
+from .plots import new_figure, save_png
 
 EDA_COLUMNS = SENSORS + ["distance_to_goal", "goal_direction", "action", "optimal_actions", "run_id"]
 PAPER_CONFLICTS = {"sensors": 0.317, "sensors+goal_direction": 0.088}
@@ -140,26 +141,9 @@ def lda_separability(table, features: str, seed: int = 0, max_rows: int = 200_00
 
 
 # -- figures ----------------------------------------------------------------------------------
-def _figure(width, height):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=100)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: Path) -> Path:
-    from .files import AtomicFile
-
-    with AtomicFile(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
-
-
 def figure1(table, path: Path) -> Path:
     """Distributions of every feature, of the action, and of the number of optimal moves."""
-    fig = _figure(16, 11)
+    fig = new_figure(16, 11)
     axes = fig.subplots(3, 4).ravel()
     for ax, c in zip(axes, SENSORS):
         v = np.asarray(table[c])
@@ -189,12 +173,12 @@ def figure1(table, path: Path) -> Path:
         ax.set_ylabel("rows")
     fig.suptitle(f"Figure 1: variable distributions ({len(table):,} rows)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def figure2(run_means: pd.DataFrame, path: Path) -> Path:
     """Per-run mean of each sensor: histograms with the mean marked."""
-    fig = _figure(16, 7)
+    fig = new_figure(16, 7)
     axes = fig.subplots(2, 4, sharex=True).ravel()
     for ax, c in zip(axes, SENSORS):
         v = run_means[c].to_numpy()
@@ -205,7 +189,7 @@ def figure2(run_means: pd.DataFrame, path: Path) -> Path:
         ax.set_ylabel("runs")
     fig.suptitle(f"Figure 2: distribution of mean sensor values across {len(run_means):,} runs")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def figure_lda(info: dict, path: Path, title: str, seed: int = 0, max_points: int = 6000) -> Path:
@@ -213,7 +197,7 @@ def figure_lda(info: dict, path: Path, title: str, seed: int = 0, max_points: in
     lda, X, y = info["_lda"], info["_X"], info["_y"]
     keep = np.random.Generator(np.random.PCG64(seed)).choice(len(X), min(max_points, len(X)), replace=False)
     Z = lda.transform(X[keep])
-    fig = _figure(15, 6)
+    fig = new_figure(15, 6)
     ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.2, 1]})
     cmap = __import__("matplotlib").colormaps["tab10"]
     for a in range(8):
@@ -234,7 +218,7 @@ def figure_lda(info: dict, path: Path, title: str, seed: int = 0, max_points: in
     ax2.set_title(f"dominant: {info['dominant_feature']}")
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 # -- report -----------------------------------------------------------------------------------

@@ -30,6 +30,7 @@ import numpy as np
 from . import __version__
 from .errors import ConfigError
 from .models import MODEL_NAMES, PAPER_NAMES, SCALED, check_model_name, default_n_jobs
+from .plots import new_figure, save_png
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -462,29 +463,12 @@ def table3_markdown(result: dict) -> str:
     return "\n".join(L)
 
 
-def _figure(width, height):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save_png(fig, path: Path) -> Path:
-    from .files import AtomicFile
-
-    with AtomicFile(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    return path
-
-
 def table3_chart(result: dict, path: Path) -> Path:
     """Grouped bars per model: paper, ours (row split), ours (world split), world any-optimal."""
     cols = [c["label"] for c in result["columns"]]
     recs = result["records"]
     models = [m for m in MODEL_NAMES if any(r["model"] == m for r in recs)]
-    fig = _figure(14, 8)
+    fig = new_figure(14, 8, dpi=110)
     axes = fig.subplots(2, 2, sharey=True).ravel()
     series = [("paper", None, "#9e9e9e"), ("ours, row split", ("row", "accuracy"), "#1f77b4"),
               ("ours, world split", ("world", "accuracy"), "#ff7f0e"),
@@ -507,7 +491,7 @@ def table3_chart(result: dict, path: Path) -> Path:
     axes[2].set_ylabel("test accuracy")
     axes[0].legend(loc="upper left", fontsize=8)
     fig.suptitle("Table 3: paper vs gridnav (strict accuracy unless noted)")
-    return _save_png(fig, path)
+    return save_png(fig, path, bbox_inches="tight")
 
 
 def write_table3(result: dict, out_dir="reports", merge: bool = True) -> dict:
@@ -673,7 +657,7 @@ def table4_chart(result: dict, path: Path) -> Path:
               ("ours, row, any-optimal", [_t4(result, lay, "row", "optimal_move_accuracy") or 0.0 for lay, _ in PAPER_TABLE4], "#2ca02c")]
     if "world" in result["splits"]:
         series.insert(2, ("ours, world split", [_t4(result, lay, "world") or 0.0 for lay, _ in PAPER_TABLE4], "#ff7f0e"))
-    fig = _figure(13, 5)
+    fig = new_figure(13, 5, dpi=110)
     ax = fig.subplots()
     w = 0.8 / len(series)
     for si, (label, vals, color) in enumerate(series):
@@ -685,7 +669,7 @@ def table4_chart(result: dict, path: Path) -> Path:
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title("Table 4: MLP architectures on Dist+Dir+3W_10k, paper vs gridnav")
-    return _save_png(fig, path)
+    return save_png(fig, path, bbox_inches="tight")
 
 
 def write_table4(result: dict, out_dir="reports", merge: bool = True) -> dict:
