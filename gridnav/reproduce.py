@@ -205,6 +205,38 @@ def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn 
     return [out[j["id"]] for j in jobs]
 
 
+def _run_entry(what: str, results: list[dict], wall: float, workers: int, load0) -> dict:
+    cpu = sum(r.get("fit_cpu_seconds", 0.0) + r.get("predict_cpu_seconds", 0.0) for r in results)
+    return {"what": what, "jobs": len(results), "wall_seconds": round(wall, 1), "cpu_seconds": round(cpu, 1),
+            "workers": workers, "cpus": default_n_jobs(), "load_average_at_start": load0,
+            "load_average_at_end": _machine()["load_average_1_5_15"]}
+
+
+def _log_of(result: dict) -> list[dict]:
+    """The result's run log (results written before the log existed: rebuilt from their fields)."""
+    if result.get("run_log"):
+        return result["run_log"]
+    entries = []
+    for prev in result.get("previous_runs", []) + [result]:
+        m = prev.get("machine") or {}
+        entries.append({"what": f"table{result.get('table')} " + "+".join(prev.get("splits") or []),
+                        "jobs": None, "wall_seconds": prev.get("wall_seconds") or float("nan"), "cpu_seconds": float("nan"),
+                        "workers": prev.get("workers", result.get("workers")), "cpus": m.get("cpus"),
+                        "load_average_at_start": m.get("load_average_at_start"),
+                        "load_average_at_end": m.get("load_average_1_5_15")})
+    return entries
+
+
+def _runs_table(log: list[dict]) -> list[str]:
+    L = ["| run | jobs | wall s | CPU s (fits + predictions) | workers / CPUs | load average at start -> end |",
+         "| --- | --- | --- | --- | --- | --- |"]
+    for e in log:
+        L.append(f"| {e['what']} | {e['jobs'] if e['jobs'] is not None else 'n/a'} | {_fmt(e['wall_seconds'], 0)} | "
+                 f"{_fmt(e['cpu_seconds'], 0)} | "
+                 f"{e['workers']} / {e['cpus']} | {e['load_average_at_start']} -> {e['load_average_at_end']} |")
+    return L
+
+
 def _machine() -> dict:
     import platform
 
@@ -255,9 +287,12 @@ def run_table3(data_dir="data", models=MODEL_NAMES, splits=("row", "world"), see
     results = run_jobs(order, workers, progress)
     records = [r for r in results if "labels" not in r and "scale" not in r]
     sens = [r for r in results if "labels" in r or "scale" in r]
+    n_workers = default_n_jobs() if workers is None else workers
+    what = "+".join(list(splits) + (["sensitivity"] if sensitivity else []))
+    log = [_run_entry(f"table3 {what}", results, time.perf_counter() - t0, n_workers, load0)]
     return {"table": 3, "gridnav_version": __version__, "seed": seed, "splits": list(splits), "runs": runs,
             "models": list(models), "columns": [c.__dict__ for c in TABLE3_COLUMNS], "datasets": datasets,
-            "records": sorted(records, key=lambda r: r["id"]), "label_sensitivity": sens,
+            "records": sorted(records, key=lambda r: r["id"]), "label_sensitivity": sens, "run_log": log,
             "wall_seconds": time.perf_counter() - t0,
             "workers": default_n_jobs() if workers is None else workers,
             "machine": {**_machine(), "load_average_at_start": load0}}
@@ -291,8 +326,8 @@ def merge_results(old: dict | None, new: dict) -> dict:
     merged["splits"] = sorted({r["split"] for r in merged["records"]}, key=["row", "world"].index)
     if not new.get("label_sensitivity") and old.get("label_sensitivity"):
         merged["label_sensitivity"] = old["label_sensitivity"]
-    merged["previous_runs"] = old.get("previous_runs", []) + [
-        {"splits": old.get("splits"), "wall_seconds": old.get("wall_seconds"), "machine": old.get("machine")}]
+    old_log = _log_of(old)
+    merged["run_log"] = old_log + new.get("run_log", [])
     return merged
 
 
@@ -434,18 +469,13 @@ def table3_markdown(result: dict) -> str:
                      f"{_fmt(_lookup(recs, r['model'], col, 'row'))} | {r['accuracy']:.3f} |")
         L.append("")
     L += ["", "## Time", ""]
-    L.append(f"Wall clock {result['wall_seconds']:.0f} s with {result['workers']} worker processes on "
-             f"{result['machine']['cpus']} CPUs (load average at start {result['machine'].get('load_average_at_start')}, "
-             f"at end {result['machine']['load_average_1_5_15']}; other work on the machine inflates these times).")
-    for prev in result.get("previous_runs", []):
-        if prev.get("wall_seconds") is not None:
-            L.append(f"An earlier run of split(s) {prev['splits']} took {prev['wall_seconds']:.0f} s "
-                     f"(load average {prev.get('machine', {}).get('load_average_1_5_15')}).")
-    cpu = [r.get("fit_cpu_seconds", float("nan")) + r.get("predict_cpu_seconds", float("nan")) for r in recs]
-    if cpu and not any(math.isnan(v) for v in cpu):
-        L.append(f"CPU seconds of all {len(recs)} fits and predictions: {sum(cpu):.0f} s; with {result['workers']} "
-                 f"workers on an idle machine the wall clock would be about {sum(cpu) / max(result['workers'], 1):.0f} s "
-                 f"or more (the longest job: {max(cpu):.0f} s).")
+    L += ["Each run of `gridnav reproduce table3` that went into this report (other work on the machine "
+          "inflates wall seconds, not CPU seconds; on an idle machine the wall clock approaches CPU seconds / "
+          "workers, bounded below by the longest job):", ""]
+    L += _runs_table(_log_of(result))
+    longest = max((r.get("fit_cpu_seconds", 0.0) + r.get("predict_cpu_seconds", 0.0) for r in recs), default=0.0)
+    L.append("")
+    L.append(f"The longest single job: {longest:.0f} CPU seconds.")
     L += ["", "Seconds per model, single-threaded inside each worker: fit wall (fit CPU) / predict wall. CPU "
           "seconds do not grow with other load on the machine; wall seconds do.", "",
           "| Model | " + " | ".join(f"{c} ({s})" for s in splits for c in cols) + " |",
@@ -540,10 +570,12 @@ def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int 
     order = sorted(jobs, key=lambda j: j.pop("_cost"))
     results = run_jobs(order, workers, progress)
     repeat_ids = {j["id"] for j in jobs if j.get("repeat")}
+    n_workers = default_n_jobs() if workers is None else workers
+    log = [_run_entry("table4 " + "+".join(splits), results, time.perf_counter() - t0, n_workers, load0)]
     return {"table": 4, "gridnav_version": __version__, "seed": seed, "splits": list(splits), "runs": runs,
             "column": col.__dict__, "dataset": {**tie_statistics(df), "path": str(path)},
             "records": sorted([r for r in results if r["id"] not in repeat_ids], key=lambda r: r["id"]),
-            "seed_repeats": [r for r in results if r["id"] in repeat_ids],
+            "seed_repeats": [r for r in results if r["id"] in repeat_ids], "run_log": log,
             "wall_seconds": time.perf_counter() - t0,
             "workers": default_n_jobs() if workers is None else workers,
             "machine": {**_machine(), "load_average_at_start": load0}}
@@ -556,40 +588,61 @@ def _t4(result, layers, split="row", key="accuracy"):
     return None
 
 
+def table4_noise(result: dict) -> float:
+    """The smallest accuracy difference between two architectures that one run each resolves:
+    two binomial standard errors of a difference on the test rows (2 * sqrt(2) * SE), or the
+    measured spread between training seeds of one architecture, whichever is larger."""
+    recs = result["records"]
+    n = recs[0]["n_test"] if recs else round(0.2 * PAPER_ROWS[TABLE4_COLUMN.preset])
+    acc = float(np.mean([r["accuracy"] for r in recs])) if recs else 0.82
+    se = math.sqrt(acc * (1 - acc) / n)
+    base = _t4(result, (64, 32)) if recs else None
+    reps = [r["accuracy"] for r in result.get("seed_repeats", [])]
+    spread = (max(reps + [base]) - min(reps + [base])) if reps and base is not None else 0.0
+    return max(2 * math.sqrt(2) * se, spread)
+
+
+def _verdict(diff: float, noise: float) -> str:
+    return "yes" if diff > noise else ("no" if diff < -noise else "within noise")
+
+
 def table4_checks(result: dict, split: str = "row") -> list[dict]:
-    """The paper's conclusions, each checked on its numbers and on ours."""
+    """The paper's conclusions, each judged on the paper's numbers and on ours: "yes", "no", or
+    "within noise" when the difference is below :func:`table4_noise` (the same threshold for both)."""
     paper = {layers: acc for layers, acc in PAPER_TABLE4}
     ours = {layers: _t4(result, layers, split) for layers, _ in PAPER_TABLE4}
     if any(v is None for v in ours.values()):
         return []
+    noise = table4_noise(result)
     two = [lay for lay in paper if len(lay) == 2]
     three = [lay for lay in paper if len(lay) == 3]
+    wide = [(256, 128), (256, 128, 64), (128, 128, 128), (256, 256, 256)]
+    medium = [lay for lay in paper if lay not in wide]
     checks = []
 
-    def add(claim, p_val, o_val, p_ok, o_ok):
-        checks.append({"claim": claim, "paper": p_val, "ours": o_val, "paper_holds": bool(p_ok), "ours_holds": bool(o_ok)})
+    def add(claim, show, diff):
+        checks.append({"claim": claim, "paper": show(paper), "ours": show(ours), "paper_diff": diff(paper),
+                       "ours_diff": diff(ours), "noise": noise, "paper_holds": _verdict(diff(paper), noise),
+                       "ours_holds": _verdict(diff(ours), noise)})
 
     best = lambda d, group: max(group, key=lambda lay: d[lay])  # noqa: E731
-    add("best 2-layer >= best 3-layer",
-        f"{list(best(paper, two))} {paper[best(paper, two)]:.3f} vs {list(best(paper, three))} {paper[best(paper, three)]:.3f}",
-        f"{list(best(ours, two))} {ours[best(ours, two)]:.3f} vs {list(best(ours, three))} {ours[best(ours, three)]:.3f}",
-        paper[best(paper, two)] >= paper[best(paper, three)], ours[best(ours, two)] >= ours[best(ours, three)])
     mean = lambda d, group: float(np.mean([d[lay] for lay in group]))  # noqa: E731
-    add("mean 2-layer >= mean 3-layer", f"{mean(paper, two):.3f} vs {mean(paper, three):.3f}",
-        f"{mean(ours, two):.3f} vs {mean(ours, three):.3f}", mean(paper, two) >= mean(paper, three),
-        mean(ours, two) >= mean(ours, three))
+    add("best 2-layer >= best 3-layer",
+        lambda d: f"{list(best(d, two))} {d[best(d, two)]:.3f} vs {list(best(d, three))} {d[best(d, three)]:.3f}",
+        lambda d: d[best(d, two)] - d[best(d, three)])
+    add("mean 2-layer >= mean 3-layer", lambda d: f"{mean(d, two):.4f} vs {mean(d, three):.4f}",
+        lambda d: mean(d, two) - mean(d, three))
     for funnel, expanding in (((32, 16), (16, 32)), ((64, 32), (32, 64)), ((64, 32, 16), (16, 32, 64))):
         add(f"funnel {list(funnel)} >= expanding {list(expanding)}",
-            f"{paper[funnel]:.3f} vs {paper[expanding]:.3f}", f"{ours[funnel]:.3f} vs {ours[expanding]:.3f}",
-            paper[funnel] >= paper[expanding], ours[funnel] >= ours[expanding])
-    add("best architecture", f"{list(best(paper, paper))} {max(paper.values()):.3f}",
-        f"{list(best(ours, ours))} {max(ours.values()):.3f}", True, tuple(best(ours, ours)) == (64, 32))
-    wide = ((256, 128), (256, 128, 64), (128, 128, 128), (256, 256, 256))
-    add("the widest nets score lowest (each below every medium one)",
-        f"max wide {max(paper[w] for w in wide):.3f} vs min medium {min(paper[m] for m in paper if m not in wide):.3f}",
-        f"max wide {max(ours[w] for w in wide):.3f} vs min medium {min(ours[m] for m in ours if m not in wide):.3f}",
-        max(paper[w] for w in wide) < min(paper[m] for m in paper if m not in wide),
-        max(ours[w] for w in wide) < min(ours[m] for m in ours if m not in wide))
+            lambda d, f=funnel, e=expanding: f"{d[f]:.3f} vs {d[e]:.3f}",
+            lambda d, f=funnel, e=expanding: d[f] - d[e])
+    add("[64, 32] is the best architecture", lambda d: f"[64, 32] {d[(64, 32)]:.3f}, best {list(best(d, d))} {max(d.values()):.3f}",
+        lambda d: (d[(64, 32)] - max(v for k, v in d.items() if k != (64, 32))))
+    add("the four widest nets score below every other",
+        lambda d: f"widest at most {max(d[w] for w in wide):.3f}, others at least {min(d[m] for m in medium):.3f}",
+        lambda d: min(d[m] for m in medium) - max(d[w] for w in wide))
+    add("the four widest nets score below the others on average",
+        lambda d: f"{mean(d, wide):.4f} vs {mean(d, medium):.4f}", lambda d: mean(d, medium) - mean(d, wide))
     return checks
 
 
@@ -628,11 +681,20 @@ def table4_markdown(result: dict) -> str:
         L.append(f"[64, 32] trained with model seeds {[result['seed']] + [r['seed'] for r in reps]} (same split) scores "
                  f"{', '.join(f'{a:.3f}' for a in accs)} (spread {max(accs) - min(accs):.3f}): differences between "
                  "architectures smaller than that are not resolved by one run each, in the paper or here.")
-    L += ["", "## The paper's conclusions, checked", "", "| claim | paper | ours | holds (paper) | holds (ours) |",
-          "| --- | --- | --- | --- | --- |"]
-    for c in table4_checks(result):
-        L.append(f"| {c['claim']} | {c['paper']} | {c['ours']} | {'yes' if c['paper_holds'] else 'no'} | "
-                 f"{'yes' if c['ours_holds'] else '**no**'} |")
+    checks = table4_checks(result)
+    L += ["", "## The paper's conclusions, checked", ""]
+    if checks:
+        L += [f"A claim holds (yes) when its difference exceeds {checks[0]['noise']:.4f}, fails (no) below minus that, "
+              "and is within noise otherwise; the threshold is the larger of two standard errors of a difference "
+              "between two accuracies on this many test rows and the seed spread above, and it applies to the "
+              "paper's numbers too (its test set is as large).", "",
+              "| claim | paper | ours | holds (paper) | holds (ours) |", "| --- | --- | --- | --- | --- |"]
+        for c in checks:
+            o = c["ours_holds"]
+            L.append(f"| {c['claim']} | {c['paper']} | {c['ours']} | {c['paper_holds']} | "
+                     f"{'**' + o + '**' if o != c['paper_holds'] else o} |")
+        agree = sum(c["ours_holds"] == c["paper_holds"] for c in checks)
+        L += ["", f"Ours agrees with the paper's verdict on {agree} of {len(checks)} claims."]
     diffs = [_t4(result, lay) - p for lay, p in PAPER_TABLE4 if _t4(result, lay) is not None]
     if diffs:
         L += ["", f"Ours minus the paper's: from {min(diffs):+.3f} to {max(diffs):+.3f} (mean {np.mean(diffs):+.3f}). "
@@ -641,10 +703,9 @@ def table4_markdown(result: dict) -> str:
     if result.get("runs") is not None:
         L += ["", f"A shrunken run ({result['runs']} runs): not comparable to the paper's numbers."]
     L += ["", "## Time", "",
-          f"Wall clock {result['wall_seconds']:.0f} s with {result['workers']} worker processes on "
-          f"{result['machine']['cpus']} CPUs (load average at start {result['machine'].get('load_average_at_start')}, "
-          f"at end {result['machine']['load_average_1_5_15']}; other work on the machine inflates these times). "
-          f"CPU seconds of all fits: {sum(r.get('fit_cpu_seconds', 0.0) + r.get('predict_cpu_seconds', 0.0) for r in recs + reps):.0f} s.",
+          "Runs that went into this report (other work on the machine inflates wall seconds, not CPU seconds):", ""]
+    L += _runs_table(_log_of(result))
+    L += [
           "", "![Table 4: paper vs ours](table4.png)", ""]
     return "\n".join(L)
 

@@ -191,9 +191,26 @@ def test_table4_pipeline_in_worker_processes(tmp_path):
     assert [r["accuracy"] for r in again["records"]] == [r["accuracy"] for r in res["records"]]  # workers don't matter
     checks = table4_checks(res)
     assert {c["claim"] for c in checks} >= {"best 2-layer >= best 3-layer", "mean 2-layer >= mean 3-layer"}
-    assert all(c["paper_holds"] for c in checks)
+    assert all(c["paper_holds"] in ("yes", "no", "within noise") for c in checks)
     out = write_table4(res, tmp_path / "rep")
     assert "| 2-layer MLP | [64, 32] | 0.846 |" in out["paths"]["md"].read_text()
+
+
+def test_table4_verdicts_respect_the_noise():
+    from gridnav.reproduce import PAPER_TABLE4, table4_checks, table4_noise
+
+    recs = [{"params": {"hidden_layers": list(lay)}, "split": "row", "accuracy": acc, "n_test": 23642}
+            for lay, acc in PAPER_TABLE4]
+    result = {"records": recs, "seed_repeats": []}
+    assert table4_noise(result) == pytest.approx(2 * np.sqrt(2) * np.sqrt(0.8279 * 0.1721 / 23642), rel=1e-2)
+    verdicts = {c["claim"]: c["paper_holds"] for c in table4_checks(result)}
+    assert verdicts["mean 2-layer >= mean 3-layer"] == "yes"               # 0.835 vs 0.820
+    assert verdicts["best 2-layer >= best 3-layer"] == "within noise"      # 0.846 vs 0.842
+    assert verdicts["funnel [64, 32, 16] >= expanding [16, 32, 64]"] == "within noise"
+    assert verdicts["the four widest nets score below every other"] == "yes"
+    assert all(c["ours_holds"] == c["paper_holds"] for c in table4_checks(result))  # ours = paper's numbers here
+    result["seed_repeats"] = [{"accuracy": 0.846 - 0.05}]  # a huge seed spread swamps every difference
+    assert {c["ours_holds"] for c in table4_checks(result)} == {"within noise"}
 
 
 # ----------------------------------------------------------------------------- CLI
