@@ -2,7 +2,6 @@
 statistics, LDA separability, the report files, and `gridnav eda`."""
 
 import json
-import signal
 
 import numpy as np
 import pandas as pd
@@ -13,13 +12,6 @@ from gridnav.cli import main
 from gridnav.eda import conflict_analysis, conflicts, lda_separability, quartile_bins, run_statistics
 from gridnav.errors import DatasetError
 from gridnav.features import SENSORS
-
-
-@pytest.fixture(autouse=True)
-def _keep_sigterm_handler():
-    old = signal.getsignal(signal.SIGTERM)
-    yield
-    signal.signal(signal.SIGTERM, old)
 
 
 @pytest.fixture(scope="module")

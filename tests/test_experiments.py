@@ -2,7 +2,6 @@
 pipeline on shrunken datasets, the CLI's train / score / reproduce, and the example script."""
 
 import json
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -19,13 +18,6 @@ from gridnav.experiments import (TrainConfig, goal_closest_labels, optimal_hits,
 from gridnav.models import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(autouse=True)
-def _keep_sigterm_handler():
-    old = signal.getsignal(signal.SIGTERM)
-    yield
-    signal.signal(signal.SIGTERM, old)
 
 
 @pytest.fixture(scope="module")
