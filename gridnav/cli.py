@@ -793,6 +793,8 @@ def _parser_reproduce(sub):
     p.add_argument("--seed", type=_int, default=42)
     p.add_argument("--workers", type=_positive_int, help="worker processes (default: all cores)")
     p.add_argument("--runs", type=_positive_int, help="shrink every dataset to this many runs (a smoke test)")
+    p.add_argument("--overfit-check", action="store_true",
+                   help="table4: also train three nets 100 epochs without early stopping (~9 CPU minutes more)")
 
 
 def cmd_reproduce(args) -> int:
@@ -809,6 +811,8 @@ def cmd_reproduce(args) -> int:
             raise UsageError(f"{flag}: {str(path)!r} exists and is not a folder")
     if args.models and args.table == "table4":
         raise UsageError("--models: only with table3 (table4 is the MLP)")
+    if args.overfit_check and args.table != "table4":
+        raise UsageError("--overfit-check: only with table4")
     models = tuple(m.strip() for m in args.models.split(",")) if args.models else rp.MODEL_NAMES
     for m in models:
         rp.check_model_name(m)
@@ -822,7 +826,8 @@ def cmd_reproduce(args) -> int:
                                runs=args.runs, progress=progress)
         written = rp.write_table3(result, args.out)
     else:
-        result = rp.run_table4(args.data_dir, splits, args.seed, args.workers, runs=args.runs, progress=progress)
+        result = rp.run_table4(args.data_dir, splits, args.seed, args.workers, runs=args.runs,
+                               overfit_check=args.overfit_check, progress=progress)
         written = rp.write_table4(result, args.out)
     print(written["paths"]["md"].read_text())
     print(f"{args.table}: {result['wall_seconds']:.0f} s -> " + ", ".join(str(p) for p in written["paths"].values()))

@@ -451,9 +451,12 @@ def table3_markdown(result: dict) -> str:
             inside_all.append(inside)
             L.append(f"| {PAPER_NAMES[r['model']]} | {paper:.3f} | {_fmt(ours)} | {r['accuracy']:.3f} | "
                      f"{'yes' if inside else 'no'} |")
+        ordered = sorted(sens, key=lambda r: MODEL_NAMES.index(r["model"]))
+        missed = [PAPER_NAMES[r["model"]] for r, ok in zip(ordered, inside_all) if not ok]
         L += ["", f"  The paper's value lies within ±{TOLERANCE} of the band between the two tie-breaks for "
               f"{sum(inside_all)} of {len(inside_all)} models: which optimal move an expert labels, not the "
-              "learner, can account for differences of that size on the Dist+Dir columns.", ""]
+              "learner, can account for differences of that size on the Dist+Dir columns."
+              + (f" Not accounted for this way: {', '.join(missed)}." if missed else ""), ""]
     L.append("- goal_direction: the paper's code computed the same bearing as ours (atan2(dx, dy): clockwise from "
              "north, the jump at north) divided by 2π; the scale does not matter to trees, and standardisation "
              "removes it for the scaled models.")
@@ -544,9 +547,13 @@ def write_table3(result: dict, out_dir="reports", merge: bool = True) -> dict:
 
 
 # -- Table 4 ----------------------------------------------------------------------------------
+OVERFIT_CHECK = ((64, 32), (256, 128), (256, 256, 256))
+"""Architectures retrained without early stopping for a fixed 100 epochs by ``overfit_check``."""
+
+
 def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int | None = None,
                seed_repeats: int = 2, runs: int | None = None, max_epochs: int | None = None,
-               progress: ProgressFn | None = None) -> dict:
+               overfit_check: bool = False, progress: ProgressFn | None = None) -> dict:
     """Train the twelve MLPs of Table 4 (and ``seed_repeats`` extra seeds of the paper's best,
     [64, 32], to show the seed-to-seed spread); returns a JSON-able dict."""
     t0 = time.perf_counter()
@@ -565,17 +572,26 @@ def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int 
         jobs.append({"model": "mlp", "features": col.features, "split": "row", "seed": seed + 1 + r,
                      "split_seed": seed, "column": col.label, "dataset": col.preset, "data": str(path),
                      "params": {"hidden_layers": [64, 32], **extra}, "repeat": True, "_cost": 0})
+    if overfit_check:  # a fixed budget without early stopping, as a Keras-style training loop
+        for layers in OVERFIT_CHECK:
+            jobs.append({"model": "mlp", "features": col.features, "split": "row", "seed": seed,
+                         "column": col.label, "dataset": col.preset, "data": str(path),
+                         "params": {"hidden_layers": list(layers), "early_stopping": False,
+                                    "max_epochs": max_epochs or 100}, "overfit": True,
+                         "_cost": -10 * sum(a * b for a, b in zip((10,) + layers, layers + (8,)))})
     for i, j in enumerate(jobs):
         j["id"] = i
     order = sorted(jobs, key=lambda j: j.pop("_cost"))
     results = run_jobs(order, workers, progress)
-    repeat_ids = {j["id"] for j in jobs if j.get("repeat")}
+    overfit_ids = {j["id"] for j in jobs if j.get("overfit")}
+    repeat_ids = {j["id"] for j in jobs if j.get("repeat")} | overfit_ids
     n_workers = default_n_jobs() if workers is None else workers
     log = [_run_entry("table4 " + "+".join(splits), results, time.perf_counter() - t0, n_workers, load0)]
     return {"table": 4, "gridnav_version": __version__, "seed": seed, "splits": list(splits), "runs": runs,
             "column": col.__dict__, "dataset": {**tie_statistics(df), "path": str(path)},
             "records": sorted([r for r in results if r["id"] not in repeat_ids], key=lambda r: r["id"]),
-            "seed_repeats": [r for r in results if r["id"] in repeat_ids], "run_log": log,
+            "seed_repeats": [r for r in results if r["id"] in repeat_ids - overfit_ids], "run_log": log,
+            "no_early_stopping": [r for r in results if r["id"] in overfit_ids],
             "wall_seconds": time.perf_counter() - t0,
             "workers": default_n_jobs() if workers is None else workers,
             "machine": {**_machine(), "load_average_at_start": load0}}
@@ -695,6 +711,28 @@ def table4_markdown(result: dict) -> str:
                      f"{'**' + o + '**' if o != c['paper_holds'] else o} |")
         agree = sum(c["ours_holds"] == c["paper_holds"] for c in checks)
         L += ["", f"Ours agrees with the paper's verdict on {agree} of {len(checks)} claims."]
+    over = result.get("no_early_stopping") or []
+    if over:
+        L += ["", "## Without early stopping", "",
+              "The same nets trained for a fixed 100 epochs with no validation hold-out (as a plain Keras-style "
+              "loop would), against the early-stopped runs above:", "",
+              "| Layer sizes | early stopping (above) | 100 epochs, no early stopping | paper |", "| --- | --- | --- | --- |"]
+        paper = dict(PAPER_TABLE4)
+        for r in sorted(over, key=lambda r: OVERFIT_CHECK.index(tuple(r["params"]["hidden_layers"]))):
+            lay = tuple(r["params"]["hidden_layers"])
+            L.append(f"| {list(lay)} | {_fmt(_t4(result, lay))} | {r['accuracy']:.3f} | {paper[lay]:.3f} |")
+        noise = table4_noise(result)
+        drops = {tuple(r["params"]["hidden_layers"]): (_t4(result, tuple(r["params"]["hidden_layers"])) or float("nan"))
+                 - r["accuracy"] for r in over}
+        wide_drop = [d for lay, d in drops.items() if sum(lay) >= 384]
+        narrow_drop = [d for lay, d in drops.items() if sum(lay) < 384]
+        if wide_drop and narrow_drop and min(wide_drop) > noise and max(narrow_drop) <= noise:
+            L += ["", f"With a fixed budget the wide nets lose {min(wide_drop):.3f} to {max(wide_drop):.3f} (over-fitting; "
+                  f"noise {noise:.4f}) while [64, 32] does not, which is the paper's pattern; early stopping, this "
+                  "project's default, removes it."]
+        else:
+            L += ["", "Accuracy lost without early stopping: " + ", ".join(f"{list(k)} {v:+.3f}" for k, v in drops.items())
+                  + f" (noise {noise:.4f})."]
     diffs = [_t4(result, lay) - p for lay, p in PAPER_TABLE4 if _t4(result, lay) is not None]
     if diffs:
         L += ["", f"Ours minus the paper's: from {min(diffs):+.3f} to {max(diffs):+.3f} (mean {np.mean(diffs):+.3f}). "
@@ -743,8 +781,10 @@ def write_table4(result: dict, out_dir="reports", merge: bool = True) -> dict:
         try:
             old = json.loads(jpath.read_text())
             repeats = result.get("seed_repeats") or old.get("seed_repeats", [])
+            over = result.get("no_early_stopping") or old.get("no_early_stopping", [])
             result = merge_results(old, result)
             result["seed_repeats"] = repeats
+            result["no_early_stopping"] = over
         except (OSError, json.JSONDecodeError, KeyError):
             pass
     rows = []

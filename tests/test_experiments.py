@@ -175,8 +175,9 @@ def test_table3_pipeline_on_shrunken_datasets(tmp_path):
 def test_table4_pipeline_in_worker_processes(tmp_path):
     from gridnav.reproduce import PAPER_TABLE4, run_table4, table4_checks, write_table4
 
-    res = run_table4(tmp_path / "data", workers=2, runs=40, max_epochs=2, seed_repeats=1)
-    assert len(res["records"]) == 12 and len(res["seed_repeats"]) == 1
+    res = run_table4(tmp_path / "data", workers=2, runs=40, max_epochs=2, seed_repeats=1, overfit_check=True)
+    assert len(res["records"]) == 12 and len(res["seed_repeats"]) == 1 and len(res["no_early_stopping"]) == 3
+    assert all(r["params"]["early_stopping"] is False for r in res["no_early_stopping"])
     assert [tuple(r["params"]["hidden_layers"]) for r in res["records"]] == [lay for lay, _ in PAPER_TABLE4]
     assert all(r["epochs"] <= 2 for r in res["records"])
     again = run_table4(tmp_path / "data", workers=1, runs=40, max_epochs=2, seed_repeats=1)
@@ -185,7 +186,8 @@ def test_table4_pipeline_in_worker_processes(tmp_path):
     assert {c["claim"] for c in checks} >= {"best 2-layer >= best 3-layer", "mean 2-layer >= mean 3-layer"}
     assert all(c["paper_holds"] in ("yes", "no", "within noise") for c in checks)
     out = write_table4(res, tmp_path / "rep")
-    assert "| 2-layer MLP | [64, 32] | 0.846 |" in out["paths"]["md"].read_text()
+    md = out["paths"]["md"].read_text()
+    assert "| 2-layer MLP | [64, 32] | 0.846 |" in md and "## Without early stopping" in md
 
 
 def test_table4_verdicts_respect_the_noise():
@@ -282,7 +284,8 @@ def test_cli_reproduce_bad_input(tmp_path, capsys):
                          (["table3", "--split", "diag"], "--split: 'diag'"),
                          (["table3", "--models", "rf,cnn"], "model: 'cnn' is not allowed"),
                          (["table3", "--out", tmp_path / "f"], "exists and is not a folder"),
-                         (["table4", "--models", "rf"], "only with table3")):
+                         (["table4", "--models", "rf"], "only with table3"),
+                         (["table3", "--overfit-check"], "only with table4")):
         rc, _, err = run_main(capsys, "reproduce", *argv, "--data-dir", tmp_path / "data")
         assert rc == 2 and needle in err, (argv, err)
     assert not (tmp_path / "data").exists()
