@@ -328,8 +328,11 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
 
 
 def _check_out_file(path: Path | None, flag: str) -> None:
-    if path is not None and path.is_dir():
-        raise UsageError(f"{flag}: {str(path)!r} is a folder; give a file path")
+    """Refuse, before any work, an output file path that is a folder or lies under a file."""
+    if path is not None:
+        from .files import check_out_path
+
+        check_out_path(path, flag=flag)
 
 
 def metrics_table(rows: dict[str, dict]) -> str:

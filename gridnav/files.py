@@ -9,16 +9,16 @@ from pathlib import Path
 from .errors import OutputPathError
 
 
-def check_out_path(path, suffix: str = "") -> Path:
+def check_out_path(path, suffix: str = "", flag: str = "out") -> Path:
     """``path`` as a Path; OutputPathError (one line) if it is an existing folder or lies under a
     file, checked before any work starts."""
     p = Path(path)
     if p.is_dir():
-        raise OutputPathError(f"out: {str(p)!r} is a folder; give a file path" + (f" ending in {suffix}" if suffix else ""))
+        raise OutputPathError(f"{flag}: {str(p)!r} is a folder; give a file path" + (f" ending in {suffix}" if suffix else ""))
     for parent in p.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise OutputPathError(f"out: {str(parent)!r} is a file, so {str(p)!r} cannot be created")
+                raise OutputPathError(f"{flag}: {str(parent)!r} is a file, so {str(p)!r} cannot be created")
             break
     return p
 
