@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 
-from gridnav.experiments import split_indices
+from gridnav.experiments.training import split_indices
 from gridnav.features import feature_matrix
 from gridnav.models import MODEL_NAMES, final_estimator, fit_model, make_model, predict_model
-from gridnav.reproduce import cached_dataset
+from gridnav.experiments.reproduce import cached_dataset
 
 
 def timed(fn):

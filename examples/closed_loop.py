@@ -14,7 +14,7 @@ import time
 from dataclasses import replace
 
 from gridnav import generate_dataset
-from gridnav.cli import deviation_table, metrics_table
+from gridnav.app.cli import deviation_table, metrics_table
 from gridnav.dagger import fit
 from gridnav.dataset import preset
 from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate

@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 
 import physics
+from gridnav.experiments import fidelity
 from gridnav import DatasetConfig, GridWorld, grid_sensors
 from gridnav.directions import NAMES
 
@@ -63,8 +64,8 @@ def main() -> None:
             print(f"{rule:>13} expert: move {rep.failed_move} from {cell} ended in {bad.status} "
                   f"at ({bad.contact[0]:.2f}, {bad.contact[1]:.2f}); the agent is back on {pw.cell}")
 
-    config = physics.FidelityConfig(samples_per_move=1, seed=0)
-    summary, paths = physics.fidelity_report(DatasetConfig(runs=args.runs), args.out, config,
+    config = fidelity.FidelityConfig(samples_per_move=1, seed=0)
+    summary, paths = fidelity.fidelity_report(DatasetConfig(runs=args.runs), args.out, config,
                                              source_label=f"{args.runs} generated runs")
     print(f"\nfidelity over {summary['runs']} runs ({summary['states']} labelled states):")
     print(f"  exact agreement at cell centres: axis {summary['axis_agreement']:.1%}, "

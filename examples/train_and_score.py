@@ -20,7 +20,7 @@ import numpy as np
 
 from gridnav import DatasetConfig, generate_dataset
 from gridnav.directions import NAMES
-from gridnav.experiments import TrainConfig, train_and_score
+from gridnav.experiments.training import TrainConfig, train_and_score
 from gridnav.features import feature_matrix
 from gridnav.models import load_model, save_model
 

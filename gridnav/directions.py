@@ -52,3 +52,27 @@ def rule_code(diagonal: str) -> int:
     if diagonal not in DIAGONAL_RULES:
         raise ConfigError("diagonal", diagonal, "one of " + ", ".join(DIAGONAL_RULES))
     return DIAGONAL_RULES.index(diagonal)
+
+
+HEADING = np.arange(8) * (math.pi / 4)
+"""Heading of each move, radians clockwise from north (the goal_direction convention)."""
+
+TIE_TOL = 1e-12
+"""Two moves whose angular errors differ by less than this are tied (radians)."""
+
+
+def closest_to_bearing(masks, bearings) -> np.ndarray:
+    """For each row, the move in bitmask ``masks`` whose heading is closest to ``bearings``
+    (radians clockwise from north); ties within :data:`TIE_TOL` go to the lowest index; an empty
+    mask gives 0. The one goal-closest tie-break of gridnav: the evaluation expert, the
+    ``bearing`` relabelling and DAgger all call it. Scalars in, a 0-d array out."""
+    masks = np.asarray(masks, dtype=np.int64)
+    b = np.asarray(bearings, dtype=np.float64)
+    shape = np.broadcast_shapes(masks.shape, b.shape)
+    masks, b = np.broadcast_to(masks, shape).ravel(), np.broadcast_to(b, shape).ravel()
+    gap = np.abs((HEADING[None, :] - b[:, None] + math.pi) % (2 * math.pi) - math.pi)
+    bits = ((masks[:, None] >> np.arange(8)[None, :]) & 1) == 1
+    gap = np.where(bits, gap, np.inf)
+    best = gap.min(axis=1, keepdims=True)
+    out = np.argmax(gap <= best + TIE_TOL, axis=1)
+    return np.where(masks & 0xFF, out, 0).reshape(shape)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gridnav import DatasetConfig, GridWorld, WorldConfig, astar, generate_dataset, generate_world, load_dataset
-from gridnav.cli import main
+from gridnav.app.cli import main
 from gridnav.dataset import dataset_config
 
 ROOT = Path(__file__).resolve().parents[1]

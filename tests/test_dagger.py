@@ -77,7 +77,7 @@ def test_mixture_of_pure_expert_is_the_expert():
 
 def test_cli_dagger_writes_models_metrics_and_plot(tmp_path):
     out = tmp_path / "dag"
-    r = subprocess.run([sys.executable, "-m", "gridnav.cli", "dagger", "--model", "nb", "--iterations", "1",
+    r = subprocess.run([sys.executable, "-m", "gridnav.app.cli", "dagger", "--model", "nb", "--iterations", "1",
                         "--runs", "40", "--eval-worlds", "10", "--full-coverage", "--out", str(out)],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr

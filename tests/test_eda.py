@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 from gridnav import DatasetConfig, generate_dataset, save_dataset
-from gridnav.cli import main
-from gridnav.eda import conflict_analysis, conflicts, lda_separability, quartile_bins, run_statistics
+from gridnav.app.cli import main
+from gridnav.experiments.eda import conflict_analysis, conflicts, lda_separability, quartile_bins, run_statistics
 from gridnav.errors import DatasetError
 from gridnav.features import SENSORS
 

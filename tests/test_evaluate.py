@@ -164,7 +164,7 @@ def test_bad_evaluation_config():
 def test_cli_evaluate_json(tmp_path, capsys):
     import json
 
-    from gridnav.cli import main
+    from gridnav.app.cli import main
 
     out = tmp_path / "r" / "eval.json"
     assert main(["evaluate", "--policy", "expert", "--worlds", "30", "--json", str(out), "--out",
@@ -182,7 +182,7 @@ def test_cli_evaluate_json(tmp_path, capsys):
     (["--policy", "/nonexistent/model"], "--policy"),
 ])
 def test_cli_evaluate_bad_input(argv, needle, capsys):
-    from gridnav.cli import main
+    from gridnav.app.cli import main
 
     assert main(["evaluate", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()

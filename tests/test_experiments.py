@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 
 from gridnav import DatasetConfig, generate_dataset, save_dataset
-from gridnav.cli import main
+from gridnav.app.cli import main
 from gridnav.errors import ConfigError, DatasetError
-from gridnav.experiments import (TrainConfig, goal_closest_labels, optimal_hits, score_predictions, split_indices,
+from gridnav.experiments.training import (TrainConfig, goal_closest_labels, optimal_hits, score_predictions, split_indices,
                                  train_and_score)
 from gridnav.models import load_model
 
@@ -144,7 +144,7 @@ def test_missing_columns_are_named(df):
 # ----------------------------------------------------------------------------- reproduce
 
 def test_table3_pipeline_on_shrunken_datasets(tmp_path):
-    from gridnav.reproduce import PAPER_TABLE3, run_table3, write_table3
+    from gridnav.experiments.reproduce import PAPER_TABLE3, run_table3, write_table3
 
     seen = []
     res = run_table3(tmp_path / "data", models=("nb", "logreg"), splits=("row",), workers=1, runs=60,
@@ -173,7 +173,7 @@ def test_table3_pipeline_on_shrunken_datasets(tmp_path):
 
 @pytest.mark.slow
 def test_table4_pipeline_in_worker_processes(tmp_path):
-    from gridnav.reproduce import PAPER_TABLE4, run_table4, table4_checks, write_table4
+    from gridnav.experiments.reproduce import PAPER_TABLE4, run_table4, table4_checks, write_table4
 
     res = run_table4(tmp_path / "data", workers=2, runs=40, max_epochs=2, seed_repeats=1, overfit_check=True)
     assert len(res["records"]) == 12 and len(res["seed_repeats"]) == 1 and len(res["no_early_stopping"]) == 3
@@ -191,7 +191,7 @@ def test_table4_pipeline_in_worker_processes(tmp_path):
 
 
 def test_table4_verdicts_respect_the_noise():
-    from gridnav.reproduce import PAPER_TABLE4, table4_checks, table4_noise
+    from gridnav.experiments.reproduce import PAPER_TABLE4, table4_checks, table4_noise
 
     recs = [{"params": {"hidden_layers": list(lay)}, "split": "row", "accuracy": acc, "n_test": 23642}
             for lay, acc in PAPER_TABLE4]

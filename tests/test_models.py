@@ -11,7 +11,7 @@ import pytest
 
 from gridnav import DatasetConfig, generate_dataset
 from gridnav.errors import ConfigError, FeatureSetMismatchError, ModelFileError
-from gridnav.experiments import split_indices
+from gridnav.experiments.training import split_indices
 from gridnav.features import feature_matrix
 from gridnav.mlp import TorchMLPClassifier
 from gridnav.models import (MANIFEST, MODEL_NAMES, SKOPS_TRUSTED, _canonical, _fit_svc_pairwise, final_estimator,
@@ -74,7 +74,7 @@ def test_import_gridnav_stays_light():
     import subprocess
     import sys
 
-    code = "import sys, gridnav, gridnav.models, gridnav.experiments, gridnav.mlp; print(sorted(m for m in ('torch', 'xgboost', 'sklearn.svm', 'matplotlib') if m in sys.modules))"
+    code = "import sys, gridnav, gridnav.models, gridnav.experiments.training, gridnav.mlp; print(sorted(m for m in ('torch', 'xgboost', 'sklearn.svm', 'matplotlib') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

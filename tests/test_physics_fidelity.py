@@ -25,9 +25,10 @@ import pandas as pd
 import pytest
 
 from gridnav import ConfigError, DatasetConfig, DatasetError, GridWorld, WorldConfig, generate_dataset
-from gridnav.cli import main
+from gridnav.app.cli import main
 import physics
-from physics import FidelityConfig, PhysicsConfig, compute_fidelity, dataset_episodes, world_episode, write_report
+from gridnav.experiments.fidelity import FidelityConfig, run_fidelity, compute_fidelity, dataset_episodes, world_episode, write_report
+from physics import PhysicsConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SQUEEZE = "..G\n##.\nS..\n"
@@ -104,7 +105,7 @@ def test_causes_range_thickness_noise():
 
 def test_dataset_source_and_progress(tmp_path, capsys):
     calls = []
-    result = physics.run_fidelity(SMALL, FidelityConfig(), progress=lambda d, t: calls.append((d, t)))
+    result = run_fidelity(SMALL, FidelityConfig(), progress=lambda d, t: calls.append((d, t)))
     assert calls == [(1, 4), (2, 4), (3, 4), (4, 4)]
     df = generate_dataset(SMALL)
     s = result.summary()

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gridnav import ConfigError, GridWorld, WorldConfig
-from gridnav.cli import main
+from gridnav.app.cli import main
 from gridnav.evaluate import EvalConfig, ExpertPolicy, RandomPolicy, eval_worlds, run_episodes
 from viz.record import RecordConfig, episode_files, record_episodes
 from viz.scene import COLORS, DIRS, build_tracks, grid_rays, metric_rays, wall_mask

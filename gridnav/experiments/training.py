@@ -22,10 +22,10 @@ from typing import Callable
 
 import numpy as np
 
-from .directions import NAMES
-from .errors import ConfigError, DatasetError
-from .features import FEATURE_SETS, NEEDED_COLUMNS, check_feature_set, feature_matrix
-from .models import check_model_name, fit_model, make_model, predict_model
+from ..directions import NAMES
+from ..errors import ConfigError, DatasetError
+from ..features import FEATURE_SETS, NEEDED_COLUMNS, check_feature_set, feature_matrix
+from ..models import check_model_name, fit_model, make_model, predict_model
 
 SPLITS: tuple[str, ...] = ("row", "world")
 ProgressFn = Callable[[int, int, str], None]

@@ -15,7 +15,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from .errors import ConfigError, GridnavError
+from ..errors import ConfigError, GridnavError
 
 
 class UsageError(GridnavError):
@@ -97,7 +97,7 @@ def _default_distance(size: int, default: float = 8.0) -> float:
 
 def dataset_config_from_args(args):
     """A DatasetConfig from --preset plus the explicit flags (shared by commands that generate)."""
-    from .dataset import DatasetConfig, preset
+    from ..dataset import DatasetConfig, preset
 
     base = preset(args.preset) if getattr(args, "preset", None) else DatasetConfig(runs=1000)
     world_fields = {"size": "size", "obstacle_prob": "obstacle_prob", "walls": "wall_count",
@@ -112,7 +112,7 @@ def dataset_config_from_args(args):
 
 
 def cmd_generate(args) -> int:
-    from .dataset import write_dataset
+    from ..dataset import write_dataset
 
     config = dataset_config_from_args(args)
     progress = Progress("generate")
@@ -141,8 +141,8 @@ def _parser_world(sub):
 def cmd_world(args) -> int:
     import numpy as np
 
-    from .expert import astar_with_cost
-    from .world import WorldConfig, generate_world
+    from ..expert import astar_with_cost
+    from ..world import WorldConfig, generate_world
 
     if args.seed < 0:
         raise UsageError(f"--seed: {args.seed} must be >= 0")
@@ -167,7 +167,7 @@ def describe_dataset(df) -> str:
     """A few lines: rows, runs, rows per run, config, action histogram."""
     import json
 
-    from .directions import NAMES
+    from ..directions import NAMES
 
     runs = df["run_id"].nunique()
     lines = [f"rows {len(df)}  runs {runs}  rows/run {len(df) / max(runs, 1):.2f}"]
@@ -183,7 +183,7 @@ def describe_dataset(df) -> str:
 
 
 def cmd_info(args) -> int:
-    from .dataset import load_dataset
+    from ..dataset import load_dataset
 
     print(describe_dataset(load_dataset(args.file)))
     return 0
@@ -205,16 +205,17 @@ def _parser_demo(sub):
 def cmd_demo(args) -> int:
     """Every capability once, small enough for a few minutes: see the README's "The demo"."""
     import physics
+    from ..experiments import fidelity
     from viz.record import RecordConfig, record_episodes
     from viz.scene import build_tracks
     from viz.video import VideoConfig, write_video
 
-    from .dagger import fit
-    from .dataset import load_dataset, rebuild_world, write_dataset
-    from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, evaluate, run_episodes
-    from .expert import astar
-    from .files import write_text_atomic
-    from .models import check_model_name, make_model, save_model
+    from ..dagger import fit
+    from ..dataset import load_dataset, rebuild_world, write_dataset
+    from ..evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, evaluate, run_episodes
+    from ..expert import astar
+    from ..files import write_text_atomic
+    from ..models import check_model_name, make_model, save_model
 
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")
@@ -260,8 +261,8 @@ def cmd_demo(args) -> int:
                   f"{summary['success_rate']:.3f}, SPL {summary['spl']:.3f}")
 
     # 4. grid vs physics sensors and moves
-    fcfg = physics.FidelityConfig(seed=args.seed)
-    fsum, fpaths = physics.fidelity_report(replace(base, runs=min(base.runs, 500)), out / "fidelity", fcfg,
+    fcfg = fidelity.FidelityConfig(seed=args.seed)
+    fsum, fpaths = fidelity.fidelity_report(replace(base, runs=min(base.runs, 500)), out / "fidelity", fcfg,
                                            out / "fidelity" / "summary.json")
     files.append(out / "fidelity" / "report.md")
     stage(f"fidelity: axis agreement {fsum['axis_agreement']:.4f}, diagonal {fsum['diagonal_agreement']:.4f}, "
@@ -309,7 +310,7 @@ def _parser_evaluate(sub):
 def load_policy(spec: str, seed: int = 0, features: str | None = None):
     """``expert``, ``random`` or a saved model directory -> a Policy; with ``features``, the
     model must have been trained on that feature set."""
-    from .evaluate import ExpertPolicy, ModelPolicy, RandomPolicy
+    from ..evaluate import ExpertPolicy, ModelPolicy, RandomPolicy
 
     if spec == "expert":
         return ExpertPolicy()
@@ -317,8 +318,8 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
         return RandomPolicy(seed)
     if not Path(spec).is_dir():
         raise UsageError(f"--policy: {spec!r} is not expert, random, or a model directory")
-    from .features import check_feature_set
-    from .models import load_model
+    from ..features import check_feature_set
+    from ..models import load_model
 
     model = load_model(spec)
     if features is not None:
@@ -330,7 +331,7 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
 def _check_out_file(path: Path | None, flag: str) -> None:
     """Refuse, before any work, an output file path that is a folder or lies under a file."""
     if path is not None:
-        from .files import check_out_path
+        from ..files import check_out_path
 
         check_out_path(path, flag=flag)
 
@@ -349,7 +350,7 @@ def metrics_table(rows: dict[str, dict]) -> str:
 
 def deviation_table(rows: dict[str, dict]) -> str:
     """Success by how far the optimal path strays from the straight start-goal line."""
-    from .evaluate import DEVIATION_BUCKETS
+    from ..evaluate import DEVIATION_BUCKETS
 
     lines = ["| policy | " + " | ".join(f"dev {b}: success (n)" for b in DEVIATION_BUCKETS) + " |",
              "|" + " --- |" * (1 + len(DEVIATION_BUCKETS))]
@@ -363,9 +364,9 @@ def deviation_table(rows: dict[str, dict]) -> str:
 def cmd_evaluate(args) -> int:
     import json
 
-    from .evaluate import EvalConfig, evaluate
-    from .files import write_text_atomic
-    from .world import WorldConfig
+    from ..evaluate import EvalConfig, evaluate
+    from ..files import write_text_atomic
+    from ..world import WorldConfig
 
     _check_out_file(args.out, "--out")
     _check_out_file(args.json, "--json")
@@ -409,7 +410,7 @@ def _parser_dagger(sub):
 
 
 def _plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:
-    from .plots import new_figure, save_png
+    from ..plots import new_figure, save_png
 
     fig = new_figure(6, 4, dpi=120)
     ax = fig.subplots()
@@ -430,13 +431,13 @@ def _plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:
 def cmd_dagger(args) -> int:
     import json
 
-    from .dagger import DaggerConfig, dagger, fit, full_coverage_dataset
-    from .dataset import DatasetConfig
-    from .evaluate import EvalConfig, ModelPolicy, evaluate
-    from .features import check_feature_set
-    from .files import write_text_atomic
-    from .models import check_model_name, make_model, save_model
-    from .world import WorldConfig
+    from ..dagger import DaggerConfig, dagger, fit, full_coverage_dataset
+    from ..dataset import DatasetConfig
+    from ..evaluate import EvalConfig, ModelPolicy, evaluate
+    from ..features import check_feature_set
+    from ..files import write_text_atomic
+    from ..models import check_model_name, make_model, save_model
+    from ..world import WorldConfig
 
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")
@@ -501,8 +502,8 @@ def _rollouts(args):
     """(tracks, EvalConfig, policy name) of ``args.episodes`` fresh worlds, with both ray sets."""
     from viz.scene import build_tracks
 
-    from .evaluate import EvalConfig, eval_worlds, run_episodes
-    from .world import WorldConfig
+    from ..evaluate import EvalConfig, eval_worlds, run_episodes
+    from ..world import WorldConfig
 
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
     worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
@@ -535,8 +536,8 @@ def _parser_record(sub):
 def cmd_record(args) -> int:
     from viz.record import RecordConfig, record_episodes
 
-    from .evaluate import EvalConfig
-    from .files import check_out_path
+    from ..evaluate import EvalConfig
+    from ..files import check_out_path
 
     check_out_path(args.out, ".rrd")
     EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
@@ -571,8 +572,8 @@ def _parser_video(sub):
 def cmd_video(args) -> int:
     from viz.video import VideoConfig, write_video
 
-    from .evaluate import EvalConfig
-    from .files import check_out_path
+    from ..evaluate import EvalConfig
+    from ..files import check_out_path
 
     check_out_path(args.out, ".mp4")
     EvalConfig(backend=args.backend, diagonal=args.diagonal)
@@ -620,9 +621,10 @@ def _parser_fidelity(sub):
 
 def cmd_fidelity(args) -> int:
     import physics  # imported only by this command
+    from ..experiments import fidelity
 
-    from .dataset import load_dataset
-    from .world import GridWorld
+    from ..dataset import load_dataset
+    from ..world import GridWorld
 
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")
@@ -636,7 +638,7 @@ def cmd_fidelity(args) -> int:
         raise UsageError("--runs/--seed: only with --preset")
     kw = {f: getattr(args, a) for a, f in _PHYSICS_FLAGS.items() if getattr(args, a) is not None}
     pcfg = physics.PhysicsConfig(**kw)
-    fcfg = physics.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
+    fcfg = fidelity.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
                                   seed=args.seed if args.seed is not None else 0)
     if args.map is not None:
         try:
@@ -652,7 +654,7 @@ def cmd_fidelity(args) -> int:
     progress = Progress("fidelity")
     t0 = time.perf_counter()
     try:
-        s, paths = physics.fidelity_report(source, args.out, fcfg, args.json, progress, label)
+        s, paths = fidelity.fidelity_report(source, args.out, fcfg, args.json, progress, label)
     finally:
         progress.close()
     pct = lambda v: "n/a" if v is None or v != v else f"{100 * v:.2f}%"  # noqa: E731
@@ -714,16 +716,16 @@ def _parser_train(sub):
 def cmd_train(args) -> int:
     import json
 
-    from .dataset import dataset_config, load_dataset
-    from .experiments import TrainConfig, train_and_score
-    from .files import write_text_atomic
-    from .models import save_model
+    from ..dataset import dataset_config, load_dataset
+    from ..experiments.training import TrainConfig, train_and_score
+    from ..files import write_text_atomic
+    from ..models import save_model
 
     config = TrainConfig(model=args.model, features=args.features, split=args.split, seed=args.seed,
                          test_size=args.test_size, stratify=args.stratify, params=_parse_params(args.param))
     _check_model_out(args.out)
     _check_out_file(args.json, "--json")
-    from .models import make_model
+    from ..models import make_model
 
     make_model(config.model, **{k: tuple(v) if k == "hidden_layers" else v for k, v in config.params.items()})
     df = load_dataset(args.data)
@@ -758,11 +760,11 @@ def cmd_score(args) -> int:
 
     import numpy as np
 
-    from .dataset import load_dataset
-    from .experiments import TRAIN_COLUMNS, check_columns, score_predictions
-    from .features import check_feature_set, feature_matrix
-    from .files import write_text_atomic
-    from .models import load_model, predict_model
+    from ..dataset import load_dataset
+    from ..experiments.training import TRAIN_COLUMNS, check_columns, score_predictions
+    from ..features import check_feature_set, feature_matrix
+    from ..files import write_text_atomic
+    from ..models import load_model, predict_model
 
     _check_out_file(args.json, "--json")
     if args.features is not None:
@@ -801,7 +803,7 @@ def _parser_reproduce(sub):
 
 
 def cmd_reproduce(args) -> int:
-    from . import reproduce as rp
+    from ..experiments import reproduce as rp
 
     if args.table not in ("table3", "table4"):
         raise UsageError(f"reproduce: {args.table!r} is not table3 or table4")
@@ -844,8 +846,8 @@ def _parser_eda(sub):
 
 
 def cmd_eda(args) -> int:
-    from .dataset import load_dataset
-    from .eda import eda_report
+    from ..dataset import load_dataset
+    from ..experiments.eda import eda_report
 
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out: {str(args.out)!r} exists and is not a folder")

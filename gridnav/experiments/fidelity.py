@@ -45,9 +45,9 @@ from gridnav.files import AtomicFile
 from gridnav.sensors import grid_sensors
 from gridnav.world import GridWorld
 
-from .config import PhysicsConfig
-from .replay import Replay, expert_replay, is_squeeze, path_actions, replay_path
-from .world import PhysicsWorld
+from physics.config import PhysicsConfig
+from physics.replay import Replay, expert_replay, is_squeeze, path_actions, replay_path
+from physics.world import PhysicsWorld
 
 ProgressFn = Callable[[int, int], None]
 RULES = ("free", "no-corner-cut")

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .directions import NAMES
-from .errors import DatasetError
-from .features import FEATURE_SETS, SENSORS, feature_matrix
-from .plots import new_figure, save_png
+from ..directions import NAMES
+from ..errors import DatasetError
+from ..features import FEATURE_SETS, SENSORS, feature_matrix
+from ..plots import new_figure, save_png
 
 EDA_COLUMNS = SENSORS + ["distance_to_goal", "goal_direction", "action", "optimal_actions", "run_id"]
 PAPER_CONFLICTS = {"sensors": 0.317, "sensors+goal_direction": 0.088}
@@ -235,7 +235,7 @@ def _conflict_rows(name, c, paper=None):
 def eda_report(table, out_dir, label: str = "dataset") -> dict:
     """Compute everything, write fig1..fig4 PNGs, eda.md and eda.json into ``out_dir``; returns
     the numbers (JSON-able) and the paths."""
-    from .files import write_text_atomic
+    from ..files import write_text_atomic
 
     _check(table)
     out = Path(out_dir)

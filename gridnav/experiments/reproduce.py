@@ -27,10 +27,10 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__
-from .errors import ConfigError
-from .models import MODEL_NAMES, PAPER_NAMES, SCALED, check_model_name, default_n_jobs
-from .plots import new_figure, save_png
+from .. import __version__
+from ..errors import ConfigError
+from ..models import MODEL_NAMES, PAPER_NAMES, SCALED, check_model_name, default_n_jobs
+from ..plots import new_figure, save_png
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -87,8 +87,8 @@ def cached_dataset(preset_name: str, data_dir="data", runs: int | None = None):
     cached as ``<preset>-<runs>runs.parquet``). Returns (DataFrame, path)."""
     from dataclasses import replace
 
-    from .dataset import dataset_config, generate_dataset, load_dataset, preset, save_dataset
-    from .errors import DatasetError
+    from ..dataset import dataset_config, generate_dataset, load_dataset, preset, save_dataset
+    from ..errors import DatasetError
 
     config = preset(preset_name)
     name = preset_name
@@ -132,28 +132,28 @@ def _init_worker():
 
 @lru_cache(maxsize=4)
 def _load(path: str):
-    from .dataset import load_dataset
+    from ..dataset import load_dataset
 
     return load_dataset(path)
 
 
 @lru_cache(maxsize=8)
 def _split(path: str, split: str, seed: int):
-    from .experiments import split_indices
+    from .training import split_indices
 
     return split_indices(_load(path), split, 0.2, seed)
 
 
 def _run_job(job: dict) -> dict:
     """One fit and score; ``job`` is a plain dict so it crosses process boundaries."""
-    from .experiments import TrainConfig, train_and_score
+    from .training import TrainConfig, train_and_score
 
     table = _load(job["data"])
     config = TrainConfig(model=job["model"], features=job["features"], split=job["split"], seed=job["seed"],
                          params=job.get("params", {}), scale=job.get("scale"))
     labels = job.get("labels")
     if labels == "goal-closest":
-        from .experiments import goal_closest_labels
+        from .training import goal_closest_labels
 
         table = table.copy()
         table["action"] = goal_closest_labels(table).astype(table["action"].dtype)
@@ -530,7 +530,7 @@ def table3_chart(result: dict, path: Path) -> Path:
 def write_table3(result: dict, out_dir="reports", merge: bool = True) -> dict:
     """Write table3.md, table3.csv, table3.json and table3.png into ``out_dir`` (merging with an
     earlier table3.json there, so a row run and a world run end up in one report)."""
-    from .files import write_text_atomic
+    from ..files import write_text_atomic
 
     out = Path(out_dir)
     jpath = out / "table3.json"
@@ -773,7 +773,7 @@ def table4_chart(result: dict, path: Path) -> Path:
 
 def write_table4(result: dict, out_dir="reports", merge: bool = True) -> dict:
     """Write table4.md, table4.csv, table4.json and table4.png into ``out_dir``."""
-    from .files import write_text_atomic
+    from ..files import write_text_atomic
 
     out = Path(out_dir)
     jpath = out / "table4.json"
