@@ -13,8 +13,9 @@ import argparse
 import time
 from dataclasses import replace
 
+import physics  # noqa: F401  (registers the "physics" backend used below)
 from gridnav import generate_dataset
-from gridnav.app.cli import deviation_table, metrics_table
+from gridnav.app.reports import deviation_table, metrics_table
 from gridnav.dagger import fit
 from gridnav.dataset import preset
 from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate

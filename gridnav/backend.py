@@ -4,13 +4,20 @@ A backend holds one world and an agent in it: ``reset(cell)`` puts the agent on 
 ``step(action)`` tries one of the 8 moves and reports an :class:`Outcome`, ``cell`` and
 ``position`` say where the agent is, ``read_sensors(points)`` gives range readings in the grid's
 unit (free cells). Evaluation, recording and video take any backend, so "grid vs physics" is
-one argument. The physics implementation lives in ``physics.PhysicsWorld``.
+one argument.
+
+Backends are reached by name through a registry: :func:`register_backend` stores a factory,
+called as ``factory(world, config, seed, index) -> Backend`` (``config`` an
+:class:`gridnav.evaluate.EvalConfig`, ``seed`` the evaluation seed, ``index`` the world's index,
+so a backend can derive its own random streams from them), and :func:`make_backend` calls it.
+"grid" is built in; ``import physics`` registers "physics" (:class:`physics.PhysicsWorld`). The
+core never imports a backend package itself (docs/design.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -116,3 +123,42 @@ class GridBackend:
         """(N, 8) readings at the given cells (default: the agent's cell)."""
         cells = np.array([self._cell]) if points is None else np.floor(np.asarray(points, dtype=float)).astype(np.int64)
         return grid_sensors(self.world.occupancy, cells.reshape(-1, 2)).astype(np.float64)
+
+
+# ----------------------------------------------------------------------------- registry
+
+BackendFactory = Callable[[GridWorld, object, int, int], Backend]
+"""``factory(world, config, seed, index) -> Backend``; ``config`` is an EvalConfig."""
+
+_FACTORIES: dict[str, BackendFactory] = {}
+
+
+def register_backend(name: str, factory: BackendFactory) -> None:
+    """Make ``make_backend(name, ...)`` call ``factory``. Registering a name again replaces its
+    factory (so re-importing a backend package is harmless)."""
+    if not isinstance(name, str) or not name:
+        raise ConfigError("name", name, "a non-empty string")
+    if not callable(factory):
+        raise ConfigError("factory", factory, "a callable (world, config, seed, index) -> Backend")
+    _FACTORIES[name] = factory
+
+
+def backend_names() -> tuple[str, ...]:
+    """The registered backend names, in registration order ("grid" first)."""
+    return tuple(_FACTORIES)
+
+
+def make_backend(name: str, world: GridWorld, config, seed: int = 0, index: int = 0) -> Backend:
+    """A new backend ``name`` holding ``world``, built by its registered factory."""
+    factory = _FACTORIES.get(name)
+    if factory is None:
+        raise ConfigError("backend", name, "a registered backend: " + ", ".join(_FACTORIES)
+                          + " (physics registers itself on `import physics`)")
+    return factory(world, config, seed, index)
+
+
+def _grid_factory(world: GridWorld, config, seed: int, index: int) -> GridBackend:
+    return GridBackend(world, config.diagonal)
+
+
+register_backend("grid", _grid_factory)

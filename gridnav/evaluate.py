@@ -15,7 +15,7 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from .backend import GridBackend
+from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH
 from .errors import ConfigError
 from .expert import distance_field, optimal_moves
@@ -23,7 +23,7 @@ from .sensors import bearing
 from .world import GridWorld, WorldConfig, generate_world
 
 EVAL_STREAM = 0x6576616C  # "eval"
-BACKENDS = ("grid", "physics")
+BACKENDS = ("grid", "physics")  # the names EvalConfig accepts; physics registers its own on import
 OUTCOMES = ("success", "collision", "loop", "timeout")
 DEVIATION_BUCKETS = ("0-1", "2-3", "4+")
 
@@ -191,13 +191,10 @@ class Episode:
         return self.outcome == "success"
 
 
-def make_backend(world: GridWorld, config: EvalConfig, rng: np.random.Generator | None = None):
-    """The backend named by ``config.backend`` for ``world``; ``rng`` draws physics sensor noise."""
-    if config.backend == "grid":
-        return GridBackend(world, config.diagonal)
-    import physics  # imported only when a physics episode is asked for
-
-    return physics.PhysicsWorld(world, config.physics, rng=rng)
+def make_backend(world: GridWorld, config: EvalConfig, seed: int = 0, index: int = 0):
+    """The backend named by ``config.backend`` for evaluation world ``index`` of ``seed``, from
+    the registry of :mod:`gridnav.backend` ("physics" is there once ``physics`` is imported)."""
+    return _make_backend(config.backend, world, config, seed, index)
 
 
 def path_deviation(path, start, goal) -> float:
@@ -238,10 +235,12 @@ def observe(backends, goals) -> dict[str, np.ndarray]:
 
 
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
-                 lockstep: bool = True, progress: Callable[[int, int], None] | None = None) -> list[Episode]:
+                 lockstep: bool = True, progress: Callable[[int, int], None] | None = None,
+                 seed: int = 0) -> list[Episode]:
     """Drive ``policy`` from start toward goal in every world. ``lockstep`` steps all episodes
     together (one policy call per step); otherwise one episode at a time, one call per step
-    (the slow reference that must give the same episodes)."""
+    (the slow reference that must give the same episodes). ``seed`` and the world's index are
+    handed to the backend factory (physics derives its sensor noise from them)."""
     policy.reset(worlds, config.expert_rule)
     if lockstep:
         groups = [list(range(len(worlds)))]
@@ -250,7 +249,7 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     episodes: list[Episode | None] = [None] * len(worlds)
     done = 0
     for group in groups:
-        for i, ep in zip(group, _run_group(policy, worlds, group, config)):
+        for i, ep in zip(group, _run_group(policy, worlds, group, config, seed)):
             episodes[i] = ep
         done += len(group)
         if progress is not None:
@@ -258,11 +257,11 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     return episodes  # type: ignore[return-value]
 
 
-def _run_group(policy, worlds, ids, config):
+def _run_group(policy, worlds, ids, config, seed=0):
     eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
     for i in ids:
         ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
-        b = make_backend(worlds[i], config, np.random.default_rng([EVAL_STREAM, i]))
+        b = make_backend(worlds[i], config, seed, i)
         b.reset(worlds[i].start)
         ep.cells.append(tuple(b.cell))
         ep.positions.append(tuple(b.position))
@@ -370,5 +369,5 @@ def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: 
     if isinstance(worlds, bool) or not isinstance(worlds, int) or worlds <= 0:
         raise ConfigError("worlds", worlds, "an integer > 0")
     ws = eval_worlds(world_config, worlds, seed)
-    episodes = run_episodes(policy, ws, config, progress=progress)
+    episodes = run_episodes(policy, ws, config, progress=progress, seed=seed)
     return summarize(episodes, seed=seed), episodes

@@ -1,0 +1,81 @@
+"""The commands about worlds and datasets: ``generate``, ``world``, ``info``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .args import Progress, UsageError, dataset_config_from_args, default_distance, integer, number, positive_int
+from .reports import describe_dataset
+
+
+def parser_generate(sub):
+    p = sub.add_parser("generate", help="generate a labelled expert dataset")
+    p.add_argument("--preset", help="paper-3k, paper-10k or paper-10k-3walls (flags override it)")
+    p.add_argument("--runs", type=positive_int)
+    p.add_argument("--size", type=integer)
+    p.add_argument("--obstacle-prob", type=number)
+    p.add_argument("--walls", type=integer)
+    p.add_argument("--wall-min-len", type=integer)
+    p.add_argument("--wall-max-len", type=integer)
+    p.add_argument("--min-distance", type=number)
+    p.add_argument("--diagonal", choices=None, help="free (default) or no-corner-cut")
+    p.add_argument("--seed", type=integer)
+    p.add_argument("--workers", type=integer)
+    p.add_argument("--format", help="parquet (default) or csv")
+    p.add_argument("--out", required=True, type=Path, help="output file (parent folders are created)")
+
+
+def cmd_generate(args) -> int:
+    from ..dataset import write_dataset
+
+    config = dataset_config_from_args(args)
+    progress = Progress("generate")
+    t0 = time.perf_counter()
+    try:
+        path, rows = write_dataset(config, args.out, format=args.format, progress=progress)
+    finally:
+        progress.close()
+    dt = time.perf_counter() - t0
+    print(f"{config.runs} runs, {rows} rows ({rows / config.runs:.2f} per run) in {dt:.2f} s "
+          f"({rows / dt:,.0f} rows/s) -> {path}")
+    return 0
+
+
+def parser_world(sub):
+    p = sub.add_parser("world", help="print one random world with its expert path")
+    p.add_argument("--seed", type=integer, default=0)
+    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--size", type=integer, default=20)
+    p.add_argument("--obstacle-prob", type=number, default=0.1)
+    p.add_argument("--diagonal", default="free")
+
+
+def cmd_world(args) -> int:
+    import numpy as np
+
+    from ..expert import astar_with_cost
+    from ..world import WorldConfig, generate_world
+
+    if args.seed < 0:
+        raise UsageError(f"--seed: {args.seed} must be >= 0")
+    config = WorldConfig(size=args.size, obstacle_prob=args.obstacle_prob, wall_count=args.walls,
+                         diagonal=args.diagonal, min_start_goal_distance=default_distance(args.size))
+    world = generate_world(config, np.random.default_rng(args.seed))
+    path, cost = astar_with_cost(world.occupancy, world.start, world.goal, config.diagonal)
+    print(world.render(path))
+    print(f"start {world.start}  goal {world.goal}  moves {len(path) - 1}  cost {cost:.3f}  "
+          f"(S start, G goal, * path, # blocked; north up)")
+    return 0
+
+
+def parser_info(sub):
+    p = sub.add_parser("info", help="summarise a dataset file")
+    p.add_argument("file", type=Path)
+
+
+def cmd_info(args) -> int:
+    from ..dataset import load_dataset
+
+    print(describe_dataset(load_dataset(args.file)))
+    return 0

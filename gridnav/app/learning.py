@@ -1,0 +1,173 @@
+"""The commands that fit and score models: ``train`` (one classifier on a dataset), ``score``
+(a saved model on a dataset) and ``dagger`` (DAgger against behaviour cloning)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from .args import (
+    UsageError, check_model_out, check_out_file, check_out_folder, integer, number, parse_params, positive_int,
+    register_backends,
+)
+from .reports import dagger_report, plot_dagger
+
+
+def parser_train(sub):
+    p = sub.add_parser("train", help="train one classifier on a dataset, score it, save it")
+    p.add_argument("--data", required=True, type=Path, help="a dataset file from `gridnav generate`")
+    p.add_argument("--model", required=True, help="rf, xgb, logreg, svm, nb, knn or mlp")
+    p.add_argument("--features", default="dist+dir", help="dist, dist+dir (default) or dist+dir-sincos")
+    p.add_argument("--split", default="row", help="row (the paper's protocol, default) or world (by run_id)")
+    p.add_argument("--seed", type=integer, default=42, help="split and model seed (default 42, the paper's)")
+    p.add_argument("--test-size", type=number, default=0.2)
+    p.add_argument("--stratify", action="store_true", help="row split stratified by action (the paper's text)")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="model parameter, e.g. hidden_layers=[64,32]")
+    p.add_argument("--jobs", type=positive_int, help="threads for the models that use them (default 1; see gridnav.models.make_model)")
+    p.add_argument("--out", required=True, type=Path, help="model folder (manifest.json + weights)")
+    p.add_argument("--json", type=Path, help="write the scores as JSON here")
+
+
+def cmd_train(args) -> int:
+    import json
+
+    from ..dataset import dataset_config, load_dataset
+    from ..experiments.training import TrainConfig, train_and_score
+    from ..files import write_text_atomic
+    from ..models import save_model
+
+    config = TrainConfig(model=args.model, features=args.features, split=args.split, seed=args.seed,
+                         test_size=args.test_size, stratify=args.stratify, params=parse_params(args.param))
+    check_model_out(args.out)
+    check_out_file(args.json, "--json")
+    from ..models import make_model
+
+    make_model(config.model, **{k: tuple(v) if k == "hidden_layers" else v for k, v in config.params.items()})
+    df = load_dataset(args.data)
+    print(f"training {config.model} on {len(df):,} rows of {args.data} ({config.features}, {config.split} split, "
+          f"seed {config.seed})", file=sys.stderr)
+    result = train_and_score(df, config, n_jobs=args.jobs)
+    summary = result.summary()
+    cfg = dataset_config(df)
+    train_config = {**config.to_dict(), "data": str(args.data), "n_train": result.n_train, "n_test": result.n_test,
+                    "dataset_config": cfg.to_dict() if cfg else None}
+    scores = {k: summary[k] for k in ("accuracy", "optimal_move_accuracy", "fit_seconds", "n_train", "n_test")}
+    path = save_model(result.model, args.out, config.features, train_config=train_config, model_name=config.model,
+                      metrics=scores)
+    print(f"{config.model} ({config.features}, {config.split} split): accuracy {result.accuracy:.4f}, any-optimal "
+          f"{result.optimal_move_accuracy:.4f}; {result.n_train:,} train / {result.n_test:,} test rows; fit "
+          f"{result.fit_seconds:.2f} s -> {path}")
+    if args.json:
+        write_text_atomic(args.json, json.dumps({**summary, "data": str(args.data), "out": str(path)}, indent=2) + "\n")
+    return 0
+
+
+def parser_score(sub):
+    p = sub.add_parser("score", help="score a saved model on every row of a dataset")
+    p.add_argument("--model", required=True, type=Path, help="a model folder from `gridnav train`")
+    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--features", help="the feature set you expect the model to use (checked)")
+    p.add_argument("--json", type=Path)
+
+
+def cmd_score(args) -> int:
+    import json
+
+    import numpy as np
+
+    from ..dataset import load_dataset
+    from ..experiments.training import TRAIN_COLUMNS, check_columns, score_predictions
+    from ..features import check_feature_set, feature_matrix
+    from ..files import write_text_atomic
+    from ..models import load_model, predict_model
+
+    check_out_file(args.json, "--json")
+    if args.features is not None:
+        check_feature_set(args.features)
+    model = load_model(args.model)
+    if args.features is not None:
+        model.check_feature_set(args.features)
+    df = load_dataset(args.data)
+    check_columns(df, TRAIN_COLUMNS, "to score a model")
+    pred = predict_model(model, feature_matrix(df, model.feature_set))
+    s = score_predictions(np.asarray(df["action"]), pred, np.asarray(df["optimal_actions"]))
+    print(f"{model.model_name} ({model.feature_set}) on {len(df):,} rows of {args.data}: accuracy "
+          f"{s['accuracy']:.4f}, any-optimal {s['optimal_move_accuracy']:.4f}")
+    if args.json:
+        write_text_atomic(args.json, json.dumps({"model": str(args.model), "model_name": model.model_name,
+                                                 "features": model.feature_set, "data": str(args.data),
+                                                 "rows": len(df), **s}, indent=2) + "\n")
+    return 0
+
+
+
+def parser_dagger(sub):
+    p = sub.add_parser("dagger", help="DAgger against behaviour cloning and full-coverage expert data")
+    p.add_argument("--model", default="rf", help="rf, xgb, logreg, svm, nb, knn or mlp")
+    p.add_argument("--features", default="dist+dir")
+    p.add_argument("--iterations", type=integer, default=5)
+    p.add_argument("--runs", type=positive_int, default=3000, help="training worlds")
+    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--backend", default="grid", help="grid (default) or physics (labels use no-corner-cut)")
+    p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+    p.add_argument("--eval-worlds", type=positive_int, default=500)
+    p.add_argument("--beta", type=number, default=0.5, help="expert share of the mixture in iteration 1")
+    p.add_argument("--decay", type=number, default=0.5, help="beta's factor per iteration")
+    p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
+    p.add_argument("--seed", type=integer, default=0)
+    p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
+
+
+
+def cmd_dagger(args) -> int:
+    import json
+
+    from ..dagger import DaggerConfig, dagger, fit, full_coverage_dataset
+    from ..dataset import DatasetConfig
+    from ..evaluate import EvalConfig, ModelPolicy, evaluate
+    from ..features import check_feature_set
+    from ..files import write_text_atomic
+    from ..models import check_model_name, make_model, save_model
+    from ..world import WorldConfig
+
+    check_out_folder(args.out)
+    check_model_name(args.model)
+    check_feature_set(args.features)
+    register_backends()
+    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
+                          seed=args.seed)
+    config = DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
+                          eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
+    make = lambda: make_model(args.model, random_state=args.seed)  # noqa: E731
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+
+    def done(it):
+        save_model(it.model, args.out / f"iteration_{it.iteration}", args.features,
+                   train_config={"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows},
+                                 "dataset": train.to_dict()})
+        rows.append({"iteration": it.iteration, "beta": it.beta, "rows": it.rows, **it.summary})
+        print(f"iteration {it.iteration}  beta {it.beta:.3f}  rows {it.rows:>8}  success {it.summary['success_rate']:.3f}"
+              f"  SPL {it.summary['spl']:.3f}  collisions {it.summary['collision_rate']:.3f}"
+              f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    dagger(make, args.features, config, on_iteration=done)
+    full = None
+    if args.full_coverage:
+        df = full_coverage_dataset(train)
+        model = fit(make, args.features, df)
+        full, _ = evaluate(ModelPolicy(model, args.features), train.world, args.eval_worlds, args.seed, ev)
+        full["rows"] = len(df)
+        save_model(model, args.out / "full_coverage", args.features, train_config={"dataset": train.to_dict(),
+                                                                                   "full_coverage": True})
+        print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
+    result = {"model": args.model, "features": args.features, "backend": args.backend, "runs": args.runs,
+              "walls": args.walls, "iterations": rows, "full_coverage": full}
+    write_text_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
+    plot_dagger(rows, full, args.out / "success.png")
+    write_text_atomic(args.out / "report.md", dagger_report(rows, full, args.model, args.features, args.backend))
+    print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
+    return 0
+

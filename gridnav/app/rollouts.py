@@ -1,0 +1,161 @@
+"""The commands that drive a policy in fresh worlds: ``evaluate`` (closed-loop metrics),
+``record`` (a Rerun .rrd) and ``video`` (an mp4), on the grid or in physics."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .args import Progress, check_out_file, integer, load_policy, number, positive_int, register_backends
+from .reports import evaluation_report, results_tables
+
+
+def parser_evaluate(sub):
+    p = sub.add_parser("evaluate", help="closed-loop success, SPL and collisions of a policy in new worlds")
+    p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
+    p.add_argument("--worlds", type=positive_int, default=1000)
+    p.add_argument("--backend", default="grid", help="grid (default) or physics")
+    p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
+    p.add_argument("--features", help="with a model: the feature set it must have been trained on")
+    p.add_argument("--seed", type=integer, default=0)
+    p.add_argument("--out", type=Path, help="markdown report")
+    p.add_argument("--json", type=Path, help="metrics as JSON")
+
+
+
+def cmd_evaluate(args) -> int:
+    import json
+
+    from ..evaluate import EvalConfig, evaluate
+    from ..files import write_text_atomic
+    from ..world import WorldConfig
+
+    check_out_file(args.out, "--out")
+    check_out_file(args.json, "--json")
+    register_backends()
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
+    world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
+    policy = load_policy(args.policy, args.seed, args.features)
+    progress = Progress("evaluate", "episode")
+    try:
+        summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress)
+    finally:
+        progress.close()
+    label = f"{policy.name} ({args.backend})"
+    text = results_tables({label: summary})
+    print(text)
+    if args.out:
+        write_text_atomic(args.out, evaluation_report(text, args.worlds, args.walls, args.seed))
+    if args.json:
+        record = {"policy": args.policy, "backend": args.backend, "walls": args.walls, "seed": args.seed, **summary}
+        write_text_atomic(args.json, json.dumps(record, indent=2))
+    return 0
+
+
+
+def _rollout_flags(p, episodes: int):
+    p.add_argument("--policy", default="expert", help="expert (default), random, or a model directory")
+    p.add_argument("--backend", default="grid", help="grid (default) or physics")
+    p.add_argument("--episodes", type=positive_int, default=episodes)
+    p.add_argument("--seed", type=integer, default=0, help="evaluation worlds' seed (and the random policy's)")
+    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+
+
+def _rollouts(args):
+    """(tracks, EvalConfig, policy name) of ``args.episodes`` fresh worlds, with both ray sets."""
+    from viz.scene import build_tracks
+
+    from ..evaluate import EvalConfig, eval_worlds, run_episodes
+    from ..world import WorldConfig
+
+    register_backends()
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
+    policy = load_policy(args.policy, args.seed)
+    progress = Progress("episodes", "episode")
+    try:
+        episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
+    finally:
+        progress.close()
+    return build_tracks(episodes, config), config, policy.name
+
+
+def _n_episodes(tracks) -> str:
+    return f"{len(tracks)} episode" + ("" if len(tracks) == 1 else "s")
+
+
+def _outcomes(tracks) -> str:
+    from collections import Counter
+
+    return ", ".join(f"{n} {k}" for k, n in Counter(t.episode.outcome for t in tracks).most_common())
+
+
+def parser_record(sub):
+    p = sub.add_parser("record", help="log episodes with their sensor rays to a Rerun .rrd")
+    _rollout_flags(p, 5)
+    p.add_argument("--layout", default="tree", help="tree (default: one file, episodes/{i}/...) or files (one each)")
+    p.add_argument("--out", required=True, type=Path, help="the .rrd file (parent folders are created)")
+
+
+def cmd_record(args) -> int:
+    from viz.record import RecordConfig, record_episodes
+
+    from ..evaluate import EvalConfig
+    from ..files import check_out_path
+
+    check_out_path(args.out, ".rrd")
+    EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
+    rconfig = RecordConfig(layout=args.layout)
+    t0 = time.perf_counter()
+    tracks, _, name = _rollouts(args)
+    progress = Progress("record", "episode")
+    try:
+        files = record_episodes(tracks, args.out, rconfig, progress=progress)
+    finally:
+        progress.close()
+    size = sum(f.stat().st_size for f in files)
+    print(f"{_n_episodes(tracks)} ({name}, {args.backend}): {_outcomes(tracks)}; "
+          f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.2f} s")
+    for f in files:
+        print(f"-> {f}   (open with: rerun {f})")
+    return 0
+
+
+def parser_video(sub):
+    p = sub.add_parser("video", help="render episodes to an H.264 mp4 (top-down and/or 3D)")
+    _rollout_flags(p, 2)
+    p.add_argument("--view", default="both", help="topdown, 3d or both (default, side by side)")
+    p.add_argument("--fps", type=number, default=10.0)
+    p.add_argument("--width", type=integer, help="frame width (even; default 960 for both, else 640)")
+    p.add_argument("--height", type=integer, default=480, help="frame height (even; default 480)")
+    p.add_argument("--frames-per-step", type=integer, default=1, help="frames per move (more: smoother motion)")
+    p.add_argument("--rays", default="own", help="own (the backend's, default), grid, physics or both")
+    p.add_argument("--out", required=True, type=Path, help="the .mp4 file (parent folders are created)")
+
+
+def cmd_video(args) -> int:
+    from viz.video import VideoConfig, write_video
+
+    from ..evaluate import EvalConfig
+    from ..files import check_out_path
+
+    check_out_path(args.out, ".mp4")
+    EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    width = args.width if args.width is not None else (960 if args.view == "both" else 640)
+    vconfig = VideoConfig(view=args.view, width=width, height=args.height, fps=args.fps,
+                          frames_per_step=args.frames_per_step, rays=args.rays)
+    t0 = time.perf_counter()
+    tracks, _, name = _rollouts(args)
+    progress = Progress("video", "frame")
+    try:
+        info = write_video(tracks, args.out, vconfig, progress=progress)
+    finally:
+        progress.close()
+    dt = time.perf_counter() - t0
+    print(f"{_n_episodes(tracks)} ({name}, {args.backend}): {_outcomes(tracks)}; {info.frames} frames "
+          f"{info.width}x{info.height} at {info.fps:g} fps ({info.codec}) in {dt:.2f} s -> {info.path}")
+    return 0
+
