@@ -1,10 +1,16 @@
-"""gridnav.backend.GridBackend: legal moves arrive, illegal ones collide and leave the agent in place."""
+"""gridnav.backend: GridBackend (legal moves arrive, illegal ones collide and leave the agent in
+place) and the registry of backends by name (physics registers itself on import)."""
+
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import gridnav.backend as backend_mod
 from gridnav import ConfigError, GridWorld, WorldConfig, astar, generate_world, grid_sensors
-from gridnav.backend import Backend, GridBackend, Outcome
+from gridnav.backend import Backend, GridBackend, Outcome, backend_names, make_backend, register_backend
 from gridnav.directions import from_delta
 from gridnav_reference import MOVES, move_legal
 
@@ -164,3 +170,114 @@ def test_reset_and_step_validation(world):
     with pytest.raises(ConfigError) as info:
         GridBackend(world, "sideways")
     assert info.value.field == "diagonal"
+
+
+# ----------------------------------------------------------------------------- registry
+
+@pytest.fixture
+def registry(monkeypatch):
+    """A copy of the registry for one test, so a probe backend does not outlive it."""
+    monkeypatch.setattr(backend_mod, "_FACTORIES", dict(backend_mod._FACTORIES))
+
+
+def test_a_registered_factory_is_called_with_world_config_seed_and_index(world, registry):
+    from gridnav.evaluate import EvalConfig
+
+    calls = []
+
+    def probe(w, config, seed, index):
+        calls.append((w, config, seed, index))
+        return GridBackend(w, "no-corner-cut")
+
+    register_backend("probe", probe)
+    assert backend_names()[0] == "grid" and backend_names()[-1] == "probe"
+    config = EvalConfig()
+    b = make_backend("probe", world, config, 7, 3)
+    assert calls == [(world, config, 7, 3)]
+    assert isinstance(b, GridBackend) and b.diagonal == "no-corner-cut"
+
+
+def test_grid_is_built_in_and_follows_the_config_rule(world):
+    from gridnav.evaluate import EvalConfig
+    from gridnav.evaluate import make_backend as eval_make_backend
+
+    b = make_backend("grid", world, EvalConfig(diagonal="no-corner-cut"), 0, 0)
+    assert type(b) is GridBackend and b.diagonal == "no-corner-cut"
+    assert b.step(NE).status == "collision"  # (1, 1) -> (2, 2) cuts the corner of (1, 2) and (2, 1)
+    assert type(eval_make_backend(world, EvalConfig(), 0, 0)) is GridBackend
+
+
+def test_unknown_backend_names_the_registered_ones(world, registry):
+    from gridnav.evaluate import EvalConfig
+
+    register_backend("probe", lambda w, c, s, i: GridBackend(w))
+    with pytest.raises(ConfigError) as info:
+        make_backend("gazebo", world, EvalConfig(), 0, 0)
+    assert info.value.field == "backend" and info.value.value == "gazebo"
+    assert "grid" in str(info.value) and "probe" in str(info.value) and "import physics" in str(info.value)
+
+
+@pytest.mark.parametrize("name, factory", [("", lambda *a: None), (3, lambda *a: None), ("x", "not callable")])
+def test_register_backend_validation(name, factory, registry):
+    with pytest.raises(ConfigError):
+        register_backend(name, factory)
+    assert backend_names() == backend_mod.backend_names() and "x" not in backend_names()
+
+
+def test_physics_is_registered_by_importing_physics():
+    """In a fresh interpreter: the core alone knows only "grid", and asking for physics says how
+    to get it; after ``import physics`` the same call builds a PhysicsWorld."""
+    code = """
+import sys
+import gridnav, gridnav.evaluate as ev
+from gridnav.backend import backend_names
+from gridnav.errors import ConfigError
+assert "physics" not in sys.modules, "the core imported physics"
+assert backend_names() == ("grid",), backend_names()
+world = gridnav.GridWorld.from_ascii("S..\\n...\\n..G\\n")
+config = ev.EvalConfig(backend="physics")   # validated before physics is imported
+try:
+    ev.make_backend(world, config, 0, 0)
+except ConfigError as exc:
+    assert "import physics" in str(exc), exc
+else:
+    raise AssertionError("an unregistered backend was built")
+import physics
+assert backend_names() == ("grid", "physics"), backend_names()
+assert type(ev.make_backend(world, config, 0, 0)) is physics.PhysicsWorld
+print("ok")
+"""
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=root)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+
+
+def test_physics_noise_comes_from_its_own_seed_and_index_stream():
+    import physics
+    from gridnav.evaluate import EvalConfig, eval_rng
+
+    world = GridWorld.from_ascii(MAP)
+    noisy = EvalConfig(backend="physics", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    draws = {}
+    for seed, index in [(0, 0), (0, 1), (5, 0)]:
+        b = make_backend("physics", world, noisy, seed, index)
+        assert isinstance(b, physics.PhysicsWorld)
+        draws[seed, index] = b.rng.random(4)
+        assert np.array_equal(draws[seed, index], physics.noise_rng(seed, index).random(4))
+        assert not np.array_equal(draws[seed, index], eval_rng(seed, index).random(4))  # not the world's stream
+    assert len({tuple(v) for v in draws.values()}) == 3
+
+
+def test_episode_noise_follows_the_evaluation_seed_and_nothing_else_does():
+    import physics
+    from gridnav.evaluate import EvalConfig, ExpertPolicy, eval_worlds, run_episodes
+
+    worlds = eval_worlds(WorldConfig(diagonal="no-corner-cut"), 3, seed=2)
+    sensors = lambda eps: [np.array(e.sensors) for e in eps]  # noqa: E731
+    clean = EvalConfig(backend="physics")
+    a, b = (sensors(run_episodes(ExpertPolicy(), worlds, clean, seed=s)) for s in (0, 9))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))  # no noise: the seed changes nothing
+    noisy = EvalConfig(backend="physics", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    a, a2, b = (sensors(run_episodes(ExpertPolicy(), worlds, noisy, seed=s)) for s in (0, 0, 9))
+    assert all(np.array_equal(x, y) for x, y in zip(a, a2))
+    assert not all(x.shape == y.shape and np.array_equal(x, y) for x, y in zip(a, b))
