@@ -1,0 +1,184 @@
+"""The import contract of docs/design.md: which layer may import which.
+
+- core (``gridnav.*`` except ``gridnav.app`` and ``gridnav.experiments``) imports none of
+  physics, viz, gridnav.app, gridnav.experiments, pymunk, rerun, cv2, av;
+- ``physics`` imports only the core (and pymunk);
+- ``viz`` imports the core and physics;
+- ``gridnav.experiments`` never imports ``gridnav.app``.
+
+:func:`layer_violations` reads every module's AST (imports inside functions included, relative
+imports resolved, ``importlib.import_module("...")`` / ``__import__("...")`` with a literal name
+too), so it holds for deferred imports that load-time checks never see. The same rules are
+``[tool.importlinter]`` contracts in pyproject.toml, run here through ``lint-imports``.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("gridnav", "physics", "viz")
+_NOT_CORE = ("gridnav.app", "gridnav.experiments")
+FORBIDDEN = {
+    "core": ("physics", "viz", "gridnav.app", "gridnav.experiments", "pymunk", "rerun", "cv2", "av"),
+    "physics": ("viz", "gridnav.app", "gridnav.experiments", "rerun", "cv2", "av"),
+    "viz": ("gridnav.app", "gridnav.experiments"),
+    "experiments": ("gridnav.app",),
+    "app": (),
+}
+"""Layer -> the module prefixes it must not import."""
+
+
+@dataclass(frozen=True)
+class Violation:
+    path: str
+    """The file, relative to the source root (POSIX separators)."""
+    line: int
+    module: str
+    """The importing module."""
+    imported: str
+    """The forbidden module it names."""
+
+    def __str__(self):
+        return f"{self.path}:{self.line}: {self.module} imports {self.imported}"
+
+
+def _within(name: str, prefix: str) -> bool:
+    return name == prefix or name.startswith(prefix + ".")
+
+
+def layer_of(module: str) -> str:
+    """core, physics, viz, experiments or app."""
+    if _within(module, "gridnav.app"):
+        return "app"
+    if _within(module, "gridnav.experiments"):
+        return "experiments"
+    return "core" if _within(module, "gridnav") else module.split(".")[0]
+
+
+def _module_name(root: Path, path: Path) -> tuple[str, bool]:
+    """(dotted module name, is a package __init__) of a source file under ``root``."""
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    is_pkg = parts[-1] == "__init__"
+    if is_pkg:
+        parts.pop()
+    return ".".join(parts), is_pkg
+
+
+def imported_names(tree: ast.AST, module: str, is_pkg: bool):
+    """(line, absolute module name) for every import anywhere in ``tree``. ``from a import b``
+    yields ``a`` and ``a.b`` (b may be a submodule); relative imports are resolved against
+    ``module``."""
+    package = module.split(".") if is_pkg else module.split(".")[:-1]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[:len(package) - (node.level - 1)] if node.level > 1 else package
+                base_name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                base_name = node.module
+            if node.module:
+                yield node.lineno, base_name
+            for alias in node.names:
+                if alias.name != "*":
+                    yield node.lineno, f"{base_name}.{alias.name}"
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) \
+                and isinstance(node.args[0].value, str):
+            f = node.func
+            fname = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+            if fname in ("import_module", "__import__"):
+                yield node.lineno, node.args[0].value
+
+
+def layer_violations(root: Path) -> list[Violation]:
+    """Every import under ``root``/{gridnav,physics,viz} that breaks the layer rules, sorted."""
+    root = Path(root)
+    found = set()
+    for pkg in PACKAGES:
+        for path in sorted((root / pkg).rglob("*.py")):
+            module, is_pkg = _module_name(root, path)
+            forbidden = FORBIDDEN[layer_of(module)]
+            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+            for line, name in imported_names(tree, module, is_pkg):
+                for prefix in forbidden:
+                    if _within(name, prefix):
+                        found.add(Violation(path.relative_to(root).as_posix(), line, module, prefix))
+    return sorted(found, key=lambda v: (v.path, v.line, v.imported))
+
+
+def test_the_tree_keeps_its_layers():
+    assert [str(v) for v in layer_violations(ROOT)] == []
+
+
+def test_the_checker_reads_every_package():
+    """Guard against a checker that passes because it reads nothing."""
+    modules = {_module_name(ROOT, p)[0] for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
+    assert {"gridnav.evaluate", "gridnav.app.cli", "gridnav.experiments.fidelity", "physics", "viz.record"} <= modules
+    assert {layer_of(m) for m in modules} == {"core", "app", "experiments", "physics", "viz"}
+
+
+def _plant(root: Path, rel: str, text: str) -> int:
+    """Append ``text`` to ``root/rel``; returns the line number of its last line."""
+    path = root / rel
+    source = path.read_text(encoding="utf-8").rstrip("\n") + "\n\n\n" + text.rstrip("\n") + "\n"
+    path.write_text(source, encoding="utf-8")
+    return source.count("\n")
+
+
+@pytest.fixture
+def tree_copy(tmp_path):
+    for pkg in PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    return tmp_path
+
+
+PLANTS = [  # file, appended code, the importing module, what it names
+    ("gridnav/world.py", "def _planted():\n    import viz\n", "gridnav.world", "viz"),
+    ("gridnav/sensors.py", "def _planted():\n    from .app import cli\n", "gridnav.sensors", "gridnav.app"),
+    ("gridnav/features.py", "def _planted():\n    import importlib\n    return importlib.import_module('physics')\n",
+     "gridnav.features", "physics"),
+    ("physics/config.py", "from gridnav.app import cli\n", "physics.config", "gridnav.app"),
+    ("gridnav/experiments/eda.py", "def _planted():\n    from ..app import reports\n", "gridnav.experiments.eda",
+     "gridnav.app"),
+    ("viz/record.py", "def _planted():\n    from gridnav import experiments\n", "viz.record", "gridnav.experiments"),
+]
+
+
+def test_planted_upward_imports_are_reported_with_file_and_line(tree_copy):
+    assert layer_violations(tree_copy) == []
+    expected = [Violation(rel, _plant(tree_copy, rel, code), module, imported) for rel, code, module, imported in PLANTS]
+    assert layer_violations(tree_copy) == sorted(expected, key=lambda v: (v.path, v.line, v.imported))
+
+
+def _lint_imports(root: Path) -> subprocess.CompletedProcess:
+    script = Path(sys.executable).parent / "lint-imports"
+    if not script.exists():
+        pytest.skip("import-linter is not installed (pip install -e '.[dev]')")
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    return subprocess.run([str(script), "--no-cache", "--config", str(root / "pyproject.toml")], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_import_linter_contracts_are_kept():
+    r = _lint_imports(ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 kept, 0 broken" in r.stdout
+
+
+def test_import_linter_sees_a_planted_import_inside_a_function(tree_copy):
+    shutil.copy(ROOT / "pyproject.toml", tree_copy / "pyproject.toml")
+    line = _plant(tree_copy, "gridnav/world.py", "def _planted():\n    import viz\n")
+    r = _lint_imports(tree_copy)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "gridnav.world -> viz (l.%d)" % line in r.stdout, r.stdout
