@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,14 +21,6 @@ ROOT = Path(__file__).resolve().parents[1]
 GRIDNAV = ROOT / ".venv" / "bin" / "gridnav"
 if not GRIDNAV.exists():  # installed elsewhere: the console script beside this interpreter
     GRIDNAV = Path(sys.executable).parent / "gridnav"
-
-
-@pytest.fixture(autouse=True)
-def _keep_sigterm_handler():
-    # main() installs a SIGTERM handler; don't leave it on the test process.
-    old = signal.getsignal(signal.SIGTERM)
-    yield
-    signal.signal(signal.SIGTERM, old)
 
 
 def _files(root: Path):
@@ -307,30 +300,42 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _children_visible() -> bool:
+    """Whether this kernel lists child processes in /proc/<pid>/task/<tid>/children
+    (CONFIG_PROC_CHILDREN); without it, worker processes cannot be waited for."""
+    return Path(f"/proc/{os.getpid()}/task/{threading.get_native_id()}/children").exists()
+
+
+needs_children = pytest.mark.skipif(not _children_visible(),
+                                    reason="the kernel has no /proc/<pid>/task/*/children to see worker processes")
+
+
+def _wait_for(p, condition, what: str, timeout: float = 60.0) -> None:
+    """Poll ``condition()`` until it holds; fail (killing ``p``) if ``p`` exits or ``timeout``
+    seconds pass first."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if p.poll() is not None or time.monotonic() > deadline:
+            p.kill()
+            out, err = p.communicate()
+            pytest.fail(f"{what}: rc={p.returncode} {err}")
+        time.sleep(0.02)
+
+
 def _start_big_generate(folder: Path, *extra, new_session=False, workers=0):
-    """A real `gridnav generate` of 2,000,000 runs into ``folder``; returns once its temp file
-    exists (generation has started) and, with ``workers``, once that many worker processes run."""
+    """A real `gridnav generate` of 2,000,000 runs into ``folder``; returns once its temporary
+    ``.part`` file exists (the process is inside the atomic write, generating) and, with
+    ``workers``, once that many worker processes run."""
     def child_setup():  # Ctrl-C must reach Python even if our own parent ignores SIGINT
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
     p = subprocess.Popen([str(GRIDNAV), "generate", "--runs", "2000000", *extra, "--out", str(folder / "big.parquet")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=child_setup, start_new_session=new_session)
-    deadline = time.monotonic() + 60
-    while not (folder.exists() and any(folder.iterdir())):
-        if p.poll() is not None or time.monotonic() > deadline:
-            p.kill()
-            out, err = p.communicate()
-            pytest.fail(f"generation did not start: rc={p.returncode} {err}")
-        time.sleep(0.02)
-    while workers and len(_children(p.pid)) < workers:
-        if p.poll() is not None or time.monotonic() > deadline:
-            p.kill()
-            out, err = p.communicate()
-            pytest.fail(f"workers did not start: rc={p.returncode} {err}")
-        time.sleep(0.02)
-    time.sleep(0.3)  # inside the generation loop
-    assert any(n.name.endswith(".part") for n in folder.iterdir())
+    _wait_for(p, lambda: folder.is_dir() and any(n.name.endswith(".part") for n in folder.iterdir()),
+              "generation did not start")
+    if workers:
+        _wait_for(p, lambda: len(_children(p.pid)) >= workers, "workers did not start")
     return p
 
 
@@ -358,6 +363,7 @@ def test_interrupted_generation_leaves_no_file(tmp_path, sig):
 
 
 @pytest.mark.slow
+@needs_children
 def test_ctrl_c_with_two_workers_leaves_no_file(tmp_path):
     # Ctrl-C on a terminal signals the whole process group: the workers too.
     folder = tmp_path / "data"
@@ -369,9 +375,8 @@ def test_ctrl_c_with_two_workers_leaves_no_file(tmp_path):
     assert list(folder.iterdir()) == []
 
 
+@needs_children
 def test_interrupt_with_two_workers_prints_no_traceback(tmp_path):
-    if not Path(f"/proc/{os.getpid()}/task").exists():
-        pytest.skip("needs /proc to see the worker processes")
     # `kill` of the parent: it terminates its pool; the workers must not print tracebacks.
     folder = tmp_path / "data"
     p = _start_big_generate(folder, "--workers", "2", workers=2)
