@@ -10,6 +10,7 @@ import argparse
 import sys
 import time
 
+import physics  # registers the "physics" backend
 from gridnav import DatasetConfig, WorldConfig, generate_dataset
 from gridnav.dagger import fit
 from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, run_episodes
