@@ -34,96 +34,110 @@ from numba import njit
 
 from .directions import rule_code
 from .errors import NoPathError
-from .expert import _COST, _DX, _DY, _cell, _occ, legal
+from .expert import _COST, _DX, _DY, _cell, _occ
 
 
 def scratch_sizes(height: int, width: int) -> tuple[int, int]:
-    """(ncell, cap) for a grid of ``height`` x ``width`` cells: per-cell arrays hold ``ncell``
-    values, entry and heap arrays ``cap = 8 * ncell + 1`` (at most one push per legal move of
-    each closed cell, plus the start)."""
-    ncell = height * width
-    return ncell, 8 * ncell + 1
+    """(npad, cap) for a grid of ``height`` x ``width`` cells: per-cell arrays cover the grid
+    with a one-cell border, ``npad = (height + 2) * (width + 2)``; entry and heap arrays hold
+    ``cap = 8 * height * width + 1`` rows (at most one push per legal move of each closed cell,
+    plus the start)."""
+    return (height + 2) * (width + 2), 8 * height * width + 1
 
 
 @njit(cache=True)
-def paper_scratch(ncell):
-    """Scratch arrays of :func:`paper_search` for grids of ``ncell`` cells, reusable across calls
-    (callable from Python and from numba code): ``(cell_g, cell_e, ent_f, ent_g, ent_cell,
-    ent_par, ent_dep, heap)``."""
-    cap = 8 * ncell + 1
-    return (np.empty(ncell), np.empty(ncell, dtype=np.int64),
-            np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64),
-            np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
+def paper_scratch(height, width):
+    """Scratch arrays of :func:`paper_search` for ``height`` x ``width`` grids, reusable across
+    calls (callable from Python and from numba code): ``(cell_g, cell_e, ent, hkey, hidx)``,
+    sized by :func:`scratch_sizes`."""
+    npad = (height + 2) * (width + 2)
+    cap = 8 * height * width + 1
+    return (np.empty(npad), np.empty(npad, dtype=np.int64),
+            np.empty((cap, 3), dtype=np.int64), np.empty((cap, 2)), np.empty((cap, 2), dtype=np.int64))
 
 
 @njit(cache=True, inline="always")
-def _before(ent_f, ent_g, ent_cell, a, b):
-    """Heap order of entries a, b: (f, g, cell) — never all equal for two queued entries; the
-    entry index is a last, unused, resort that keeps the order total."""
-    if ent_f[a] != ent_f[b]:
-        return ent_f[a] < ent_f[b]
-    if ent_g[a] != ent_g[b]:
-        return ent_g[a] < ent_g[b]
-    if ent_cell[a] != ent_cell[b]:
-        return ent_cell[a] < ent_cell[b]
-    return a < b
+def _before(f, g, c, hkey, hidx, j):
+    """Whether key (f, g, c) comes before heap row j's. Two queued entries never tie on all
+    three (see the module docstring)."""
+    fj = hkey[j, 0]
+    if f != fj:
+        return f < fj
+    gj = hkey[j, 1]
+    if g != gj:
+        return g < gj
+    return c < hidx[j, 0]
 
 
 @njit(cache=True, inline="always")
-def _push(heap, n, ent_f, ent_g, ent_cell, e):
+def _push(hkey, hidx, n, f, g, c, e):
     i = n
     while i > 0:
         p = (i - 1) >> 1
-        q = heap[p]
-        if _before(ent_f, ent_g, ent_cell, e, q):
-            heap[i] = q
+        if _before(f, g, c, hkey, hidx, p):
+            hkey[i, 0] = hkey[p, 0]
+            hkey[i, 1] = hkey[p, 1]
+            hidx[i, 0] = hidx[p, 0]
+            hidx[i, 1] = hidx[p, 1]
             i = p
         else:
             break
-    heap[i] = e
+    hkey[i, 0] = f
+    hkey[i, 1] = g
+    hidx[i, 0] = c
+    hidx[i, 1] = e
     return n + 1
 
 
 @njit(cache=True, inline="always")
-def _pop(heap, n, ent_f, ent_g, ent_cell):
-    top = heap[0]
+def _pop(hkey, hidx, n):
+    """Remove the heap's first row (read it before calling); returns the new size."""
     n -= 1
-    last = heap[n]
+    f = hkey[n, 0]
+    g = hkey[n, 1]
+    c = hidx[n, 0]
+    e = hidx[n, 1]
     i = 0
     while True:
-        c = 2 * i + 1
-        if c >= n:
+        j = 2 * i + 1
+        if j >= n:
             break
-        if c + 1 < n and _before(ent_f, ent_g, ent_cell, heap[c + 1], heap[c]):
-            c += 1
-        if _before(ent_f, ent_g, ent_cell, heap[c], last):
-            heap[i] = heap[c]
-            i = c
-        else:
+        if j + 1 < n and not _before(hkey[j, 0], hkey[j, 1], hidx[j, 0], hkey, hidx, j + 1):
+            j += 1
+        if _before(f, g, c, hkey, hidx, j):
             break
-    heap[i] = last
-    return top, n
+        hkey[i, 0] = hkey[j, 0]
+        hkey[i, 1] = hkey[j, 1]
+        hidx[i, 0] = hidx[j, 0]
+        hidx[i, 1] = hidx[j, 1]
+        i = j
+    hkey[i, 0] = f
+    hkey[i, 1] = g
+    hidx[i, 0] = c
+    hidx[i, 1] = e
+    return n
 
 
 @njit(cache=True)
-def _path_less(ent_cell, ent_par, ent_dep, a, b, c):
-    """Whether path(a) + [c] < path(b) + [c] (Python list order of the cells' paper keys), where
-    a != b are popped entries and c is a cell on neither path (it is not closed yet)."""
-    da = ent_dep[a]
-    db = ent_dep[b]
+def _path_less(ent, a, b, c):
+    """Whether path(a) + [c] < path(b) + [c] (Python list order of the cells' keys), where
+    a != b are popped entries and c is a cell on neither path (it is not closed yet).
+    ``ent[e] = (cell, parent entry, depth)``."""
+    da = ent[a, 2]
+    db = ent[b, 2]
     child = a
     if da > db:
-        while ent_dep[a] > db:
+        while ent[a, 2] > db:
             child = a
-            a = ent_par[a]
+            a = ent[a, 1]
         if a == b:  # path(b) is a prefix of path(a): position db + 1 holds cell(child) vs c
-            return ent_cell[child] < c
+            return ent[child, 0] < c
     elif db > da:
-        while ent_dep[b] > da:
+        while ent[b, 2] > da:
             child = b
-            b = ent_par[b]
+            b = ent[b, 1]
         if a == b:  # path(a) is a prefix of path(b): c vs cell(child)
-            return c < ent_cell[child]
+            return c < ent[child, 0]
     # Equal depths, different entries: the first difference from the start is just below the
     # deepest common ancestor (popped entries and their cells correspond one to one).
     la = a
@@ -131,95 +145,99 @@ def _path_less(ent_cell, ent_par, ent_dep, a, b, c):
     while a != b:
         la = a
         lb = b
-        a = ent_par[a]
-        b = ent_par[b]
-    return ent_cell[la] < ent_cell[lb]
+        a = ent[a, 1]
+        b = ent[b, 1]
+    return ent[la, 0] < ent[lb, 0]
 
 
 @njit(cache=True)
-def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent_f, ent_g, ent_cell, ent_par,
-                 ent_dep, heap, path_x, path_y):
+def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y):
     """The paper's A* from (sx, sy) to (gx, gy) on ``occ`` [y, x] (True = blocked), legality by
     ``rule`` (0 free, 1 no-corner-cut). Writes the path start..goal (both included) as gridnav
-    (x, y) cells into ``path_x``/``path_y`` (length >= the path's, ``ncell`` always suffices) and
+    (x, y) cells into ``path_x``/``path_y`` (int64, ``height * width`` always suffices) and
     returns its number of cells, or -1 when the goal is unreachable. Start and goal must be free
     cells inside the grid (not checked here).
 
-    Scratch (see :func:`paper_scratch`, sizes :func:`scratch_sizes`): ``cell_g`` float64[ncell]
-    (best queued g; -1 once closed), ``cell_e`` int64[ncell] (that entry); entry arrays
-    ``ent_f``, ``ent_g`` float64[cap] and ``ent_cell``, ``ent_par``, ``ent_dep`` int64[cap];
-    ``heap`` int64[cap]. Cells are numbered by their paper key ``x * height + paper_y``, whose
-    integer order is the lexicographic order on (x, paper_y).
+    Scratch (see :func:`paper_scratch`, sizes :func:`scratch_sizes`), contents need not survive
+    between calls: ``cell_g`` float64[npad] (best queued g; -1 once closed, on blocked cells
+    and on the border), ``cell_e`` int64[npad] (that entry), ``ent`` int64[cap, 3] (cell,
+    parent entry, depth), ``hkey`` float64[cap, 2] (f, g) and ``hidx`` int64[cap, 2] (cell,
+    entry): the binary heap. Cells are numbered ``(x + 1) * (height + 2) + paper_y + 1`` on the
+    grid with a blocked border, so that their integer order is the lexicographic order on
+    (x, paper_y).
     """
     h, w = occ.shape
-    for k in range(h * w):
-        cell_g[k] = np.inf
-    s = sx * h + (h - 1 - sy)
-    goal = gx * h + (h - 1 - gy)
-    ent_f[0] = math.sqrt(float((sx - gx) * (sx - gx) + (sy - gy) * (sy - gy)))
-    ent_g[0] = 0.0
-    ent_cell[0] = s
-    ent_par[0] = -1
-    ent_dep[0] = 0
+    hp = h + 2
+    for k in range(hp * (w + 2)):
+        cell_g[k] = -1.0
+    for y in range(h):
+        for x in range(w):
+            cell_g[(x + 1) * hp + h - y] = -1.0 if occ[y, x] else np.inf
+    s = (sx + 1) * hp + h - sy
+    goal = (gx + 1) * hp + h - gy
+    ent[0, 0] = s
+    ent[0, 1] = -1
+    ent[0, 2] = 0
     cell_g[s] = 0.0
     cell_e[s] = 0
-    heap[0] = 0
-    n = 1
+    n = _push(hkey, hidx, 0, math.sqrt(float((sx - gx) * (sx - gx) + (sy - gy) * (sy - gy))), 0.0, s, 0)
     m = 1
     while n > 0:
-        e, n = _pop(heap, n, ent_f, ent_g, ent_cell)
-        u = ent_cell[e]
+        gu = hkey[0, 1]
+        u = hidx[0, 0]
+        e = hidx[0, 1]
+        n = _pop(hkey, hidx, n)
         if cell_g[u] < 0.0:  # closed
             continue
         cell_g[u] = -1.0
         if u == goal:
-            k = ent_dep[e]
+            k = ent[e, 2]
             length = k + 1
             while e >= 0:
-                c = ent_cell[e]
-                path_x[k] = c // h
-                path_y[k] = h - 1 - c % h
+                c = ent[e, 0]
+                path_x[k] = c // hp - 1
+                path_y[k] = h - c % hp
                 k -= 1
-                e = ent_par[e]
+                e = ent[e, 1]
             return length
-        ux = u // h
-        uy = h - 1 - u % h
-        gu = ent_g[e]
+        ux = u // hp - 1
+        uy = h - u % hp
+        du = ent[e, 2] + 1
         for i in range(8):
-            if not legal(occ, ux, uy, i, rule):
-                continue
-            v = u + _DX[i] * h - _DY[i]
+            v = u + _DX[i] * hp - _DY[i]
             bg = cell_g[v]
-            if bg < 0.0:  # closed: the entry would be popped and skipped
+            if bg < 0.0:  # blocked, outside, or closed (such an entry would pop and be skipped)
                 continue
+            vx = ux + _DX[i]
+            vy = uy + _DY[i]
+            if rule == 1 and _DX[i] != 0 and _DY[i] != 0:  # both sides lie inside, as v does
+                if occ[uy, vx] or occ[vy, ux]:
+                    continue
             ng = gu + _COST[i]
             if ng < bg:
-                vx = ux + _DX[i]
-                vy = uy + _DY[i]
-                ent_g[m] = ng
-                ent_f[m] = ng + math.sqrt(float((vx - gx) * (vx - gx) + (vy - gy) * (vy - gy)))
-                ent_cell[m] = v
-                ent_par[m] = e
-                ent_dep[m] = ent_dep[e] + 1
+                ent[m, 0] = v
+                ent[m, 1] = e
+                ent[m, 2] = du
                 cell_g[v] = ng
                 cell_e[v] = m
-                n = _push(heap, n, ent_f, ent_g, ent_cell, m)
+                f = ng + math.sqrt(float((vx - gx) * (vx - gx) + (vy - gy) * (vy - gy)))
+                n = _push(hkey, hidx, n, f, ng, v, m)
                 m += 1
             elif ng == bg:
                 b = cell_e[v]
-                if _path_less(ent_cell, ent_par, ent_dep, e, ent_par[b], v):
-                    ent_par[b] = e
-                    ent_dep[b] = ent_dep[e] + 1
+                if _path_less(ent, e, ent[b, 1], v):
+                    ent[b, 1] = e
+                    ent[b, 2] = du
     return -1
 
 
 class PaperWorkspace:
-    """Scratch and path arrays for :func:`paper_search` on grids of ``ncell`` cells."""
+    """Scratch and path arrays for :func:`paper_search` on ``height`` x ``width`` grids."""
 
-    def __init__(self, ncell: int):
-        self.scratch = paper_scratch(ncell)
-        self.path_x = np.empty(ncell, dtype=np.int64)
-        self.path_y = np.empty(ncell, dtype=np.int64)
+    def __init__(self, height: int, width: int):
+        self.scratch = paper_scratch(height, width)
+        self.path_x = np.empty(height * width, dtype=np.int64)
+        self.path_y = np.empty(height * width, dtype=np.int64)
 
     def arrays(self):
         """The arguments of :func:`paper_search` after ``rule``."""
@@ -236,7 +254,7 @@ def paper_astar(occupancy, start, goal, diagonal: str = "free") -> np.ndarray:
     occ = _occ(occupancy)
     sx, sy = _cell(occ, start, "start")
     gx, gy = _cell(occ, goal, "goal")
-    ws = PaperWorkspace(occ.size)
+    ws = PaperWorkspace(*occ.shape)
     n = paper_search(occ, sx, sy, gx, gy, rule_code(diagonal), *ws.arrays())
     if n < 0:
         raise NoPathError(f"no path from {(sx, sy)} to {(gx, gy)} under diagonal rule {diagonal!r}")

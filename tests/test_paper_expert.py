@@ -101,7 +101,7 @@ def test_kernel_matches_the_reference_and_is_optimal_on_550_worlds():
     unreachable = 0
     for w, rule in WORLDS:
         occ = np.ascontiguousarray(w.occupancy)
-        arrays = ws.setdefault(occ.shape, PaperWorkspace(occ.size)).arrays()
+        arrays = ws.setdefault(occ.shape, PaperWorkspace(*occ.shape)).arrays()
         n = paper_search(occ, *w.start, *w.goal, rule_code(rule), *arrays)
         ref = paper_reference_path(occ, w.start, w.goal, rule)
         best = cost_from(occ, w.start, rule)[w.goal[1], w.goal[0]]
