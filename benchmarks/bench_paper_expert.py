@@ -3,7 +3,8 @@ current expert on the same worlds, one core.
 
     PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_paper_expert.py [--preset paper-10k]
 
-Prints microseconds per path for the numba kernels called in a numba loop with reused scratch
+Prints microseconds per path (best of --repeat; wall clock, and process CPU time, which a
+loaded machine inflates less) for the numba kernels called in a numba loop with reused scratch
 (what a dataset kernel pays) and for the Python entry points (`paper_astar`, `gridnav.expert.astar`,
 which allocate their workspace per call).
 """
@@ -46,12 +47,12 @@ def _gridnav_all(occs, ends, rule, g, parent, closed, kf, kg, ks, knode, heap, p
     return total
 
 
-def best_of(fn, repeat):
+def best_of(fn, repeat, clock=time.perf_counter):
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best, out
 
 
@@ -75,6 +76,8 @@ def main():
     paper(), current()  # compile / load the cache
     t_paper, cells_paper = best_of(paper, args.repeat)
     t_cur, cells_cur = best_of(current, args.repeat)
+    c_paper, _ = best_of(paper, args.repeat, time.process_time)
+    c_cur, _ = best_of(current, args.repeat, time.process_time)
     n = len(worlds)
     t_pp, _ = best_of(lambda: [paper_astar(w.occupancy, w.start, w.goal) for w in worlds], 1)
     t_pc, _ = best_of(lambda: [astar(w.occupancy, w.start, w.goal) for w in worlds], 1)
@@ -83,6 +86,8 @@ def main():
           f"{cells_paper / n:.2f} cells per paper path, {cells_cur / n:.2f} per current path")
     print(f"numba loop, reused scratch : paper expert {t_paper / n * 1e6:6.2f} us/path   "
           f"current expert (search_kernel + trace_path) {t_cur / n * 1e6:6.2f} us/path")
+    print(f"  same, CPU time (load-proof): paper expert {c_paper / n * 1e6:6.2f} us/path   "
+          f"current expert {c_cur / n * 1e6:6.2f} us/path")
     print(f"Python entry points        : paper_astar  {t_pp / n * 1e6:6.2f} us/path   "
           f"gridnav.expert.astar {t_pc / n * 1e6:6.2f} us/path")
     return 0
