@@ -17,8 +17,8 @@ The rules (issue 10, "The paper's expert, as rules"):
 What the kernel does instead of literally pushing every neighbour, with the same result: a
 cell's first pop is the smallest-key entry pushed for it before it closes, and for one cell the
 key order is the order of (g, path) (h is the same, and ``fl(g + h)`` does not decrease with g).
-So the kernel skips a push whose g is larger than the best g already queued for that cell (it
-could only be popped after the cell closed), and on a bit-exact tie of g it keeps one entry
+So the kernel skips a push to a closed cell or with a g larger than the best g already queued
+for that cell (either could only be popped after the cell closed, and be skipped), and on a bit-exact tie of g it keeps one entry
 with the smaller path (rewriting that queued entry's parent, which nothing points to yet, since
 only popped entries become parents). The heap therefore never holds two entries with the same
 (f, g, cell), and the path comparison is needed only at those ties, where it walks both parent
