@@ -16,3 +16,7 @@ __all__ = [
     "save_dataset", "ConfigError", "DatasetError", "GridnavError", "MapError", "NoPathError",
     "WorldGenerationError",
 ]
+
+from .envs import register_envs as _register_envs  # noqa: E402
+
+_register_envs()  # gridnav/GridNav-v0 for gymnasium.make, when Gymnasium is installed

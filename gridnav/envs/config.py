@@ -1,0 +1,115 @@
+"""The keyword arguments of the grid environments, validated once and shared by the scalar and
+the vector environment (so both read the same world, observation and reward settings)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..directions import DIAGONAL_RULES
+from ..errors import ConfigError
+from ..features import FEATURE_SETS
+from ..validate import check_choice, check_int, check_number
+from ..world import WorldConfig
+
+OBSERVATIONS = tuple(FEATURE_SETS) + ("patch",)
+"""Values of ``features``: a paper feature set, or ``patch`` (egocentric occupancy + goal)."""
+
+
+@dataclass(frozen=True)
+class GridNavConfig:
+    """Every setting of ``gridnav/GridNav-v0`` (the environment's keyword arguments)."""
+
+    size: int = 20
+    """Side of the square world, in cells."""
+    obstacle_prob: float = 0.1
+    """Probability that a cell holds a single-cell obstacle."""
+    walls: int = 0
+    """Straight walls per world."""
+    min_distance: float = 8.0
+    """Least start-goal distance, in cells (cell centres, Euclidean)."""
+    diagonal: str = "free"
+    """Diagonal rule of the moves and of the world's connectivity: free or no-corner-cut."""
+    wall_min_len: int = 3
+    """Shortest wall, in cells."""
+    wall_max_len: int | None = None
+    """Longest wall, in cells (None: min(10, size))."""
+    features: str = "dist+dir"
+    """Observation: a feature set of gridnav.features.FEATURE_SETS, or ``patch``."""
+    patch_size: int = 7
+    """Side of the ``patch`` observation's occupancy window, in cells (odd, >= 3)."""
+    arrival_reward: float = 1.0
+    """Reward on the step that reaches the goal."""
+    collision_penalty: float = 1.0
+    """Subtracted on a step whose move is blocked (a blocked or outside cell, a cut corner)."""
+    step_cost: float = 0.01
+    """Subtracted per world unit of the attempted move (1 orthogonal, sqrt(2) diagonal), so the
+    undiscounted optimum is the expert's shortest path."""
+    shaping_gamma: float | None = None
+    """Potential-based shaping gamma * phi(s') - phi(s), phi = -shaping_scale * cost-to-go
+    (phi = 0 at a terminal state); None: off. Set it to the learner's discount."""
+    shaping_scale: float = 0.1
+    """Potential per world unit of cost-to-go."""
+    end_on_collision: bool = True
+    """True: a collision ends the episode (the paper's rule); False: the agent stays and goes on."""
+    max_episode_steps: int | None = None
+    """Steps before truncation (None: 4 * size)."""
+    num_worlds: int = 0
+    """0: a fresh world every episode; K > 0: episodes draw from a fixed set of K worlds."""
+    world_seed: int = 0
+    """Seed of the environment's world stream (see gridnav.envs.worlds)."""
+
+    def __post_init__(self):
+        check_int("size", self.size, 2, 1000)
+        check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
+        check_choice("features", self.features, OBSERVATIONS)
+        check_int("patch_size", self.patch_size, 3, 2 * self.size + 1)
+        if self.patch_size % 2 == 0:
+            raise ConfigError("patch_size", self.patch_size, "an odd integer >= 3")
+        for name in ("arrival_reward", "collision_penalty", "step_cost", "shaping_scale"):
+            check_number(name, getattr(self, name))
+        if self.shaping_gamma is not None:
+            check_number("shaping_gamma", self.shaping_gamma, 0.0, 1.0)
+        if not isinstance(self.end_on_collision, (bool, np.bool_)):
+            raise ConfigError("end_on_collision", self.end_on_collision, "True or False")
+        if self.max_episode_steps is not None:
+            check_int("max_episode_steps", self.max_episode_steps, 1)
+        check_int("num_worlds", self.num_worlds, 0, 10_000_000)
+        check_int("world_seed", self.world_seed, 0)
+        self.world_config  # validates the world fields (ConfigError names the field)
+
+    @property
+    def world_config(self) -> WorldConfig:
+        """The gridnav.world.WorldConfig the episode worlds are drawn with."""
+        wmax = min(10, self.size) if self.wall_max_len is None else self.wall_max_len
+        return WorldConfig(size=self.size, obstacle_prob=self.obstacle_prob, wall_count=self.walls,
+                           wall_min_len=min(self.wall_min_len, wmax) if self.wall_max_len is None else self.wall_min_len,
+                           wall_max_len=wmax, min_start_goal_distance=self.min_distance,
+                           diagonal=self.diagonal)
+
+    @property
+    def step_limit(self) -> int:
+        return 4 * self.size if self.max_episode_steps is None else self.max_episode_steps
+
+    @property
+    def obs_size(self) -> int:
+        if self.features == "patch":
+            return self.patch_size ** 2 + len(FEATURE_SETS["dist+dir-sincos"]) - 8
+        return len(FEATURE_SETS[self.features])
+
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """float32 (low, high) of the observation vector."""
+        far = (self.size - 1) * math.sqrt(2.0)
+        if self.features == "patch":
+            k2 = self.patch_size ** 2
+            low = np.r_[np.zeros(k2), 0.0, -1.0, -1.0]
+            high = np.r_[np.ones(k2), far, 1.0, 1.0]
+        else:
+            bounds = {"distance_to_goal": (0.0, far), "goal_direction": (0.0, 2 * math.pi),
+                      "goal_direction_sin": (-1.0, 1.0), "goal_direction_cos": (-1.0, 1.0)}
+            cols = FEATURE_SETS[self.features]
+            low = np.array([bounds.get(c, (0.0, self.size - 1))[0] for c in cols])
+            high = np.array([bounds.get(c, (0.0, self.size - 1))[1] for c in cols])
+        return low.astype(np.float32), high.astype(np.float32)

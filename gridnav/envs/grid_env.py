@@ -1,0 +1,169 @@
+"""``gridnav/GridNav-v0``: the exact grid world as a Gymnasium environment."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..backend import GridBackend
+from ..directions import NAMES, STEP_LENGTH
+from ..errors import ConfigError
+from .config import GridNavConfig
+from .render import top_down
+from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, goal_table, shared_pool
+
+
+def observe(cfg: GridNavConfig, tables: WorldTables, cell) -> np.ndarray:
+    """The float32 observation of an agent on ``cell`` of ``tables.world`` (see GridNavEnv)."""
+    x, y = int(cell[0]), int(cell[1])
+    gx, gy = tables.world.goal
+    s = cfg.size
+    if cfg.features == "patch":
+        h = cfg.patch_size // 2
+        pad = np.pad(tables.world.occupancy, h, constant_values=True)
+        patch = pad[y:y + 2 * h + 1, x:x + 2 * h + 1]
+        goal = goal_table(s, PATCH_GOAL_FEATURES)[gy - y + s - 1, gx - x + s - 1]
+        return np.concatenate([patch.ravel(), goal]).astype(np.float32)
+    goal = goal_table(s, cfg.features)[gy - y + s - 1, gx - x + s - 1]
+    return np.concatenate([tables.sensors[y, x], goal]).astype(np.float32)
+
+
+def step_reward(cfg: GridNavConfig, action: int, collision: bool, success: bool, terminated: bool,
+                d_before: float, d_after: float) -> float:
+    """The reward of one step (see GridNavEnv); ``d_*`` are cost-to-go values in world units.
+    The vector environment's kernel computes the same terms in the same order."""
+    r = 0.0 - cfg.step_cost * float(STEP_LENGTH[action])
+    if collision:
+        r -= cfg.collision_penalty
+    if success:
+        r += cfg.arrival_reward
+    if cfg.shaping_gamma is not None:
+        phi_after = 0.0 if terminated else -cfg.shaping_scale * d_after
+        r += cfg.shaping_gamma * phi_after - (-cfg.shaping_scale * d_before)
+    return r
+
+
+class GridNavEnv(gym.Env):
+    """Reach the goal of a random grid world with the 8 moves.
+
+    ## Description
+    Each episode draws a world of ``gridnav.world`` (single-cell obstacles, straight walls, a
+    start and a goal at least ``min_distance`` apart and connected under ``diagonal``) from the
+    environment's own stream (``gridnav.envs.worlds``: disjoint from evaluation worlds). The
+    agent starts on the start cell; a move goes to the neighbouring cell when it is legal under
+    the diagonal rule (``free``: the target cell is free and inside; ``no-corner-cut``: also both
+    orthogonal neighbours it passes), else it is a collision and the agent stays.
+
+    ## Action space
+    ``Discrete(8)``, clockwise from north, one cell per step (x east, y north):
+
+    | action | 0 | 1  | 2 | 3  | 4 | 5  | 6 | 7  |
+    |--------|---|----|---|----|---|----|---|----|
+    | move   | N | NE | E | SE | S | SW | W | NW |
+
+    ## Observation space
+    A float32 ``Box``. With ``features`` a feature set of ``gridnav.features.FEATURE_SETS``
+    (``dist``, ``dist+dir``, ``dist+dir-sincos``): that feature vector, the 8 grid sensors (free
+    cells before the first blocked one, in direction order) then distance_to_goal (cells) and the
+    goal bearing (radians clockwise from north, or its sine and cosine), exactly as a dataset row.
+    With ``features="patch"``: the ``patch_size`` x ``patch_size`` occupancy window centred on
+    the agent, north-up (the grid agent has no heading), flattened row by row as
+    ``patch[dy + h, dx + h]`` for offsets ``dx, dy`` in ``[-h, h]`` (1 = blocked or outside the
+    world), then distance_to_goal, sin and cos of the goal bearing.
+
+    ## Rewards
+    Per step: ``-step_cost * length`` (length 1 orthogonal, sqrt(2) diagonal, world units),
+    ``-collision_penalty`` when the move is blocked, ``+arrival_reward`` on reaching the goal,
+    and with ``shaping_gamma`` set, ``shaping_gamma * phi(s') - phi(s)`` with
+    ``phi = -shaping_scale * cost-to-go`` (the expert's distance field, world units) and
+    ``phi = 0`` at a terminal state: potential-based shaping, which leaves the optimal policy
+    unchanged (Ng, Harada and Russell 1999) when ``shaping_gamma`` is the learner's discount.
+
+    ## Episode end
+    Terminated on the goal, and on a collision with ``end_on_collision`` (the paper's rule;
+    otherwise the agent stays and the episode goes on). Truncated after ``max_episode_steps``
+    (default 4 * size). ``gymnasium.make(ID, max_episode_steps=n)`` adds Gymnasium's TimeLimit
+    on top; pass it in ``kwargs`` of the vector env instead.
+
+    ## Info
+    ``is_success`` (bool, on the goal), ``collision`` (bool, this step's move was blocked),
+    ``optimal_actions`` (int bitmask, bit i = move i is optimal at the current cell; 0 at the
+    goal): what an imitation learner needs.
+
+    ## Seeding
+    ``reset(seed=s)`` seeds ``self.np_random`` once; each reset draws the episode's world index
+    from it, so the same seed gives the same worlds and, with the same actions, the same
+    trajectories. ``num_worlds`` > 0 restricts the worlds to a fixed set (shared, cached).
+
+    Attributes: ``world`` (the episode's GridWorld), ``cell`` ((x, y)), ``position`` (the
+    agent's centre, world units), ``config`` (a GridNavConfig), ``world_index``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
+
+    def __init__(self, render_mode: str | None = None, **kwargs):
+        self.config = GridNavConfig(**kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError("render_mode", render_mode, "None or rgb_array")
+        self.render_mode = render_mode
+        self.action_space = spaces.Discrete(8)
+        low, high = self.config.obs_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._pool = shared_pool(self.config.world_config, self.config.world_seed, self.config.num_worlds)
+        self._tables: WorldTables | None = None
+        self._backend: GridBackend | None = None
+        self._steps = 0
+        self.world_index = -1
+
+    # -- state ---------------------------------------------------------------
+    @property
+    def world(self):
+        return None if self._tables is None else self._tables.world
+
+    @property
+    def cell(self) -> tuple[int, int]:
+        return self._backend.cell
+
+    @property
+    def position(self) -> tuple[float, float]:
+        return self._backend.position
+
+    def _info(self, collision: bool) -> dict:
+        x, y = self._backend.cell
+        return {"is_success": (x, y) == tuple(self._tables.world.goal), "collision": bool(collision),
+                "optimal_actions": int(self._tables.moves[y, x])}
+
+    # -- API -----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.world_index = draw_world_index(self.np_random, self.config.num_worlds)
+        self._tables = self._pool.get(self.world_index)
+        self._backend = GridBackend(self._tables.world, self.config.diagonal)
+        self._backend.reset(self._tables.world.start)
+        self._steps = 0
+        return observe(self.config, self._tables, self._backend.cell), self._info(False)
+
+    def step(self, action):
+        a = int(action)
+        if not self.action_space.contains(a):
+            raise ConfigError("action", action, "an integer in [0, 7] (" + " ".join(NAMES) + ")")
+        cfg = self.config
+        x, y = self._backend.cell
+        out = self._backend.step(a)
+        nx, ny = self._backend.cell
+        collision = out.status == "collision"
+        success = (nx, ny) == tuple(self._tables.world.goal)
+        self._steps += 1
+        terminated = success or (collision and cfg.end_on_collision)
+        truncated = (not terminated) and self._steps >= cfg.step_limit
+        reward = step_reward(cfg, a, collision, success, terminated,
+                             float(self._tables.dist[y, x]), float(self._tables.dist[ny, nx]))
+        obs = observe(cfg, self._tables, (nx, ny))
+        return obs, reward, terminated, truncated, self._info(collision)
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._tables is None:
+            return None
+        w = self._tables.world
+        return top_down(w.occupancy, w.start, w.goal, self._backend.cell)

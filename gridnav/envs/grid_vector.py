@@ -1,0 +1,259 @@
+"""The native vector version of ``gridnav/GridNav-v0``: N grid worlds stepped in one compiled call.
+
+Sub-environment i behaves exactly as a :class:`~gridnav.envs.grid_env.GridNavEnv` with the same
+keyword arguments, seeded ``seed + i`` (Gymnasium's convention) and driven with the same actions:
+same worlds, observations, rewards, terminations, truncations and infos (tested). Autoreset is
+Gymnasium 1.x ``NEXT_STEP``: the step after a sub-environment terminates or truncates resets it
+(a new world drawn from its ``np_random``) and returns the reset observation and info with
+reward 0 and neither flag set; the action given for it on that step is ignored.
+
+Cost: a step is one numba call over all N envs; a reset draws one world index in Python. With
+``num_worlds=0`` every reset also generates a fresh world (~0.3 ms: the world, its distance field
+and sensor tables), which dominates when episodes are short; ``num_worlds=K`` draws from a fixed
+set of K worlds generated once per process (the pool of :mod:`gridnav.envs.worlds`), so resets
+cost microseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numba import njit
+
+from ..directions import DX, DY, STEP_LENGTH, rule_code
+from ..errors import ConfigError
+from ..validate import check_int
+from .config import GridNavConfig
+from .render import top_down
+from .worlds import PATCH_GOAL_FEATURES, WorldPool, draw_world_index, goal_table, shared_pool
+
+_DX = DX.copy()
+_DY = DY.copy()
+_LEN = STEP_LENGTH.copy()
+
+INFO_KEYS = ("is_success", "collision", "optimal_actions")
+
+
+@njit(cache=True)
+def _step_kernel(actions, resetting, widx, occ, dist, goal, cell, steps, rule, end_on_collision,
+                 step_limit, step_cost, collision_penalty, arrival_reward, shaping, gamma, scale,
+                 rewards, terminated, truncated, collision):
+    """Move every env not resetting this step; the terms of ``grid_env.step_reward`` in its
+    order, the move rule of ``gridnav.backend.GridBackend``."""
+    n = actions.shape[0]
+    size = occ.shape[1]
+    for i in range(n):
+        rewards[i] = 0.0
+        terminated[i] = False
+        truncated[i] = False
+        collision[i] = False
+        if resetting[i]:
+            continue
+        w = widx[i]
+        a = actions[i]
+        x = cell[i, 0]
+        y = cell[i, 1]
+        dx = _DX[a]
+        dy = _DY[a]
+        nx = x + dx
+        ny = y + dy
+        blocked = nx < 0 or ny < 0 or nx >= size or ny >= size
+        if not blocked:
+            blocked = occ[w, ny, nx]
+        if not blocked and rule == 1 and dx != 0 and dy != 0:
+            blocked = occ[w, y, nx] or occ[w, ny, x]
+        if blocked:
+            nx = x
+            ny = y
+        cell[i, 0] = nx
+        cell[i, 1] = ny
+        success = nx == goal[w, 0] and ny == goal[w, 1]
+        steps[i] += 1
+        term = success or (blocked and end_on_collision)
+        trunc = (not term) and steps[i] >= step_limit
+        r = 0.0 - step_cost * _LEN[a]
+        if blocked:
+            r -= collision_penalty
+        if success:
+            r += arrival_reward
+        if shaping:
+            phi_after = 0.0 if term else -scale * dist[w, ny, nx]
+            r += gamma * phi_after - (-scale * dist[w, y, x])
+        rewards[i] = r
+        terminated[i] = term
+        truncated[i] = trunc
+        collision[i] = blocked
+
+
+@njit(cache=True)
+def _features_kernel(widx, cell, sensors, goal, gtab, moves, obs, success, optimal):
+    n = widx.shape[0]
+    size = sensors.shape[1]
+    g = gtab.shape[2]
+    for i in range(n):
+        w = widx[i]
+        x = cell[i, 0]
+        y = cell[i, 1]
+        for j in range(8):
+            obs[i, j] = np.float32(sensors[w, y, x, j])
+        oy = goal[w, 1] - y + size - 1
+        ox = goal[w, 0] - x + size - 1
+        for j in range(g):
+            obs[i, 8 + j] = np.float32(gtab[oy, ox, j])
+        success[i] = x == goal[w, 0] and y == goal[w, 1]
+        optimal[i] = moves[w, y, x]
+
+
+@njit(cache=True)
+def _patch_kernel(widx, cell, occ, goal, gtab, moves, half, obs, success, optimal):
+    n = widx.shape[0]
+    size = occ.shape[1]
+    k = 2 * half + 1
+    g = gtab.shape[2]
+    for i in range(n):
+        w = widx[i]
+        x = cell[i, 0]
+        y = cell[i, 1]
+        for r in range(k):
+            yy = y + r - half
+            for c in range(k):
+                xx = x + c - half
+                inside = 0 <= xx < size and 0 <= yy < size
+                obs[i, r * k + c] = np.float32(1.0) if (not inside or occ[w, yy, xx]) else np.float32(0.0)
+        oy = goal[w, 1] - y + size - 1
+        ox = goal[w, 0] - x + size - 1
+        for j in range(g):
+            obs[i, k * k + j] = np.float32(gtab[oy, ox, j])
+        success[i] = x == goal[w, 0] and y == goal[w, 1]
+        optimal[i] = moves[w, y, x]
+
+
+class GridNavVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~gridnav.envs.grid_env.GridNavEnv` stepped together
+    (same keyword arguments; see that class for actions, observations, rewards and ends).
+
+    Attributes: ``cells`` ((N, 2) int64 agent cells), ``worlds`` (the N current GridWorlds),
+    ``world_indices`` ((N,) world indices drawn at the last resets).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 8, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs):
+        self.num_envs = check_int("num_envs", num_envs, 1)
+        self.config = cfg = GridNavConfig(**kwargs)
+        self.render_mode = render_mode
+        self.single_action_space = spaces.Discrete(8)
+        low, high = cfg.obs_bounds()
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        n, s = num_envs, cfg.size
+        self._pool = shared_pool(cfg.world_config, cfg.world_seed, cfg.num_worlds)
+        # Fresh worlds live in N slots of their own; pooled worlds are read from the pool.
+        self._store = self._pool if cfg.num_worlds > 0 else WorldPool(cfg.world_config, cfg.world_seed, n)
+        self._rule = rule_code(cfg.diagonal)
+        self._gtab = np.ascontiguousarray(goal_table(s, PATCH_GOAL_FEATURES if cfg.features == "patch" else cfg.features))
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._tables = [None] * n
+        self.world_indices = np.zeros(n, dtype=np.int64)
+        self._widx = np.zeros(n, dtype=np.int64)
+        self.cells = np.zeros((n, 2), dtype=np.int64)
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._obs = np.zeros((n, cfg.obs_size), dtype=np.float32)
+        self._rewards = np.zeros(n, dtype=np.float64)
+        self._term = np.zeros(n, dtype=np.bool_)
+        self._trunc = np.zeros(n, dtype=np.bool_)
+        self._success = np.zeros(n, dtype=np.bool_)
+        self._collision = np.zeros(n, dtype=np.bool_)
+        self._optimal = np.zeros(n, dtype=np.int64)
+        self._all = np.ones(n, dtype=np.bool_)
+
+    @property
+    def worlds(self):
+        return [None if t is None else t.world for t in self._tables]
+
+    # -- internals -----------------------------------------------------------
+    def _reset_one(self, i: int) -> None:
+        rng = self._rngs[i]
+        if rng is None:
+            rng, _ = seeding.np_random(None)
+            self._rngs[i] = rng
+        k = draw_world_index(rng, self.config.num_worlds)
+        t = self._pool.get(k)
+        if self.config.num_worlds > 0:
+            self._widx[i] = k
+        else:
+            st = self._store
+            st.occ[i], st.dist[i], st.moves[i], st.sensors[i] = t.world.occupancy, t.dist, t.moves, t.sensors
+            st.start[i], st.goal[i] = t.world.start, t.world.goal
+            self._widx[i] = i
+        self._tables[i] = t
+        self.world_indices[i] = k
+        self.cells[i] = t.world.start
+        self._steps[i] = 0
+
+    def _observe(self) -> None:
+        st = self._store
+        if self.config.features == "patch":
+            _patch_kernel(self._widx, self.cells, st.occ, st.goal, self._gtab, st.moves,
+                          self.config.patch_size // 2, self._obs, self._success, self._optimal)
+        else:
+            _features_kernel(self._widx, self.cells, st.sensors, st.goal, self._gtab, st.moves,
+                             self._obs, self._success, self._optimal)
+
+    def _infos(self) -> dict:
+        return {"is_success": self._success.copy(), "_is_success": self._all.copy(),
+                "collision": self._collision.copy(), "_collision": self._all.copy(),
+                "optimal_actions": self._optimal.copy(), "_optimal_actions": self._all.copy()}
+
+    # -- API -----------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed: expected {n} seeds, got {len(seeds)}")
+        mask = np.ones(n, dtype=np.bool_)
+        if options and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"], dtype=np.bool_)
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+            self._reset_one(int(i))
+        self._autoreset[mask] = False
+        self._collision[mask] = False
+        self._observe()
+        return self._obs.copy(), self._infos()
+
+    def step(self, actions):
+        acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        resetting = self._autoreset
+        if ((acts < 0) | (acts > 7))[~resetting].any():
+            raise ConfigError("action", acts.tolist(), "integers in [0, 7]")
+        for i in np.flatnonzero(resetting):
+            self._reset_one(int(i))
+        cfg, st = self.config, self._store
+        shaping = cfg.shaping_gamma is not None
+        _step_kernel(acts, resetting, self._widx, st.occ, st.dist, st.goal, self.cells, self._steps,
+                     self._rule, cfg.end_on_collision, cfg.step_limit, cfg.step_cost,
+                     cfg.collision_penalty, cfg.arrival_reward, shaping,
+                     cfg.shaping_gamma if shaping else 0.0, cfg.shaping_scale,
+                     self._rewards, self._term, self._trunc, self._collision)
+        self._observe()
+        self._autoreset = self._term | self._trunc
+        return (self._obs.copy(), self._rewards.copy(), self._term.copy(), self._trunc.copy(),
+                self._infos())
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return tuple(None if t is None else top_down(t.world.occupancy, t.world.start, t.world.goal, c)
+                     for t, c in zip(self._tables, self.cells))

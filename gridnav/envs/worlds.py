@@ -1,0 +1,153 @@
+"""Episode worlds of the Gymnasium environments: their stream, a shared pool, per-world tables.
+
+World ``k`` of world seed ``s`` is ``generate_world(config, env_rng(s, k))`` with
+``env_rng(s, k) = Generator(PCG64(SeedSequence(s, spawn_key=(ENV_STREAM, k))))``. Evaluation
+worlds use ``spawn_key=(EVAL_STREAM, i)`` and dataset runs one-element spawn keys, so no
+environment world repeats an evaluation (or dataset) world's draws.
+
+An environment draws ``k`` with its own ``np_random`` at every reset: uniformly in
+``[0, 2**62)`` (a fresh world each episode, ``num_worlds=0``) or in ``[0, num_worlds)`` (a fixed
+training set of worlds, as Procgen's ``num_levels``). The pool of a (config, world seed) pair is
+shared by every environment of the process and filled lazily, so a world is generated once and
+the scalar and vector environments read the very same tables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..evaluate import EVAL_STREAM
+from ..expert import distance_field, optimal_moves
+from ..features import FEATURE_SETS, SENSORS, feature_matrix
+from ..sensors import bearing, grid_sensors
+from ..world import GridWorld, WorldConfig, generate_world
+
+ENV_STREAM = 0x656E7673  # "envs"
+"""First spawn-key word of environment worlds (evaluation uses EVAL_STREAM = "eval")."""
+assert ENV_STREAM != EVAL_STREAM
+
+FRESH_KEYS = 2 ** 62
+"""World indices a ``num_worlds=0`` environment draws from (a collision is negligible)."""
+
+PATCH_GOAL_FEATURES = "dist+dir-sincos"
+"""The feature set whose goal columns (distance, sin and cos of the bearing) follow the patch."""
+
+
+def env_rng(world_seed: int, k: int) -> np.random.Generator:
+    """Generator of environment world ``k`` of ``world_seed`` (disjoint from evaluation's)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(world_seed, spawn_key=(ENV_STREAM, k))))
+
+
+def env_world(config: WorldConfig, world_seed: int, k: int) -> GridWorld:
+    """Environment world ``k`` of ``world_seed``."""
+    return generate_world(config, env_rng(world_seed, k))
+
+
+@dataclass(frozen=True, eq=False)
+class WorldTables:
+    """A world with what a step needs, per cell [y, x]: the cost-to-go (world units, under the
+    environment's diagonal rule), the optimal-move bitmask and the 8 grid sensor readings."""
+
+    world: GridWorld
+    dist: np.ndarray
+    """float64 [y, x] optimal cost to the goal (inf at blocked cells)."""
+    moves: np.ndarray
+    """uint8 [y, x] bitmask of the optimal moves (0 at the goal and blocked cells)."""
+    sensors: np.ndarray
+    """int32 [y, x, 8] grid sensor readings (0 at blocked cells)."""
+
+
+def world_tables(world: GridWorld, diagonal: str) -> WorldTables:
+    """The per-cell tables of ``world`` (computed with the expert and the grid sensors)."""
+    occ = world.occupancy
+    size = occ.shape[0]
+    dist = distance_field(occ, world.goal, diagonal)
+    moves = optimal_moves(occ, world.goal, diagonal, dist)
+    ys, xs = np.nonzero(~occ)
+    sens = np.zeros((size, size, 8), dtype=np.int32)
+    sens[ys, xs] = grid_sensors(occ, np.stack([xs, ys], axis=1))
+    return WorldTables(world, dist, moves, sens)
+
+
+class WorldPool:
+    """Lazily generated worlds ``k`` of one (config, world seed, diagonal), stacked in arrays
+    indexed [k, ...] so a vector environment can read them from compiled code.
+
+    ``capacity`` > 0 allocates that many slots (untouched slots cost no memory: the arrays come
+    from ``np.zeros``); ``capacity`` = 0 is a fresh-world source with no cache.
+    """
+
+    def __init__(self, config: WorldConfig, world_seed: int, capacity: int):
+        self.config = config
+        self.world_seed = world_seed
+        self.capacity = capacity
+        self._worlds: dict[int, WorldTables] = {}
+        s, n = config.size, max(capacity, 0)
+        self.occ = np.zeros((n, s, s), dtype=np.bool_)
+        self.dist = np.zeros((n, s, s), dtype=np.float64)
+        self.moves = np.zeros((n, s, s), dtype=np.uint8)
+        self.sensors = np.zeros((n, s, s, 8), dtype=np.int32)
+        self.start = np.zeros((n, 2), dtype=np.int64)
+        self.goal = np.zeros((n, 2), dtype=np.int64)
+
+    def get(self, k: int) -> WorldTables:
+        """World ``k``'s tables (generated on first use when the pool caches)."""
+        if self.capacity == 0:
+            return world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal)
+        t = self._worlds.get(k)
+        if t is None:
+            t = world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal)
+            self.occ[k], self.dist[k], self.moves[k], self.sensors[k] = t.world.occupancy, t.dist, t.moves, t.sensors
+            self.start[k], self.goal[k] = t.world.start, t.world.goal
+            self._worlds[k] = t
+        return t
+
+
+_POOLS: dict[tuple, WorldPool] = {}
+_MAX_POOLS = 8
+
+
+def shared_pool(config: WorldConfig, world_seed: int, num_worlds: int) -> WorldPool:
+    """The process-wide pool of (config, world_seed, num_worlds); the oldest of more than
+    eight is dropped."""
+    key = (config, world_seed, num_worlds)
+    pool = _POOLS.get(key)
+    if pool is None:
+        if len(_POOLS) >= _MAX_POOLS:
+            _POOLS.pop(next(iter(_POOLS)))
+        pool = _POOLS[key] = WorldPool(config, world_seed, num_worlds)
+    return pool
+
+
+def draw_world_index(rng: np.random.Generator, num_worlds: int) -> int:
+    """The world index a reset draws from the environment's ``np_random``."""
+    return int(rng.integers(num_worlds if num_worlds > 0 else FRESH_KEYS))
+
+
+# ----------------------------------------------------------------------------- goal features
+
+_GOAL_TABLES: dict[tuple, np.ndarray] = {}
+
+
+def goal_table(size: int, features: str) -> np.ndarray:
+    """float64 [dy + size - 1, dx + size - 1, G]: the goal columns of feature set ``features``
+    (every column after the 8 sensors) for the goal offset (dx, dy) = goal - cell, in cells.
+
+    Computed once per (size, features) with :func:`gridnav.features.feature_matrix`, so the
+    environments' goal features are the datasets' to the last bit, whatever the batch size."""
+    key = (size, features)
+    table = _GOAL_TABLES.get(key)
+    if table is None:
+        names = FEATURE_SETS[features]
+        assert names[:8] == SENSORS
+        off = np.arange(-(size - 1), size)
+        dy, dx = np.meshgrid(off, off, indexing="ij")
+        cols = {s: np.zeros(dx.size) for s in SENSORS}
+        cols["distance_to_goal"] = np.hypot(dx, dy).ravel().astype(np.float64)
+        cols["goal_direction"] = bearing(dx.ravel(), dy.ravel())
+        table = feature_matrix(cols, features)[:, 8:].reshape(2 * size - 1, 2 * size - 1, -1)
+        table.setflags(write=False)
+        _GOAL_TABLES[key] = table
+    return table
