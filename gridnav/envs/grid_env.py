@@ -11,7 +11,7 @@ from ..directions import NAMES, STEP_LENGTH
 from ..errors import ConfigError
 from .config import GridNavConfig
 from .render import top_down
-from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, goal_table, shared_pool
+from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, goal_table, shared_pool, world_tables
 
 
 def observe(cfg: GridNavConfig, tables: WorldTables, cell) -> np.ndarray:
@@ -95,6 +95,7 @@ class GridNavEnv(gym.Env):
     ``reset(seed=s)`` seeds ``self.np_random`` once; each reset draws the episode's world index
     from it, so the same seed gives the same worlds and, with the same actions, the same
     trajectories. ``num_worlds`` > 0 restricts the worlds to a fixed set (shared, cached).
+    ``reset(options={"world": grid_world})`` plays a given world instead (``world_index`` -1).
 
     Attributes: ``world`` (the episode's GridWorld), ``cell`` ((x, y)), ``position`` (the
     agent's centre, world units), ``config`` (a GridNavConfig), ``world_index``.
@@ -137,8 +138,16 @@ class GridNavEnv(gym.Env):
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.world_index = draw_world_index(self.np_random, self.config.num_worlds)
-        self._tables = self._pool.get(self.world_index)
+        world = (options or {}).get("world")
+        if world is None:
+            self.world_index = draw_world_index(self.np_random, self.config.num_worlds)
+            self._tables = self._pool.get(self.world_index)
+        else:
+            if world.occupancy.shape != (self.config.size, self.config.size):
+                raise ConfigError("options['world']", world.occupancy.shape,
+                                  f"a {self.config.size}x{self.config.size} GridWorld (the env's size)")
+            self.world_index = -1
+            self._tables = world_tables(world, self.config.diagonal)
         self._backend = GridBackend(self._tables.world, self.config.diagonal)
         self._backend.reset(self._tables.world.start)
         self._steps = 0
