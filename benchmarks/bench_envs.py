@@ -1,0 +1,67 @@
+"""Env-steps per second of gridnav/GridNav-v0: the native vector env against Gymnasium's
+``vectorization_mode="sync"`` over the same number of envs, in one run, one process (one core).
+
+Random actions (pre-drawn), the default reward and end-on-collision rule, so episodes are short
+and resets frequent. Both modes run with the same kwargs; ``--num-worlds 0`` draws a fresh world
+at every reset (~0.3 ms each), ``--num-worlds K`` a fixed pool of K worlds generated before the
+timing (the same pool serves both modes).
+
+    PYTHONPATH=$PWD python benchmarks/bench_envs.py --envs 256 --steps 2000
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import gymnasium as gym
+import gridnav  # noqa: F401  (registers the environments)
+from gridnav.envs import GRID_ENV_ID
+
+
+def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0) -> tuple[float, int]:
+    env = gym.make_vec(GRID_ENV_ID, num_envs=n, vectorization_mode=mode, **kwargs)
+    actions = np.random.default_rng(seed).integers(8, size=(steps, n))
+    env.reset(seed=seed)
+    for t in range(min(50, steps)):  # warm-up: numba compilation, pool fill
+        env.step(actions[t])
+    episodes = 0
+    t0 = time.perf_counter()
+    for t in range(steps):
+        _, _, term, trunc, _ = env.step(actions[t])
+        episodes += int(np.count_nonzero(term | trunc))
+    dt = time.perf_counter() - t0
+    env.close()
+    return n * steps / dt, episodes
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--envs", type=int, default=256)
+    ap.add_argument("--steps", type=int, default=2000, help="vector steps timed (the sync run does --sync-steps)")
+    ap.add_argument("--sync-steps", type=int, default=200)
+    ap.add_argument("--num-worlds", type=int, nargs="+", default=[1024, 0])
+    ap.add_argument("--features", default="dist+dir")
+    args = ap.parse_args(argv)
+    print(f"gridnav/GridNav-v0, {args.envs} envs, features={args.features}, random actions, 1 process")
+    for k in args.num_worlds:
+        kwargs = dict(features=args.features, num_worlds=k)
+        if k:  # fill the pool once, outside the timing (both modes share it)
+            from gridnav.envs.worlds import shared_pool
+            from gridnav.envs.config import GridNavConfig
+
+            cfg = GridNavConfig(**kwargs)
+            pool = shared_pool(cfg.world_config, cfg.world_seed, k)
+            for i in range(k):
+                pool.get(i)
+        vec, ep_v = run("vector_entry_point", args.envs, args.steps, kwargs)
+        sync, ep_s = run("sync", args.envs, args.sync_steps, kwargs)
+        label = f"pool of {k} worlds" if k else "fresh world per episode"
+        print(f"  {label:26s} vector {vec:12,.0f} steps/s ({ep_v / (args.envs * args.steps):.3f} ends/step)"
+              f" | sync {sync:10,.0f} steps/s | ratio {vec / sync:6.1f}x")
+
+
+if __name__ == "__main__":
+    main()
