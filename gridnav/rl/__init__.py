@@ -1,0 +1,13 @@
+"""Reinforcement-learning baselines on gridnav's Gymnasium environments (stable-baselines3).
+
+``train(RLConfig(...))`` -> TrainResult (a PolicyNet, the learning curve); ``result.save(dir)``
+writes safetensors + JSON; ``RLPolicy.load(dir)`` is a gridnav.evaluate Policy. Importing this
+package imports torch (it is not imported by ``import gridnav``).
+"""
+
+from .config import ALGOS, RLConfig
+from .policy import PolicyNet, RLPolicy, load_policy, save_policy
+from .train import LearningCurve, TrainResult, train
+
+__all__ = ["ALGOS", "RLConfig", "PolicyNet", "RLPolicy", "load_policy", "save_policy", "LearningCurve",
+           "TrainResult", "train"]

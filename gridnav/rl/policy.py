@@ -1,0 +1,138 @@
+"""RL policies as gridnav models: a small torch MLP saved as safetensors + JSON (never SB3's
+zip, which unpickles objects on load), and a gridnav Policy for the closed-loop evaluation."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..envs.config import GridNavConfig
+from ..envs.grid_env import observe
+from ..envs.worlds import world_tables
+from ..errors import ModelFileError
+from ..features import feature_matrix
+from ..files import write_text_atomic
+
+FORMAT = "gridnav-rl-policy"
+FORMAT_VERSION = 1
+WEIGHTS = "policy.safetensors"
+META = "policy.json"
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+class PolicyNet(nn.Module):
+    """Observation (float32, the env's vector) -> 8 action scores (PPO logits or DQN Q-values);
+    the greedy move is their argmax (ties to the lowest index, as torch.argmax)."""
+
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str):
+        super().__init__()
+        layers: list[nn.Module] = []
+        last = obs_dim
+        for h in hidden:
+            layers += [nn.Linear(last, h), ACTIVATIONS[activation]()]
+            last = h
+        layers.append(nn.Linear(last, 8))
+        self.net = nn.Sequential(*layers)
+        self.obs_dim, self.hidden, self.activation = obs_dim, tuple(hidden), activation
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy moves (int64) for a batch of observations."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim))
+        return self.forward(x).argmax(dim=1).numpy().astype(np.int64)
+
+
+def from_sb3(model, algo: str) -> PolicyNet:
+    """The acting part of a trained SB3 model as a PolicyNet with the very same weights."""
+    pol = model.policy
+    if algo == "ppo":
+        mlp = pol.mlp_extractor.policy_net
+        head = pol.action_net
+        linears = [m for m in mlp if isinstance(m, nn.Linear)] + [head]
+        activation = "tanh" if isinstance(pol.activation_fn(), nn.Tanh) else "relu"
+    else:
+        linears = [m for m in pol.q_net.q_net if isinstance(m, nn.Linear)]
+        activation = "tanh" if isinstance(pol.activation_fn(), nn.Tanh) else "relu"
+    hidden = tuple(l.out_features for l in linears[:-1])
+    net = PolicyNet(linears[0].in_features, hidden, activation)
+    mine = [m for m in net.net if isinstance(m, nn.Linear)]
+    with torch.no_grad():
+        for dst, src in zip(mine, linears):
+            dst.weight.copy_(src.weight.detach().cpu())
+            dst.bias.copy_(src.bias.detach().cpu())
+    return net.eval()
+
+
+def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = None) -> Path:
+    """Write ``policy.safetensors`` (the state dict) and ``policy.json`` (architecture, env
+    kwargs, what trained it) into ``out_dir``; returns the directory."""
+    from safetensors.torch import save_file
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / (WEIGHTS + ".tmp")
+    save_file({k: v.contiguous() for k, v in net.state_dict().items()}, str(tmp))
+    tmp.replace(out / WEIGHTS)
+    meta = {"format": FORMAT, "version": FORMAT_VERSION, "obs_dim": net.obs_dim, "hidden": list(net.hidden),
+            "activation": net.activation, "env": "gridnav/GridNav-v0", "env_kwargs": env_kwargs,
+            "info": info or {}}
+    write_text_atomic(out / META, json.dumps(meta, indent=2, sort_keys=True))
+    return out
+
+
+def load_policy(path) -> tuple[PolicyNet, dict]:
+    """(net, metadata) from a directory written by :func:`save_policy`; ModelFileError when
+    the files are missing or are not a gridnav RL policy."""
+    from safetensors.torch import load_file
+
+    d = Path(path)
+    try:
+        meta = json.loads((d / META).read_text())
+    except (OSError, ValueError) as e:
+        raise ModelFileError(f"{d}: no readable {META} ({e})") from None
+    if meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
+        raise ModelFileError(f"{d}: not a {FORMAT} v{FORMAT_VERSION} directory")
+    if meta.get("activation") not in ACTIVATIONS:
+        raise ModelFileError(f"{d}: unknown activation {meta.get('activation')!r}")
+    net = PolicyNet(int(meta["obs_dim"]), tuple(int(h) for h in meta["hidden"]), meta["activation"])
+    try:
+        net.load_state_dict(load_file(str(d / WEIGHTS)))
+    except (OSError, RuntimeError) as e:
+        raise ModelFileError(f"{d}: cannot load {WEIGHTS} ({e})") from None
+    return net.eval(), meta
+
+
+class RLPolicy:
+    """A loaded RL policy as a gridnav.evaluate Policy: builds the env's observation from the
+    evaluation's columns (feature sets) or from the world around the cell (``patch``)."""
+
+    def __init__(self, net: PolicyNet, env_kwargs: dict, name: str = "rl"):
+        self.net = net
+        self.env_config = GridNavConfig(**env_kwargs)
+        self.name = name
+
+    @classmethod
+    def load(cls, path, name: str | None = None) -> "RLPolicy":
+        net, meta = load_policy(path)
+        return cls(net, meta["env_kwargs"], name or f"rl-{meta['info'].get('algo', 'policy')}")
+
+    def reset(self, worlds, diagonal):
+        if self.env_config.features == "patch":
+            self._tables = [world_tables(w, diagonal) for w in worlds]
+
+    def observations(self, obs: dict, episodes: np.ndarray) -> np.ndarray:
+        cfg = self.env_config
+        if cfg.features != "patch":
+            return feature_matrix(obs, cfg.features).astype(np.float32)
+        return np.stack([observe(cfg, self._tables[e], (int(obs["cell_x"][k]), int(obs["cell_y"][k])))
+                         for k, e in enumerate(episodes)])
+
+    def act(self, obs, episodes):
+        return self.net.act(self.observations(obs, np.asarray(episodes)))

@@ -1,0 +1,146 @@
+"""Training stable-baselines3 PPO / DQN on ``gridnav/GridNav-v0``: seeded, silent (progress through
+a callback), returning the learning curve and a gridnav PolicyNet."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .config import RLConfig
+from .policy import PolicyNet, from_sb3, save_policy
+
+
+@dataclass
+class LearningCurve:
+    """One row per finished training episode, in the order they ended."""
+
+    timesteps: np.ndarray
+    """Training steps done when the episode ended."""
+    returns: np.ndarray
+    """Undiscounted episode return."""
+    lengths: np.ndarray
+    """Episode length, steps."""
+    success: np.ndarray
+    """Whether the episode reached the goal."""
+
+    def windowed(self, window: int = 100) -> dict[str, np.ndarray]:
+        """Running means over the last ``window`` episodes: timesteps, return, success."""
+        n = len(self.returns)
+        if n == 0:
+            return {"timesteps": np.zeros(0), "return": np.zeros(0), "success": np.zeros(0)}
+        c_r = np.cumsum(np.r_[0.0, self.returns])
+        c_s = np.cumsum(np.r_[0.0, self.success.astype(float)])
+        hi = np.arange(1, n + 1)
+        lo = np.maximum(0, hi - window)
+        return {"timesteps": self.timesteps, "return": (c_r[hi] - c_r[lo]) / (hi - lo),
+                "success": (c_s[hi] - c_s[lo]) / (hi - lo)}
+
+    def to_dict(self) -> dict:
+        return {"timesteps": self.timesteps.tolist(), "returns": self.returns.tolist(),
+                "lengths": self.lengths.tolist(), "success": self.success.tolist()}
+
+
+@dataclass
+class TrainResult:
+    config: RLConfig
+    net: PolicyNet
+    """The greedy policy, weights copied from the SB3 model."""
+    curve: LearningCurve
+    wall_time: float
+    """Seconds the training took."""
+    model: object
+    """The stable-baselines3 model (in memory only; gridnav never saves its zip)."""
+
+    def save(self, out_dir):
+        """safetensors + JSON into ``out_dir`` (see gridnav.rl.policy.save_policy)."""
+        info = {"algo": self.config.algo, "config": self.config.to_dict(), "wall_time_s": self.wall_time,
+                "episodes": int(len(self.curve.returns)),
+                "final_success": float(self.curve.windowed()["success"][-1]) if len(self.curve.returns) else None}
+        return save_policy(self.net, out_dir, self.config.env, info)
+
+
+def make_train_env(config: RLConfig):
+    """SB3 vector env of ``config.n_envs`` GridNavEnvs (env i seeded ``seed + i``), Monitor-wrapped."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from ..envs.grid_env import GridNavEnv
+
+    return make_vec_env(GridNavEnv, n_envs=config.n_envs, seed=config.seed, env_kwargs=dict(config.env))
+
+
+def _build(config: RLConfig, env):
+    import torch
+    from stable_baselines3 import DQN, PPO
+
+    if config.algo == "ppo":
+        return PPO("MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
+                   batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
+                   ent_coef=config.ent_coef, seed=config.seed, device="cpu", verbose=0,
+                   policy_kwargs=dict(net_arch=dict(pi=list(config.hidden), vf=list(config.hidden)),
+                                      activation_fn=torch.nn.Tanh))
+    return DQN("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+               batch_size=config.batch_size, gamma=config.gamma, learning_starts=min(1000, config.steps // 10),
+               exploration_fraction=config.exploration_fraction, train_freq=4, target_update_interval=1000,
+               seed=config.seed, device="cpu", verbose=0,
+               policy_kwargs=dict(net_arch=list(config.hidden), activation_fn=torch.nn.ReLU))
+
+
+def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = None) -> TrainResult:
+    """Train ``config.algo`` for ``config.steps`` environment steps.
+
+    ``progress(done_steps, total_steps, stats)`` is called after every rollout (PPO) or every
+    1,000 steps (DQN) and once at the end, ``stats`` holding the running ``success`` and ``return`` over the last
+    100 episodes. Nothing is printed or written.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    ts: list[int] = []
+    rets: list[float] = []
+    lens: list[int] = []
+    succ: list[bool] = []
+
+    def stats() -> dict:
+        k = slice(-100, None)
+        return {"episodes": len(rets), "success": float(np.mean(succ[k])) if succ else float("nan"),
+                "return": float(np.mean(rets[k])) if rets else float("nan")}
+
+    class _Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            for info, done in zip(self.locals["infos"], self.locals["dones"]):
+                ep = info.get("episode")
+                if done and ep is not None:
+                    ts.append(self.num_timesteps)
+                    rets.append(float(ep["r"]))
+                    lens.append(int(ep["l"]))
+                    succ.append(bool(info.get("is_success", False)))
+            if progress is not None and config.algo == "dqn" and self.num_timesteps % 1000 < self.training_env.num_envs:
+                progress(min(self.num_timesteps, config.steps), config.steps, stats())
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if progress is not None and config.algo == "ppo":
+                progress(min(self.num_timesteps, config.steps), config.steps, stats())
+
+        def _on_training_end(self) -> None:
+            if progress is not None:
+                progress(min(self.num_timesteps, config.steps), config.steps, stats())
+
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        env = make_train_env(config)
+        model = _build(config, env)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=config.steps, callback=_Curve(), progress_bar=False)
+        wall = time.perf_counter() - t0
+        env.close()
+    finally:
+        torch.set_num_threads(threads)
+    curve = LearningCurve(np.asarray(ts, dtype=np.int64), np.asarray(rets, dtype=np.float64),
+                          np.asarray(lens, dtype=np.int64), np.asarray(succ, dtype=np.bool_))
+    return TrainResult(config, from_sb3(model, config.algo), curve, wall, model)
