@@ -4,6 +4,14 @@ Iteration 0 is plain behaviour cloning on the A* dataset. Iteration i >= 1 rolls
 "expert with probability beta_i, else the learner" in the training worlds, labels every visited
 state with an optimal move looked up in the goal distance field, aggregates and refits. Each
 iteration's learner is scored in fresh evaluation worlds (:mod:`gridnav.evaluate`).
+
+One diagonal rule decides every label: :attr:`DaggerConfig.rule`, the evaluation expert's rule
+(``eval.expert_rule``). The iteration-0 dataset is generated under ``train.world.diagonal``, so a
+config whose two rules differ is refused (ConfigError) instead of mixing labels of two experts.
+
+Readings: the rows labelled from rollouts carry the sensor readings exactly as the backend gave
+them (float64, unrounded), which is what evaluation feeds the model; on the grid they are whole
+numbers anyway, in physics the model is trained on the same readings it is later scored on.
 """
 
 from __future__ import annotations
@@ -15,11 +23,13 @@ import numpy as np
 import pandas as pd
 
 from .dataset import COLUMNS, DTYPES, DatasetConfig, generate_dataset, rebuild_world
+from .directions import closest_to_bearing
 from .errors import ConfigError
-from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate, pick_optimal, run_episodes
-from .expert import distance_field, optimal_moves
+from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate, run_episodes
+from .expert import optimal_moves
 from .features import feature_matrix
-from .sensors import bearing, grid_sensors
+from .sensors import goal_features, grid_sensors
+from .validate import check_int, check_number
 
 
 @dataclass(frozen=True)
@@ -39,15 +49,27 @@ class DaggerConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     """How evaluation episodes run (the backend, the rules)."""
     seed: int = 0
+    """Root of the mixture's coin flips and of the evaluation worlds (0 <= seed < 2**63)."""
 
     def __post_init__(self):
-        if isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 0:
-            raise ConfigError("iterations", self.iterations, "an integer >= 0")
-        for name in ("beta", "decay"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(name, getattr(self, name), "a number in [0, 1]")
-        if isinstance(self.eval_worlds, bool) or not isinstance(self.eval_worlds, int) or self.eval_worlds <= 0:
-            raise ConfigError("eval_worlds", self.eval_worlds, "an integer > 0")
+        check_int("iterations", self.iterations, 0)
+        check_number("beta", self.beta, 0.0, 1.0)
+        check_number("decay", self.decay, 0.0, 1.0)
+        check_int("eval_worlds", self.eval_worlds, 1)
+        check_int("seed", self.seed, 0, 2**63 - 1)
+        if not isinstance(self.train, DatasetConfig):
+            raise ConfigError("train", self.train, "a DatasetConfig")
+        if not isinstance(self.eval, EvalConfig):
+            raise ConfigError("eval", self.eval, "an EvalConfig")
+        if self.train.world.diagonal != self.rule:
+            raise ConfigError("train.world.diagonal", self.train.world.diagonal,
+                              f"{self.rule!r}, the evaluation expert's rule (backend {self.eval.backend!r}), "
+                              "so every iteration is labelled by one expert")
+
+    @property
+    def rule(self) -> str:
+        """The diagonal rule of every label: the iteration-0 dataset's and the relabelling's."""
+        return self.eval.expert_rule
 
     def beta_at(self, i: int) -> float:
         return 0.0 if i == 0 else self.beta * self.decay ** (i - 1)
@@ -78,22 +100,25 @@ class MixturePolicy:
 
 def label_rows(world, run_id: int, cells, sensors, rule: str) -> pd.DataFrame:
     """Dataset rows for the states (cells, with the readings seen there) of one world, labelled
-    by the distance field: optimal_actions is every optimal move, action the one closest in
-    bearing to the goal. States that cannot reach the goal, and the goal itself, are dropped."""
+    by the distance field under ``rule``: optimal_actions is every optimal move, action the one
+    closest in bearing to the goal (:func:`gridnav.directions.closest_to_bearing`). States that
+    cannot reach the goal, and the goal itself, are dropped. Integer readings keep the dataset's
+    sensor dtype; float readings (a backend's) are kept as given, unrounded, in float64."""
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-    masks = optimal_moves(world.occupancy, world.goal, rule, distance_field(world.occupancy, world.goal, rule))
+    masks = optimal_moves(world.occupancy, world.goal, rule)
     m = masks[cells[:, 1], cells[:, 0]]
     keep = m > 0
-    cells, m, sens = cells[keep], m[keep], np.asarray(sensors, dtype=np.float64).reshape(-1, 8)[keep]
-    dx = (world.goal[0] - cells[:, 0]).astype(np.float64)
-    dy = (world.goal[1] - cells[:, 1]).astype(np.float64)
-    direction = bearing(dx, dy)
+    sens = np.asarray(sensors).reshape(-1, 8)
+    sens_dtype = DTYPES["sensor_0"] if np.issubdtype(sens.dtype, np.integer) else np.float64
+    cells, m, sens = cells[keep], m[keep], sens[keep].astype(sens_dtype)
+    distance, direction = goal_features(cells[:, 0], cells[:, 1], world.goal[0], world.goal[1])
     cols = {"timestamp": np.zeros(len(cells), np.int64), "run_id": np.full(len(cells), run_id),
             "position_x": cells[:, 0], "position_y": cells[:, 1],
-            **{f"sensor_{i}": np.rint(sens[:, i]) for i in range(8)},
-            "distance_to_goal": np.hypot(dx, dy), "goal_direction": direction,
-            "action": [pick_optimal(int(a), d) for a, d in zip(m, direction)], "optimal_actions": m}
-    return pd.DataFrame({c: np.asarray(cols[c]).astype(DTYPES[c]) for c in COLUMNS})
+            **{f"sensor_{i}": sens[:, i] for i in range(8)},
+            "distance_to_goal": distance, "goal_direction": direction,
+            "action": closest_to_bearing(m, direction), "optimal_actions": m}
+    dtypes = {**DTYPES, **{f"sensor_{i}": sens_dtype for i in range(8)}}
+    return pd.DataFrame({c: np.asarray(cols[c]).astype(dtypes[c]) for c in COLUMNS})
 
 
 def full_coverage_dataset(config: DatasetConfig) -> pd.DataFrame:
@@ -131,7 +156,7 @@ def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig
            on_iteration: Callable[[Iteration], None] | None = None) -> list[Iteration]:
     """Run behaviour cloning then ``config.iterations`` DAgger iterations; returns them all."""
     train = config.train
-    rule = config.eval.expert_rule
+    rule = config.rule  # == train.world.diagonal, checked by DaggerConfig
     data = generate_dataset(train)
     worlds = [rebuild_world(train, r) for r in range(train.runs)]
     collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",

@@ -25,9 +25,9 @@ from numba import njit
 from . import __version__
 from ._rng import fill_random, pcg64_seeded
 from .errors import ConfigError, DatasetError, WorldGenerationError
-from .expert import _COST, _DX, _DY, TOL, legal, trace_path
+from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .files import AtomicFile
-from .sensors import bearing, ray_counts
+from .sensors import goal_features, ray_counts
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
 
 SENSOR_COLUMNS = [f"sensor_{i}" for i in range(8)]
@@ -100,23 +100,14 @@ def rebuild_world(config: DatasetConfig, run_id: int):
 
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                 block_size, o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
-    """Generate runs lo..hi-1 into the row buffers. Returns (next run, rows written): stops early
-    when the buffers are full, or at a run whose world cannot be generated (fail[0] = run,
-    fail[1:3] = attempts failing the distance / connectivity constraint)."""
+                 block_size, g, parent, closed, kf, kg, ks, knode, heap, px, py,
+                 o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
+    """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`).
+    Returns (next run, rows written): stops early when the buffers are full, or at a run whose
+    world cannot be generated (fail[0] = run, fail[1:3] = attempts failing the distance /
+    connectivity constraint)."""
     cap = o_run.shape[0]
-    ncell = size * size
     occ = np.empty((size, size), dtype=np.bool_)
-    g = np.empty(ncell)
-    parent = np.empty(ncell, dtype=np.int64)
-    closed = np.empty(ncell, dtype=np.bool_)
-    kf = np.empty(8 * ncell + 1)
-    kg = np.empty(8 * ncell + 1)
-    ks = np.empty(8 * ncell + 1, dtype=np.int64)
-    knode = np.empty(8 * ncell + 1, dtype=np.int64)
-    heap = np.empty(8 * ncell + 1, dtype=np.int64)
-    px = np.empty(ncell, dtype=np.int64)
-    py = np.empty(ncell, dtype=np.int64)
     sg = np.empty(4, dtype=np.int64)
     block = np.empty(block_size)
     sens = np.empty((1, 8), dtype=np.int64)
@@ -152,15 +143,10 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             o_y[rows] = y
             ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
             o_sens[rows] = sens[0]
-            mask = 0
+            o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
             for i in range(8):
-                if legal(occ, x, y, i, rule):
-                    t = (y + _DY[i]) * size + x + _DX[i]
-                    if closed[t] and abs(g[t] + _COST[i] - g[y * size + x]) <= TOL:
-                        mask |= 1 << i
-                    if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
-                        o_act[rows] = i
-            o_mask[rows] = mask
+                if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
+                    o_act[rows] = i
             o_gx[rows] = sg[2]
             o_gy[rows] = sg[3]
             rows += 1
@@ -171,6 +157,7 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     """Rows of runs lo..hi-1 (timestamp left at 0), in run order."""
     w = config.world
     args = kernel_args(w)
+    ws = Workspace(w.size * w.size)
     parts = []
     r = lo
     while r < hi:
@@ -179,18 +166,18 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
                    sens=np.empty((cap, 8), np.int64), act=np.empty(cap, np.int64),
                    mask=np.empty(cap, np.int64), gx=np.empty(cap, np.int64), gy=np.empty(cap, np.int64))
         fail = np.full(3, -1, dtype=np.int64)
-        nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size, *buf.values(), fail)
+        nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size,
+                                  *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
         if fail[0] >= 0:
             raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
         parts.append({k: v[:rows] for k, v in buf.items()})
         r = nxt
     b = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    dx = (b["gx"] - b["x"]).astype(np.float64)
-    dy = (b["gy"] - b["y"]).astype(np.float64)
+    distance, direction = goal_features(b["x"], b["y"], b["gx"], b["gy"])
     cols = {"timestamp": np.zeros(len(b["run"]), np.int64), "run_id": b["run"],
             "position_x": b["x"], "position_y": b["y"],
             **{c: b["sens"][:, i] for i, c in enumerate(SENSOR_COLUMNS)},
-            "distance_to_goal": np.hypot(dx, dy), "goal_direction": bearing(dx, dy),
+            "distance_to_goal": distance, "goal_direction": direction,
             "action": b["act"], "optimal_actions": b["mask"]}
     return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
 

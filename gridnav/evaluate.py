@@ -16,10 +16,10 @@ from typing import Callable, Protocol, Sequence
 import numpy as np
 
 from .backend import GridBackend
-from .directions import DIAGONAL_RULES, STEP_LENGTH
+from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
 from .expert import distance_field, optimal_moves
-from .sensors import bearing
+from .sensors import goal_features
 from .world import GridWorld, WorldConfig, generate_world
 
 EVAL_STREAM = 0x6576616C  # "eval"
@@ -60,26 +60,11 @@ class ExpertPolicy:
 
     def reset(self, worlds, diagonal):
         self._moves = [optimal_moves(w.occupancy, w.goal, diagonal) for w in worlds]
-        self._goals = [w.goal for w in worlds]
 
     def act(self, obs, episodes):
-        out = np.empty(len(episodes), dtype=np.int64)
-        for k, e in enumerate(episodes):
-            x, y = int(obs["cell_x"][k]), int(obs["cell_y"][k])
-            out[k] = pick_optimal(int(self._moves[e][y, x]), obs["goal_direction"][k])
-        return out
-
-
-def pick_optimal(mask: int, goal_dir: float) -> int:
-    """The move in ``mask`` whose heading is closest to ``goal_dir`` (ties: lower index); 0 if
-    the mask is empty."""
-    best, best_err = 0, math.inf
-    for i in range(8):
-        if mask >> i & 1:
-            err = abs((i * math.pi / 4 - goal_dir + math.pi) % (2 * math.pi) - math.pi)
-            if err < best_err - 1e-12:
-                best, best_err = i, err
-    return best
+        x, y = np.asarray(obs["cell_x"], dtype=np.int64), np.asarray(obs["cell_y"], dtype=np.int64)
+        masks = np.array([self._moves[e][y[k], x[k]] for k, e in enumerate(episodes)], dtype=np.int64)
+        return closest_to_bearing(masks, obs["goal_direction"]).astype(np.int64)
 
 
 class RandomPolicy:
@@ -229,11 +214,10 @@ def observe(backends, goals) -> dict[str, np.ndarray]:
     of each backend's agent; goal features from its cell."""
     cells = np.array([b.cell for b in backends], dtype=np.int64).reshape(-1, 2)
     sens = np.vstack([b.read_sensors() for b in backends]) if backends else np.zeros((0, 8))
-    g = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
-    dx, dy = g[:, 0] - cells[:, 0], g[:, 1] - cells[:, 1]
+    g = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
+    distance, direction = goal_features(cells[:, 0], cells[:, 1], g[:, 0], g[:, 1])
     obs = {f"sensor_{i}": sens[:, i] for i in range(8)}
-    obs.update(distance_to_goal=np.hypot(dx, dy), goal_direction=bearing(dx, dy),
-               cell_x=cells[:, 0], cell_y=cells[:, 1])
+    obs.update(distance_to_goal=distance, goal_direction=direction, cell_x=cells[:, 0], cell_y=cells[:, 1])
     return obs
 
 

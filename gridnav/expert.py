@@ -89,10 +89,17 @@ def _heap_pop(heap, n, kf, kg, ks):
 
 
 class Workspace:
-    """Scratch arrays for :func:`search_kernel` on grids of ``ncell`` cells (reused across calls)."""
+    """The search scratch arrays of gridnav, for grids of ``ncell`` cells (reused across calls):
+    every A* and Dijkstra pass (:func:`search_kernel`, :func:`dijkstra_kernel`), the world
+    generator and the dataset kernel run on one of these.
+
+    ``g`` cost-to-go per cell (c = y*w + x), ``parent`` successor toward the goal, ``closed``
+    settled cells; ``kf``, ``kg``, ``ks``, ``knode`` the keys and cell of each heap entry and
+    ``heap`` the binary heap of entries; ``path_x``, ``path_y`` room for a traced path.
+    """
 
     def __init__(self, ncell: int):
-        cap = 8 * ncell + 1
+        cap = 8 * ncell + 1  # at most one entry per improving relaxation, plus the goal
         self.g = np.empty(ncell)
         self.parent = np.empty(ncell, dtype=np.int64)
         self.closed = np.empty(ncell, dtype=np.bool_)
@@ -101,9 +108,16 @@ class Workspace:
         self.ks = np.empty(cap, dtype=np.int64)
         self.knode = np.empty(cap, dtype=np.int64)
         self.heap = np.empty(cap, dtype=np.int64)
+        self.path_x = np.empty(ncell, dtype=np.int64)
+        self.path_y = np.empty(ncell, dtype=np.int64)
 
     def arrays(self):
+        """The arguments ``g .. heap`` of :func:`search_kernel` (and of ``world.build_world``)."""
         return self.g, self.parent, self.closed, self.kf, self.kg, self.ks, self.knode, self.heap
+
+    def heap_arrays(self):
+        """The arguments ``g, closed, kf .. heap`` of :func:`dijkstra_kernel`."""
+        return self.g, self.closed, self.kf, self.kg, self.ks, self.knode, self.heap
 
 
 @njit(cache=True)
@@ -180,87 +194,72 @@ def trace_path(parent, s, w, path_x, path_y):
 
 
 @njit(cache=True)
-def dijkstra_kernel(occ, gx, gy, rule, dist):
-    """Cost-to-go from every cell to (gx, gy) into ``dist`` [y, x] (inf where unreachable)."""
+def dijkstra_kernel(occ, gx, gy, rule, g, closed, kf, kg, ks, knode, heap):
+    """Cost-to-go from every cell to (gx, gy) into ``g[c]`` (c = y*w + x; inf where unreachable);
+    ``closed[c]`` marks the cells settled. Runs on the A* heap with ``kg`` and ``ks`` held at 0,
+    so entries are ordered by cost alone."""
     h, w = occ.shape
-    for y in range(h):
-        for x in range(w):
-            dist[y, x] = np.inf
-    cap = 8 * h * w + 1
-    hk = np.empty(cap)
-    hn = np.empty(cap, dtype=np.int64)
-    dist[gy, gx] = 0.0
-    hk[0] = 0.0
-    hn[0] = gy * w + gx
-    n = 1
+    for k in range(h * w):
+        g[k] = np.inf
+        closed[k] = False
+    goal = gy * w + gx
+    g[goal] = 0.0
+    kf[0] = 0.0
+    kg[0] = 0.0
+    ks[0] = 0
+    knode[0] = goal
+    n = _heap_push(heap, 0, kf, kg, ks, 0)
+    pushes = 1
     while n > 0:
-        d = hk[0]
-        u = hn[0]
-        n -= 1
-        lk = hk[n]
-        ln = hn[n]
-        i = 0
-        while True:
-            c = 2 * i + 1
-            if c >= n:
-                break
-            if c + 1 < n and hk[c + 1] < hk[c]:
-                c += 1
-            if hk[c] < lk:
-                hk[i] = hk[c]
-                hn[i] = hn[c]
-                i = c
-            else:
-                break
-        hk[i] = lk
-        hn[i] = ln
+        e, n = _heap_pop(heap, n, kf, kg, ks)
+        d = kf[e]
+        u = knode[e]
+        if d > g[u]:
+            continue
+        closed[u] = True
         ux = u % w
         uy = u // w
-        if d > dist[uy, ux]:
-            continue
-        for k in range(8):
-            if not legal(occ, ux, uy, k, rule):
+        for i in range(8):
+            if not legal(occ, ux, uy, i, rule):
                 continue
-            vx = ux + _DX[k]
-            vy = uy + _DY[k]
-            nd = d + _COST[k]
-            if nd < dist[vy, vx]:
-                dist[vy, vx] = nd
-                j = n
-                n += 1
-                while j > 0:
-                    p = (j - 1) >> 1
-                    if hk[p] > nd:
-                        hk[j] = hk[p]
-                        hn[j] = hn[p]
-                        j = p
-                    else:
-                        break
-                hk[j] = nd
-                hn[j] = vy * w + vx
+            v = (uy + _DY[i]) * w + ux + _DX[i]
+            nd = d + _COST[i]
+            if nd < g[v]:
+                g[v] = nd
+                kf[pushes] = nd
+                kg[pushes] = 0.0
+                ks[pushes] = 0
+                knode[pushes] = v
+                n = _heap_push(heap, n, kf, kg, ks, pushes)
+                pushes += 1
 
 
 @njit(cache=True, inline="always")
-def optimal_mask_at(occ, dist, x, y, rule):
-    """Bitmask (bit i = move i) of the moves from (x, y) that lie on some optimal path."""
-    d = dist[y, x]
+def optimal_mask_at(occ, g, exact, x, y, rule):
+    """Bitmask (bit i = move i) of the moves from (x, y) that lie on some optimal path: legal
+    under ``rule`` and onto a cell t with ``exact[t]`` whose cost-to-go ``g[t]`` plus the move's
+    cost equals ``g`` at (x, y) within :data:`TOL` (``g`` flat, c = y*w + x). 0 at the goal and
+    where the cost is infinite. The one optimal-move rule: the dataset kernel (on a finished
+    :func:`search_kernel`, exact = closed) and :func:`optimal_moves` (on a distance field) call it."""
+    w = occ.shape[1]
+    d = g[y * w + x]
     m = 0
     if not (d < np.inf) or d == 0.0:
         return 0
     for i in range(8):
         if legal(occ, x, y, i, rule):
-            t = dist[y + _DY[i], x + _DX[i]]
-            if abs(t + _COST[i] - d) <= TOL:
+            t = (y + _DY[i]) * w + x + _DX[i]
+            if exact[t] and abs(g[t] + _COST[i] - d) <= TOL:
                 m |= 1 << i
     return m
 
 
 @njit(cache=True)
-def _mask_field(occ, dist, rule, out):
+def _mask_field(occ, g, exact, rule, out):
     h, w = occ.shape
     for y in range(h):
         for x in range(w):
-            out[y, x] = 0 if occ[y, x] else optimal_mask_at(occ, dist, x, y, rule)
+            out[y, x] = 0 if occ[y, x] else optimal_mask_at(occ, g, exact, x, y, rule)
 
 
 def _occ(occupancy) -> np.ndarray:
@@ -298,20 +297,17 @@ def astar_with_cost(occupancy, start, goal, diagonal: str = "free"):
     cost = search_kernel(occ, sx, sy, gx, gy, rule_code(diagonal), False, *ws.arrays())
     if not cost < np.inf:
         raise NoPathError(f"no path from {(sx, sy)} to {(gx, gy)} under diagonal rule {diagonal!r}")
-    w = occ.shape[1]
-    px = np.empty(occ.size, dtype=np.int64)
-    py = np.empty(occ.size, dtype=np.int64)
-    n = trace_path(ws.parent, sy * w + sx, w, px, py)
-    return [(int(px[k]), int(py[k])) for k in range(n)], float(cost)
+    n = trace_path(ws.parent, sy * occ.shape[1] + sx, occ.shape[1], ws.path_x, ws.path_y)
+    return [(int(ws.path_x[k]), int(ws.path_y[k])) for k in range(n)], float(cost)
 
 
 def distance_field(occupancy, goal, diagonal: str = "free") -> np.ndarray:
     """Optimal cost from every cell to ``goal`` -> float64 [y, x]; inf where blocked/unreachable."""
     occ = _occ(occupancy)
     gx, gy = _cell(occ, goal, "goal")
-    dist = np.empty(occ.shape)
-    dijkstra_kernel(occ, gx, gy, rule_code(diagonal), dist)
-    return dist
+    ws = Workspace(occ.size)
+    dijkstra_kernel(occ, gx, gy, rule_code(diagonal), *ws.heap_arrays())
+    return ws.g.reshape(occ.shape)
 
 
 def optimal_moves(occupancy, goal, diagonal: str = "free", dist=None) -> np.ndarray:
@@ -323,8 +319,9 @@ def optimal_moves(occupancy, goal, diagonal: str = "free", dist=None) -> np.ndar
     occ = _occ(occupancy)
     if dist is None:
         dist = distance_field(occ, goal, diagonal)
+    g = np.ascontiguousarray(dist, dtype=np.float64).ravel()
     out = np.zeros(occ.shape, dtype=np.uint8)
-    _mask_field(occ, np.ascontiguousarray(dist, dtype=np.float64), rule_code(diagonal), out)
+    _mask_field(occ, g, np.isfinite(g), rule_code(diagonal), out)
     return out
 
 

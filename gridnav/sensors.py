@@ -64,18 +64,27 @@ def grid_sensors(occupancy: np.ndarray, positions) -> np.ndarray:
     return out
 
 
+def goal_features(x, y, goal_x, goal_y) -> tuple[np.ndarray, np.ndarray]:
+    """The goal features of agents on cells (x, y) with goals on cells (goal_x, goal_y) (arrays
+    or scalars, broadcast): (distance_to_goal, goal_direction), both float64. The distance is
+    Euclidean between cell centres, in cells; the direction the bearing to the goal in radians
+    clockwise from north, in [0, 2*pi). The one place these features are computed: datasets,
+    DAgger labels and live observations all call it."""
+    dx = np.asarray(goal_x, dtype=np.float64) - np.asarray(x, dtype=np.float64)
+    dy = np.asarray(goal_y, dtype=np.float64) - np.asarray(y, dtype=np.float64)
+    return np.hypot(dx, dy), bearing(dx, dy)
+
+
 def distance_to_goal(positions, goal) -> np.ndarray:
     """Euclidean distance between cell centres, in cells -> (N,) float64."""
     pos = _as_positions(positions)
-    return np.hypot(goal[0] - pos[:, 0], goal[1] - pos[:, 1]).astype(np.float64)
+    return goal_features(pos[:, 0], pos[:, 1], goal[0], goal[1])[0]
 
 
 def goal_direction(positions, goal) -> np.ndarray:
     """Bearing from each position to the goal, radians clockwise from north, in [0, 2*pi)."""
     pos = _as_positions(positions)
-    gx = np.asarray(goal[0]) - pos[:, 0]
-    gy = np.asarray(goal[1]) - pos[:, 1]
-    return bearing(gx, gy)
+    return goal_features(pos[:, 0], pos[:, 1], goal[0], goal[1])[1]
 
 
 def bearing(dx, dy) -> np.ndarray:
