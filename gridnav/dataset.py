@@ -28,6 +28,7 @@ from .errors import ConfigError, DatasetError, WorldGenerationError
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .files import AtomicFile
 from .sensors import goal_features, ray_counts
+from .validate import check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
 
 SENSOR_COLUMNS = [f"sensor_{i}" for i in range(8)]
@@ -56,10 +57,9 @@ class DatasetConfig:
     """Worker processes; the output does not depend on it."""
 
     def __post_init__(self):
-        for name, lo, hi in (("runs", 1, 2**40), ("seed", 0, 2**63 - 1), ("workers", 1, 256)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-                raise ConfigError(name, v, f"an integer in [{lo}, {hi}]")
+        check_int("runs", self.runs, 1, 2**40)
+        check_int("seed", self.seed, 0, 2**63 - 1)
+        check_int("workers", self.workers, 1, 256)
         if not isinstance(self.world, WorldConfig):
             raise ConfigError("world", self.world, "a WorldConfig")
 
@@ -81,9 +81,7 @@ PRESETS: dict[str, DatasetConfig] = {
 
 def preset(name: str) -> DatasetConfig:
     """The named preset; ConfigError listing the known names otherwise."""
-    if name not in PRESETS:
-        raise ConfigError("preset", name, "one of " + ", ".join(PRESETS))
-    return PRESETS[name]
+    return PRESETS[check_choice("preset", name, PRESETS)]
 
 
 def run_rng(seed: int, run_id: int) -> np.random.Generator:
@@ -93,8 +91,7 @@ def run_rng(seed: int, run_id: int) -> np.random.Generator:
 
 def rebuild_world(config: DatasetConfig, run_id: int):
     """The exact world of run ``run_id`` of a dataset generated with ``config``."""
-    if not 0 <= run_id < config.runs:
-        raise ConfigError("run_id", run_id, f"an integer in [0, {config.runs - 1}]")
+    check_int("run_id", run_id, 0, config.runs - 1)
     return generate_world(config.world, run_rng(config.seed, run_id))
 
 
@@ -253,9 +250,7 @@ def generate_dataset(config: DatasetConfig, progress: ProgressFn | None = None) 
 def _format_for(path: Path, fmt: str | None) -> str:
     if fmt is None:
         fmt = "csv" if path.suffix.lower() == ".csv" else "parquet"
-    if fmt not in FORMATS:
-        raise ConfigError("format", fmt, "one of " + ", ".join(FORMATS))
-    return fmt
+    return check_choice("format", fmt, FORMATS)
 
 
 def _check_out(path: Path) -> None:

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .errors import ConfigError
+from .validate import check_choice
 
 NAMES: tuple[str, ...] = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 """Direction names by index."""
@@ -49,9 +49,7 @@ def from_delta(dx: int, dy: int) -> int:
 
 def rule_code(diagonal: str) -> int:
     """0 for ``free``, 1 for ``no-corner-cut``; ConfigError naming the allowed rules otherwise."""
-    if diagonal not in DIAGONAL_RULES:
-        raise ConfigError("diagonal", diagonal, "one of " + ", ".join(DIAGONAL_RULES))
-    return DIAGONAL_RULES.index(diagonal)
+    return DIAGONAL_RULES.index(check_choice("diagonal", diagonal, DIAGONAL_RULES))
 
 
 HEADING = np.arange(8) * (math.pi / 4)

@@ -20,11 +20,13 @@ from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
 from .expert import distance_field, optimal_moves
 from .sensors import goal_features
+from .validate import check_choice, check_int, check_number
 from .world import GridWorld, WorldConfig, generate_world
 
 EVAL_STREAM = 0x6576616C  # "eval"
 BACKENDS = ("grid", "physics")
 OUTCOMES = ("success", "collision", "loop", "timeout")
+ON_COLLISION = ("end", "stay")
 DEVIATION_BUCKETS = ("0-1", "2-3", "4+")
 
 
@@ -124,14 +126,10 @@ class EvalConfig:
     def __post_init__(self):
         if self.backend not in BACKENDS:
             raise ConfigError("backend", self.backend, "one of " + ", ".join(BACKENDS))
-        if self.diagonal not in DIAGONAL_RULES:
-            raise ConfigError("diagonal", self.diagonal, "one of " + ", ".join(DIAGONAL_RULES))
-        if self.on_collision not in ("end", "stay"):
-            raise ConfigError("on_collision", self.on_collision, "end or stay")
-        if isinstance(self.loop_window, bool) or not isinstance(self.loop_window, int) or self.loop_window < 0:
-            raise ConfigError("loop_window", self.loop_window, "an integer >= 0")
-        if not self.step_cap_factor >= 1.0:
-            raise ConfigError("step_cap_factor", self.step_cap_factor, "a number >= 1")
+        check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
+        check_choice("on_collision", self.on_collision, ON_COLLISION)
+        check_int("loop_window", self.loop_window, 0)
+        check_number("step_cap_factor", self.step_cap_factor, 1.0)
 
     @property
     def expert_rule(self) -> str:
@@ -351,8 +349,7 @@ def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) ->
 def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: int = 1000, seed: int = 0,
              config: EvalConfig = EvalConfig(), progress=None) -> tuple[dict, list[Episode]]:
     """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds."""
-    if isinstance(worlds, bool) or not isinstance(worlds, int) or worlds <= 0:
-        raise ConfigError("worlds", worlds, "an integer > 0")
+    check_int("worlds", worlds, 1)
     ws = eval_worlds(world_config, worlds, seed)
     episodes = run_episodes(policy, ws, config, progress=progress)
     return summarize(episodes, seed=seed), episodes

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError, DatasetError
+from .errors import DatasetError
+from .validate import check_choice
 
 SENSORS = [f"sensor_{i}" for i in range(8)]
 FEATURE_SETS: dict[str, list[str]] = {
@@ -24,9 +25,7 @@ NEEDED_COLUMNS = SENSORS + ["distance_to_goal", "goal_direction"]
 
 def check_feature_set(name: str) -> list[str]:
     """The feature names of set ``name``; ConfigError listing the known sets otherwise."""
-    if name not in FEATURE_SETS:
-        raise ConfigError("features", name, "one of " + ", ".join(FEATURE_SETS))
-    return FEATURE_SETS[name]
+    return FEATURE_SETS[check_choice("features", name, FEATURE_SETS)]
 
 
 def feature_matrix(table, name: str) -> np.ndarray:

@@ -15,23 +15,10 @@ from numba import njit
 from .directions import DIAGONAL_RULES, rule_code
 from .errors import ConfigError, MapError, WorldGenerationError
 from .expert import Workspace, search_kernel
+from .validate import check_choice, check_int, check_number
 
 PAIR_CANDIDATES = 16
 """Start/goal candidate pairs drawn per attempt (rejection sampling on one world)."""
-
-def _check_int(name, value, lo, hi=None):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigError(name, value, "an integer")
-    if value < lo or (hi is not None and value > hi):
-        raise ConfigError(name, value, f"an integer in [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}")
-
-
-def _check_float(name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(name, value, "a number")
-    if not (lo <= float(value) <= hi):  # also rejects NaN
-        raise ConfigError(name, value, f"a number in [{lo:g}, {hi:g}]")
-
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -55,20 +42,19 @@ class WorldConfig:
     """Worlds drawn before giving up with WorldGenerationError."""
 
     def __post_init__(self):
-        _check_int("size", self.size, 2, 1000)
-        _check_float("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
-        _check_int("wall_count", self.wall_count, 0)
-        _check_int("wall_min_len", self.wall_min_len, 1)
-        _check_int("wall_max_len", self.wall_max_len, 1)
+        check_int("size", self.size, 2, 1000)
+        check_number("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
+        check_int("wall_count", self.wall_count, 0)
+        check_int("wall_min_len", self.wall_min_len, 1)
+        check_int("wall_max_len", self.wall_max_len, 1)
         if self.wall_max_len < self.wall_min_len:
             raise ConfigError("wall_max_len", self.wall_max_len, f">= wall_min_len ({self.wall_min_len})")
         if self.wall_count > 0 and self.wall_max_len > self.size:
             raise ConfigError("wall_max_len", self.wall_max_len, f"<= size ({self.size}) so walls fit inside the grid")
         far = (self.size - 1) * math.sqrt(2.0)
-        _check_float("min_start_goal_distance", self.min_start_goal_distance, 0.0, far)
-        if self.diagonal not in DIAGONAL_RULES:
-            raise ConfigError("diagonal", self.diagonal, "one of " + ", ".join(DIAGONAL_RULES))
-        _check_int("max_attempts", self.max_attempts, 1)
+        check_number("min_start_goal_distance", self.min_start_goal_distance, 0.0, far)
+        check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
+        check_int("max_attempts", self.max_attempts, 1)
 
     @property
     def block_size(self) -> int:
