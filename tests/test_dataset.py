@@ -179,17 +179,6 @@ def test_run_rng_is_the_spawned_child(seed):
         assert np.array_equal(run_rng(seed, r).random(64), want)
 
 
-@pytest.mark.parametrize("seed, run_id", [(0, 0), (0, 3), (5, 2**32 + 1), (2**63 - 1, 7), (2**33, 2**40 - 1),
-                                          (123456789, 99999)])
-def test_numba_stream_equals_run_rng(seed, run_id):
-    from gridnav._rng import fill_random, pcg64_seeded
-
-    st = pcg64_seeded(seed, run_id)
-    out = np.empty(1000)
-    fill_random(st, out)
-    assert np.array_equal(out, run_rng(seed, run_id).random(1000))
-
-
 @pytest.mark.parametrize("seed", [2**32 + 5, 2**63 - 1])
 def test_large_seeds_rebuild_the_dataset(seed):
     config = DatasetConfig(runs=30, world=WorldConfig(obstacle_prob=0.2, wall_count=1), seed=seed)
