@@ -131,3 +131,77 @@ def check_path(occ, path, start, goal, rule):
         assert move_legal(occ, x0, y0, i, rule), f"illegal step {(x0, y0)} -> {(x1, y1)} under {rule}"
         cost += COSTS[i]
     return cost
+
+
+# ----------------------------------------------------------------------------- episodes
+
+def reference_bearing(dx, dy):
+    """Clockwise-from-north angle of (dx, dy) in [0, 2*pi), with math.atan2."""
+    a = math.atan2(dx, dy)
+    if a < 0.0:
+        a += 2.0 * math.pi
+    return 0.0 if a >= 2.0 * math.pi else a
+
+
+def reference_expert_move(occ, dist, cell, goal, rule):
+    """DESIGN.md's expert: of the optimal moves at ``cell`` (cost + D(target) == D(cell)), the one
+    whose heading (i * 45 degrees clockwise from north) is nearest the goal bearing; ties within
+    1e-12 rad to the lowest index; 0 when there is none."""
+    x, y = cell
+    b = reference_bearing(goal[0] - x, goal[1] - y)
+    gaps = []
+    for i, (dx, dy) in enumerate(MOVES):
+        ok = move_legal(occ, x, y, i, rule) and abs(COSTS[i] + dist[y + dy, x + dx] - dist[y, x]) <= 1e-9
+        gaps.append(abs((i * math.pi / 4 - b + math.pi) % (2 * math.pi) - math.pi) if ok else math.inf)
+    best = min(gaps)
+    if best == math.inf:
+        return 0
+    return next(i for i, g in enumerate(gaps) if g <= best + 1e-12)
+
+
+def optimal_move_count(occ, dist, start, goal, rule):
+    """Moves on an optimal path (all optimal paths have the same number: a + b*sqrt(2) fixes a, b)."""
+    cell, n = tuple(start), 0
+    while cell != tuple(goal):
+        x, y = cell
+        i = next(i for i, (dx, dy) in enumerate(MOVES)
+                 if move_legal(occ, x, y, i, rule) and abs(COSTS[i] + dist[y + dy, x + dx] - dist[y, x]) <= 1e-9)
+        cell, n = (x + MOVES[i][0], y + MOVES[i][1]), n + 1
+    return n
+
+
+def reference_episode(occ, start, goal, policy, rule="free", on_collision="end", loop_window=5,
+                      step_cap_factor=3.0):
+    """One grid episode, written plainly from DESIGN.md and the EvalConfig docstrings.
+
+    ``policy(obs)`` gets ``{"sensors": [8 ints], "distance_to_goal", "goal_direction", "cell"}`` and
+    returns a move. An illegal move is a collision (the agent stays; the episode ends unless
+    ``on_collision == "stay"``); arriving on the goal is a success; arriving on a cell among the
+    last ``loop_window`` positions arrived at (the start included) is a loop; after
+    ceil(step_cap_factor x optimal moves) steps it is a timeout.
+    """
+    start, goal = tuple(start), tuple(goal)
+    dist = cost_to_go(occ, goal, rule)
+    cap = math.ceil(step_cap_factor * optimal_move_count(occ, dist, start, goal, rule))
+    cell, cells, actions, recent, length, outcome = start, [start], [], [start], 0.0, None
+    while outcome is None:
+        x, y = cell
+        dx, dy = goal[0] - x, goal[1] - y
+        a = int(policy({"sensors": ray_walk(occ, x, y), "distance_to_goal": math.hypot(dx, dy),
+                        "goal_direction": reference_bearing(dx, dy), "cell": cell}))
+        actions.append(a)
+        if move_legal(occ, x, y, a, rule):
+            cell = (x + MOVES[a][0], y + MOVES[a][1])
+            length += COSTS[a]
+            if cell == goal:
+                outcome = "success"
+            elif loop_window and cell in recent[-loop_window:]:
+                outcome = "loop"
+            recent.append(cell)
+        elif on_collision == "end":
+            outcome = "collision"
+        cells.append(cell)
+        if outcome is None and len(actions) >= cap:
+            outcome = "timeout"
+    return {"actions": actions, "cells": cells, "outcome": outcome, "path_length": length,
+            "final_cost_to_go": float(dist[cell[1], cell[0]])}

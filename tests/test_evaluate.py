@@ -8,8 +8,9 @@ import pytest
 from gridnav import ConfigError, GridWorld, WorldConfig
 from gridnav.evaluate import (
     EvalConfig, Episode, ExpertPolicy, ModelPolicy, RandomPolicy, deviation_bucket, eval_worlds,
-    evaluate, path_deviation, pick_optimal, run_episodes, summarize,
+    evaluate, path_deviation, run_episodes, summarize,
 )
+from gridnav_reference import cost_to_go, reference_episode, reference_expert_move
 
 
 class NearestObstacle:
@@ -137,11 +138,48 @@ def test_path_deviation_and_buckets():
     assert [deviation_bucket(d) for d in (0, 1.9, 2, 3.99, 4, 9)] == ["0-1", "0-1", "2-3", "2-3", "4+", "4+"]
 
 
-def test_pick_optimal_prefers_the_goal_bearing():
-    assert pick_optimal(0b00000101, 0.1) == 0          # N over E when the goal is nearly north
-    assert pick_optimal(0b00000101, math.pi / 2) == 2  # E when the goal is due east
-    assert pick_optimal(0b10000001, 7 * math.pi / 4 + 0.01) == 7
-    assert pick_optimal(0, 1.0) == 0
+def _same_as_reference(episodes, worlds, policy_of, **kw):
+    outcomes = []
+    for i, (e, w) in enumerate(zip(episodes, worlds)):
+        ref = reference_episode(w.occupancy, w.start, w.goal, policy_of(w), **kw)
+        got = {"actions": e.actions, "cells": e.cells, "outcome": e.outcome, "path_length": e.path_length,
+               "final_cost_to_go": e.final_cost_to_go}
+        assert got == ref, f"episode {i}"
+        outcomes.append(e.outcome)
+    return outcomes
+
+
+@pytest.mark.parametrize("rule", ["free", "no-corner-cut"])
+def test_expert_episodes_match_the_plain_reference_loop(rule):
+    worlds = eval_worlds(WorldConfig(wall_count=3, obstacle_prob=0.2, diagonal=rule), 100, seed=21)
+    eps = run_episodes(ExpertPolicy(), worlds, EvalConfig(diagonal=rule))
+
+    def expert_of(w):
+        dist = cost_to_go(w.occupancy, w.goal, rule)
+        return lambda obs: reference_expert_move(w.occupancy, dist, obs["cell"], w.goal, rule)
+
+    assert set(_same_as_reference(eps, worlds, expert_of, rule=rule)) == {"success"}
+
+
+@pytest.mark.parametrize("on_collision", ["end", "stay"])
+def test_model_episodes_match_the_plain_reference_loop(on_collision):
+    from sklearn.ensemble import RandomForestClassifier
+
+    from gridnav import DatasetConfig, generate_dataset
+    from gridnav.features import feature_matrix
+
+    df = generate_dataset(DatasetConfig(runs=40, seed=8))
+    rf = RandomForestClassifier(n_estimators=8, max_depth=6, random_state=0, n_jobs=1)
+    rf.fit(feature_matrix(df, "dist+dir"), df["action"])
+    worlds = eval_worlds(WorldConfig(wall_count=1), 100, seed=22)
+    eps = run_episodes(ModelPolicy(rf, "dist+dir", "rf"), worlds, EvalConfig(on_collision=on_collision))
+
+    def model_of(w):
+        return lambda obs: rf.predict(np.array([[*obs["sensors"], obs["distance_to_goal"], obs["goal_direction"]]],
+                                               dtype=float))[0]
+
+    outcomes = _same_as_reference(eps, worlds, model_of, on_collision=on_collision)
+    assert "success" in outcomes and len(set(outcomes)) >= 3, sorted(set(outcomes))  # not a trivial match
 
 
 def test_evaluation_worlds_are_not_training_worlds():
