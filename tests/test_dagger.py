@@ -1,4 +1,5 @@
-"""DAgger: labels are the distance-field optimum, the dataset grows, learners are scored."""
+"""DAgger: labels are the distance-field optimum, the dataset grows, DAgger beats behaviour
+cloning, and a mixture with 0 < beta < 1 really mixes."""
 
 import subprocess
 import sys
@@ -6,10 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav import DatasetConfig, WorldConfig, distance_field, optimal_moves, rebuild_world
+import pytest
+
+from gridnav import ConfigError, DatasetConfig, WorldConfig, distance_field, optimal_moves, rebuild_world
 from gridnav.dagger import DaggerConfig, MixturePolicy, dagger, full_coverage_dataset, label_rows
-from gridnav.evaluate import EvalConfig, ExpertPolicy, pick_optimal
+from gridnav.directions import closest_to_bearing
+from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, run_episodes
 from gridnav.models import make_model
+from gridnav.sensors import goal_features
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,7 +40,7 @@ def test_labels_are_the_distance_field_optimum():
             nx, ny = x + [0, 1, 1, 1, 0, -1, -1, -1][a], y + [1, 1, 0, -1, -1, -1, 0, 1][a]
             step = 2 ** 0.5 if a % 2 else 1.0
             assert abs(dist[ny, nx] + step - dist[y, x]) < 1e-9  # the label is an optimal move
-            assert a == pick_optimal(int(masks[y, x]), d)
+            assert a == closest_to_bearing(int(masks[y, x]), d)
 
 
 def test_label_rows_drop_the_goal_and_unreachable_cells():
@@ -46,33 +51,86 @@ def test_label_rows_drop_the_goal_and_unreachable_cells():
     assert list(zip(rows.position_x, rows.position_y)) == [w.start]
 
 
+def test_label_rows_keep_the_backend_readings_unrounded():
+    config = DatasetConfig(runs=1, seed=2)
+    w = rebuild_world(config, 0)
+    readings = np.full((1, 8), 2.4)
+    rows = label_rows(w, 0, [w.start], readings, "free")
+    assert rows["sensor_3"].dtype == np.float64 and rows["sensor_3"].tolist() == [2.4]
+    ints = label_rows(w, 0, [w.start], np.full((1, 8), 2), "free")
+    assert str(ints["sensor_3"].dtype) == "int16"
+
+
 def test_dagger_dataset_grows_and_every_iteration_is_scored():
     config = DaggerConfig(train=DatasetConfig(runs=60, seed=1), iterations=2, eval_worlds=20)
     its = dagger(small_rf, "dist+dir", config)
     assert [i.iteration for i in its] == [0, 1, 2]
     assert [i.beta for i in its] == [0.0, 0.5, 0.25]
-    assert its[0].rows < its[1].rows < its[2].rows
-    for it in its:
-        assert it.summary["episodes"] == 20 and 0.0 <= it.summary["success_rate"] <= 1.0
+    assert its[0].rows == 707 and its[0].rows < its[1].rows < its[2].rows
+    assert [it.summary["episodes"] for it in its] == [20, 20, 20]
 
 
-def test_mixture_of_pure_expert_is_the_expert():
-    from gridnav.evaluate import eval_worlds, run_episodes
+# DAgger against behaviour cloning, fixed setting: a 10-tree forest, 60 training runs, three
+# iterations (beta 0.5, 0.25, 0.125), 300 evaluation worlds, seed 0. Measured: behaviour cloning
+# (iteration 0, 699 rows) succeeds in 0.630 of the worlds, DAgger's iteration 3 (2844 rows) in
+# 0.753. The test asks for at least 8 points (about three standard errors of either rate).
+DAGGER_MARGIN = 0.08
 
-    worlds = eval_worlds(WorldConfig(), 10, seed=3)
 
-    class Never:
-        name = "never"
+def test_dagger_beats_behaviour_cloning_by_a_margin():
+    config = DaggerConfig(train=DatasetConfig(runs=60, seed=0), iterations=3, beta=0.5, eval_worlds=300, seed=0)
+    its = dagger(small_rf, "dist+dir", config)
+    bc, last = its[0].summary["success_rate"], its[-1].summary["success_rate"]
+    assert last >= bc + DAGGER_MARGIN, (bc, last)
 
-        def reset(self, worlds, diagonal):
-            pass
 
-        def act(self, obs, episodes):
-            return np.zeros(len(episodes), dtype=np.int64)
+def test_dagger_refuses_two_label_rules():
+    with pytest.raises(ConfigError, match="train.world.diagonal"):
+        DaggerConfig(train=DatasetConfig(runs=5, world=WorldConfig(diagonal="free")), eval=EvalConfig(backend="physics"))
+    with pytest.raises(ConfigError, match="train.world.diagonal"):
+        DaggerConfig(train=DatasetConfig(runs=5), eval=EvalConfig(diagonal="no-corner-cut"))
+    ok = DaggerConfig(train=DatasetConfig(runs=5, world=WorldConfig(diagonal="no-corner-cut")),
+                      eval=EvalConfig(backend="physics"))
+    assert ok.rule == "no-corner-cut"
 
-    a = run_episodes(MixturePolicy(Never(), 1.0, 0), worlds, EvalConfig())
-    b = run_episodes(ExpertPolicy(), worlds, EvalConfig())
-    assert [e.actions for e in a] == [e.actions for e in b]
+
+class _Contrary:
+    """A learner that never agrees with the expert: the expert's move turned by 45 degrees."""
+
+    name = "contrary"
+
+    def __init__(self):
+        self.expert = ExpertPolicy()
+
+    def reset(self, worlds, diagonal):
+        self.expert.reset(worlds, diagonal)
+
+    def act(self, obs, episodes):
+        return (self.expert.act(obs, episodes) + 1) % 8
+
+
+@pytest.mark.parametrize("beta", [0.3, 0.7])
+def test_a_mixture_strictly_between_0_and_1_mixes_at_its_beta(beta):
+    worlds = eval_worlds(WorldConfig(), 200, seed=4)
+    config = EvalConfig(on_collision="stay", loop_window=0)
+    eps = run_episodes(MixturePolicy(_Contrary(), beta, seed=9), worlds, config)
+    expert = ExpertPolicy()
+    expert.reset(worlds, "free")
+    total = from_expert = 0
+    for i, e in enumerate(eps):
+        cells = np.array(e.cells[:-1])
+        _, bearing = goal_features(cells[:, 0], cells[:, 1], *e.world.goal)
+        want = expert.act({"cell_x": cells[:, 0], "cell_y": cells[:, 1], "goal_direction": bearing},
+                          np.full(len(cells), i))
+        from_expert += int(np.sum(np.array(e.actions) == want))
+        total += len(cells)
+    share = from_expert / total
+    assert total > 2500
+    assert abs(share - beta) < 0.03, (share, total)  # ~3.5 binomial standard errors
+    again = run_episodes(MixturePolicy(_Contrary(), beta, seed=9), worlds, config)
+    assert [e.actions for e in again] == [e.actions for e in eps]  # deterministic
+    other = run_episodes(MixturePolicy(_Contrary(), beta, seed=10), worlds, config)
+    assert [e.actions for e in other] != [e.actions for e in eps]  # the coin flips come from the seed
 
 
 def test_cli_dagger_writes_models_metrics_and_plot(tmp_path):
