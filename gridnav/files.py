@@ -1,10 +1,14 @@
-"""Atomic file writes: nothing half-written is ever left at the destination."""
+"""Atomic file writes (nothing half-written is ever left at the destination), output path checks,
+and the one conversion of values to JSON."""
 
 from __future__ import annotations
 
+import math
 import os
 import uuid
 from pathlib import Path
+
+import numpy as np
 
 from .errors import OutputPathError
 
@@ -54,3 +58,20 @@ def write_text_atomic(path, text: str) -> Path:
     with AtomicFile(path) as tmp:
         tmp.write_text(text)
     return path
+
+
+def jsonable(value):
+    """``value`` as plain JSON data: numpy scalars and arrays become Python numbers and lists,
+    tuples become lists, dict keys become strings, and NaN or infinite floats become None
+    (JSON has no NaN); everything else is returned as it is."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

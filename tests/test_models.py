@@ -1,4 +1,4 @@
-"""gridnav.models and gridnav.mlp: the seven classifiers, the torch MLP's estimator contract, the
+"""gridnav.models (registry, svc, persist, mlp): the seven classifiers, the torch MLP's estimator contract, the
 exact SVM speed-ups, and safe saving / loading (tampering and pickles refused)."""
 
 import hashlib
@@ -13,9 +13,11 @@ from gridnav import DatasetConfig, generate_dataset
 from gridnav.errors import ConfigError, FeatureSetMismatchError, ModelFileError
 from gridnav.experiments.training import split_indices
 from gridnav.features import feature_matrix
-from gridnav.mlp import TorchMLPClassifier
-from gridnav.models import (MANIFEST, MODEL_NAMES, SKOPS_TRUSTED, _canonical, _fit_svc_pairwise, final_estimator,
-                            fit_model, load_model, make_model, model_name_of, predict_model, save_model)
+from gridnav.models import (MANIFEST, MODEL_NAMES, SKOPS_TRUSTED, final_estimator, fit_model, load_model, make_model,
+                            model_name_of, predict_model, save_model)
+from gridnav.models.mlp import TorchMLPClassifier
+from gridnav.models.persist import _canonical
+from gridnav.models.svc import fit_svc_pairwise
 
 FAST = {"mlp": {"max_epochs": 30, "learning_rate": 3e-3}, "xgb": {"n_estimators": 40}, "rf": {"n_estimators": 40}}
 """Smaller budgets than the paper's (100 trees) keep the suite fast; the families are the same."""
@@ -74,7 +76,7 @@ def test_import_gridnav_stays_light():
     import subprocess
     import sys
 
-    code = "import sys, gridnav, gridnav.models, gridnav.experiments.training, gridnav.mlp; print(sorted(m for m in ('torch', 'xgboost', 'sklearn.svm', 'matplotlib') if m in sys.modules))"
+    code = "import sys, gridnav, gridnav.models, gridnav.experiments.training, gridnav.models.mlp; print(sorted(m for m in ('torch', 'xgboost', 'sklearn.svm', 'matplotlib') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
@@ -174,7 +176,7 @@ def test_pairwise_svc_handles_two_classes(data):
     _, X, y, tr, _ = data
     keep = np.isin(y, (0, 4))
     svc = make_model("svm")[-1]
-    _fit_svc_pairwise(svc, X[keep], y[keep], 2)
+    fit_svc_pairwise(svc, X[keep], y[keep], 2)
     ref = make_model("svm")[-1].fit(X[keep], y[keep])
     assert np.array_equal(svc.dual_coef_, ref.dual_coef_) and np.array_equal(svc.intercept_, ref.intercept_)
 

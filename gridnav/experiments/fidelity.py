@@ -41,7 +41,7 @@ from gridnav.dataset import DatasetConfig, dataset_config, generate_dataset, reb
 from gridnav.directions import IS_DIAGONAL, NAMES, STEP_LENGTH
 from gridnav.errors import ConfigError, DatasetError, NoPathError
 from gridnav.expert import astar, optimal_moves
-from gridnav.files import AtomicFile
+from gridnav.files import AtomicFile, jsonable
 from gridnav.sensors import grid_sensors
 from gridnav.world import GridWorld
 
@@ -588,25 +588,13 @@ def _write_atomic(path: Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def _jsonable(obj):
-    if isinstance(obj, float) and math.isnan(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    return obj
-
-
 def write_report(result: FidelityResult, out_dir, json_path=None, summary: dict | None = None) -> list[Path]:
     """Write report.md, figures.csv, confusion.csv, fidelity.json and the PNGs into
     ``out_dir`` (and the JSON also to ``json_path``). Every file is rendered in memory first and
     written through a temporary file renamed into place. Returns the paths written."""
     out_dir = Path(out_dir)
     summary = result.summary() if summary is None else summary
-    text = json.dumps(_jsonable(summary), indent=2).encode()
+    text = json.dumps(jsonable(summary), indent=2).encode()
     files = {
         "report.md": markdown_report(summary).encode(),
         "figures.csv": figures_table(summary).to_csv(index=False).encode(),

@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..directions import NAMES
+from ..directions import NAMES, closest_to_bearing
 from ..errors import ConfigError, DatasetError
 from ..features import FEATURE_SETS, NEEDED_COLUMNS, check_feature_set, feature_matrix
 from ..models import check_model_name, fit_model, make_model, predict_model
@@ -206,15 +206,12 @@ def train_and_score(table, config: TrainConfig, n_jobs: int | None = None, split
 
 def goal_closest_labels(table) -> np.ndarray:
     """An alternative expert label per row: of the row's optimal moves, the one whose heading is
-    nearest the goal bearing (ties: lowest index). Same optimal paths as A*, another tie-break;
-    used to measure how much strict accuracy depends on the expert's tie-breaking."""
+    nearest the goal bearing (:func:`gridnav.directions.closest_to_bearing`: ties within 1e-12 to
+    the lowest index). Same optimal paths as A*, another tie-break; used to measure how much
+    strict accuracy depends on the expert's tie-breaking."""
     check_columns(table, ["optimal_actions", "goal_direction"], "to relabel by goal direction")
-    mask = np.asarray(table["optimal_actions"], dtype=np.int64)
-    bearing = np.asarray(table["goal_direction"], dtype=np.float64)
-    heading = np.arange(8) * (np.pi / 4)
-    gap = np.abs((bearing[:, None] - heading[None, :] + np.pi) % (2 * np.pi) - np.pi)
-    bits = ((mask[:, None] >> np.arange(8)[None, :]) & 1) == 1
-    return np.where(bits, gap, np.inf).argmin(axis=1)
+    return closest_to_bearing(np.asarray(table["optimal_actions"], dtype=np.int64),
+                              np.asarray(table["goal_direction"], dtype=np.float64))
 
 
 __all__ = ["SPLITS", "TrainConfig", "TrainResult", "split_indices", "score_predictions", "optimal_hits",

@@ -1,28 +1,4 @@
-"""The paper's seven classifiers behind one scikit-learn interface, and safe saving and loading.
-
-``make_model(name)`` builds an unfitted estimator (a scikit-learn ``Pipeline`` where the inputs
-are standardised first); ``fit_model`` / ``predict_model`` run it with the exact speed-ups this
-module knows: the RBF SVM's one-vs-one sub-problems trained in parallel threads (bit-identical
-to a plain ``fit``), and its decision values computed with matrix products (the same model;
-labels identical to libsvm's ``predict`` on every row checked).
-
-=======  ==================================================================  ========
-name     estimator                                                           scaled
-=======  ==================================================================  ========
-rf       RandomForestClassifier(n_estimators=100)                            no
-xgb      XGBClassifier(n_estimators=100, objective multi:softprob, mlogloss)  no
-logreg   LogisticRegression(lbfgs, multinomial, max_iter=1000)               yes
-svm      SVC(kernel="rbf", gamma="scale", C=1)                               yes
-nb       GaussianNB()                                                        no
-knn      KNeighborsClassifier(n_neighbors=5)                                 yes
-mlp      TorchMLPClassifier(hidden_layers=(100, 50))  (gridnav.mlp)          yes
-=======  ==================================================================  ========
-
-"scaled" means a ``StandardScaler`` step first. The paper's code fed raw features to every model;
-with its published numbers, standardising logreg/svm/knn/mlp reproduces them better (KNN on
-raw radians scores 0.40 instead of the paper's 0.59 on Dist+Dir_3k) and the SVM and the
-logistic regression converge several times faster. Trees and Gaussian NB do not depend on
-feature scale.
+"""Saving and loading fitted models in safe formats, with a manifest.
 
 Files (:func:`save_model` / :func:`load_model`): a folder with ``manifest.json`` (model name,
 feature set and its column names, classes, training config, package versions, the sha256 of
@@ -41,27 +17,15 @@ import os
 import platform
 import shutil
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import ConfigError, FeatureSetMismatchError, ModelFileError
-from .features import FEATURE_SETS, check_feature_set, feature_matrix
-
-MODEL_NAMES: tuple[str, ...] = ("rf", "xgb", "logreg", "svm", "nb", "knn", "mlp")
-"""CLI names of the seven classifiers, in the paper's order of description."""
-
-PAPER_NAMES: dict[str, str] = {
-    "rf": "Random Forest", "xgb": "XGBoost", "logreg": "Logistic Regression",
-    "svm": "Support Vector Machine", "nb": "Naive Bayes", "knn": "K-Nearest Neighbors",
-    "mlp": "Neural Network (MLP)",
-}
-"""Display names as the paper's Table 3 writes them."""
-
-SCALED: frozenset[str] = frozenset({"logreg", "svm", "knn", "mlp"})
-"""Models built as Pipeline(StandardScaler, estimator)."""
+from .. import __version__
+from ..errors import FeatureSetMismatchError, ModelFileError
+from ..features import FEATURE_SETS, check_feature_set, feature_matrix
+from ..files import jsonable
+from .registry import MODEL_NAMES, check_model_name, final_estimator, model_name_of
 
 MANIFEST = "manifest.json"
 FORMAT = "gridnav-model"
@@ -89,285 +53,6 @@ SKOPS_TRUSTED: tuple[str, ...] = (
 models need; numpy arrays and Python builtins are skops' own defaults)."""
 
 
-# -- building ---------------------------------------------------------------------------------
-def check_model_name(name: str) -> str:
-    """``name`` if it is one of :data:`MODEL_NAMES`; ConfigError listing them otherwise."""
-    if name not in MODEL_NAMES:
-        raise ConfigError("model", name, "one of " + ", ".join(MODEL_NAMES))
-    return name
-
-
-def _estimator(name: str, random_state, n_jobs):
-    if name == "rf":
-        from sklearn.ensemble import RandomForestClassifier
-
-        return RandomForestClassifier(n_estimators=100, random_state=random_state, n_jobs=n_jobs)
-    if name == "xgb":
-        from xgboost import XGBClassifier
-
-        return XGBClassifier(n_estimators=100, objective="multi:softprob", eval_metric="mlogloss",
-                             tree_method="hist", random_state=random_state, n_jobs=n_jobs)
-    if name == "logreg":
-        from sklearn.linear_model import LogisticRegression
-
-        return LogisticRegression(solver="lbfgs", max_iter=1000, random_state=random_state)
-    if name == "svm":
-        from sklearn.svm import SVC
-
-        return SVC(kernel="rbf", gamma="scale", C=1.0, cache_size=500, random_state=random_state)
-    if name == "nb":
-        from sklearn.naive_bayes import GaussianNB
-
-        return GaussianNB()
-    if name == "knn":
-        from sklearn.neighbors import KNeighborsClassifier
-
-        return KNeighborsClassifier(n_neighbors=5, n_jobs=n_jobs)
-    from .mlp import TorchMLPClassifier
-
-    return TorchMLPClassifier(hidden_layers=(100, 50), random_state=random_state)
-
-
-def default_n_jobs() -> int:
-    """Worker threads to use: every core this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def make_model(name: str, random_state: int | None = 0, n_jobs: int | None = None, scale: bool | None = None,
-               **params):
-    """An unfitted estimator for model ``name`` (see the module table).
-
-    ``params`` override the final estimator's parameters (e.g. ``n_estimators=10`` for rf,
-    ``hidden_layers=(64, 32)`` for mlp); an unknown one raises ConfigError naming the allowed
-    ones. ``scale`` overrides whether a StandardScaler comes first (default: :data:`SCALED`).
-    ``n_jobs`` (default 1) goes to the models that take it: on a shared machine OpenMP
-    threads that spin-wait can make a second thread ruinous (XGBoost with 2 threads took 44-62 s
-    where 1 thread took 1 s, under load; ``OMP_WAIT_POLICY=PASSIVE`` set before the process
-    starts cures it), so parallelism is opt-in here and comes from worker processes in
-    :mod:`gridnav.reproduce`.
-    """
-    check_model_name(name)
-    n_jobs = 1 if n_jobs is None else n_jobs
-    est = _estimator(name, random_state, n_jobs)
-    if params:
-        allowed = sorted(est.get_params(deep=False))
-        bad = [k for k in params if k not in allowed]
-        if bad:
-            raise ConfigError(f"{name} parameter", bad[0], "one of " + ", ".join(allowed))
-        est.set_params(**params)
-    if (name in SCALED) if scale is None else scale:
-        from sklearn.pipeline import Pipeline
-        from sklearn.preprocessing import StandardScaler
-
-        return Pipeline([("scaler", StandardScaler()), (name, est)])
-    return est
-
-
-def final_estimator(model):
-    """The last step of a Pipeline, or the model itself."""
-    steps = getattr(model, "steps", None)
-    return steps[-1][1] if steps else model
-
-
-def model_name_of(model) -> str:
-    """The CLI name of a model built by :func:`make_model` (ConfigError for anything else)."""
-    est = final_estimator(model)
-    cls = type(est).__name__
-    names = {"RandomForestClassifier": "rf", "XGBClassifier": "xgb", "LogisticRegression": "logreg",
-             "SVC": "svm", "GaussianNB": "nb", "KNeighborsClassifier": "knn", "TorchMLPClassifier": "mlp"}
-    if cls not in names:
-        raise ConfigError("model", cls, "an estimator built by gridnav.models.make_model")
-    return names[cls]
-
-
-# -- exact speed-ups --------------------------------------------------------------------------
-def _svc_pairwise_ok(svc) -> bool:
-    return (svc.kernel in ("rbf", "linear", "poly", "sigmoid") and svc.class_weight is None
-            and svc.probability in (False, "deprecated") and svc.decision_function_shape == "ovr"
-            and not svc.break_ties)
-
-
-def _fit_svc_pairwise(svc, X, y, n_jobs: int):
-    """Fit ``svc`` (an unweighted C-SVC) exactly as ``svc.fit(X, y)`` would, training libsvm's
-    k(k-1)/2 one-vs-one sub-problems in ``n_jobs`` threads (libsvm releases the GIL).
-
-    libsvm solves pair (i, j) on the rows of class i then class j, each in their original order,
-    with class i as +1; a binary SVC on that same row order solves the identical problem, so
-    the assembled model (support vectors, dual coefficients, intercepts) is bit-for-bit the
-    model a serial fit produces (``tests/test_models.py`` checks every fitted array).
-    """
-    from sklearn.base import clone
-    from sklearn.utils import check_random_state
-    from sklearn.utils.validation import validate_data
-
-    X, y = validate_data(svc, X, y, dtype=np.float64, order="C", accept_sparse=False)
-    y = svc._validate_targets(y)  # sets classes_ and class_weight_; y -> class index as float
-    y_idx = y.astype(np.int64)
-    k = len(svc.classes_)
-    if k < 3:
-        return svc.fit(X, svc.classes_[y_idx])
-    if isinstance(svc.gamma, str):
-        var = X.var()
-        gamma = 1.0 / (X.shape[1] * var) if var != 0 else 1.0
-        if svc.gamma == "auto":
-            gamma = 1.0 / X.shape[1]
-    else:
-        gamma = float(svc.gamma)
-    members = [np.flatnonzero(y_idx == c) for c in range(k)]
-    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
-
-    def fit_pair(pair):
-        i, j = pair
-        rows = np.concatenate([members[i], members[j]])
-        sub = clone(svc).set_params(gamma=gamma)
-        return sub.fit(X[rows], (y_idx[rows] == j).astype(np.int64))
-
-    order = sorted(range(len(pairs)), key=lambda p: -(len(members[pairs[p][0]]) + len(members[pairs[p][1]])))
-    with ThreadPoolExecutor(max_workers=max(1, n_jobs)) as pool:
-        fitted = dict(zip(order, pool.map(fit_pair, [pairs[p] for p in order])))
-    subs = [fitted[p] for p in range(len(pairs))]
-
-    nonzero = [np.zeros(len(m), dtype=bool) for m in members]
-    for (i, j), sub in zip(pairs, subs):
-        s = sub.support_
-        ci = len(members[i])
-        nonzero[i][s[s < ci]] = True
-        nonzero[j][s[s >= ci] - ci] = True
-    positions = [np.flatnonzero(nz) for nz in nonzero]
-    n_sv = np.array([len(p) for p in positions], dtype=np.int32)
-    start = np.concatenate([[0], np.cumsum(n_sv)[:-1]])
-    rank = []
-    for c in range(k):
-        r = np.full(len(members[c]), -1, dtype=np.int64)
-        r[positions[c]] = np.arange(n_sv[c])
-        rank.append(r)
-    dual = np.zeros((k - 1, int(n_sv.sum())), dtype=np.float64)
-    intercept = np.empty(len(pairs), dtype=np.float64)
-    n_iter = np.empty(len(pairs), dtype=subs[0].n_iter_.dtype)
-    status = 0
-    for p, ((i, j), sub) in enumerate(zip(pairs, subs)):
-        s, a = sub.support_, sub._dual_coef_[0]
-        ci = len(members[i])
-        on_i = s < ci
-        dual[j - 1, start[i] + rank[i][s[on_i]]] = a[on_i]
-        dual[i, start[j] + rank[j][s[~on_i] - ci]] = a[~on_i]
-        intercept[p] = sub._intercept_[0]
-        n_iter[p] = sub.n_iter_[0]
-        status = max(status, int(sub.fit_status_))
-    support = np.concatenate([members[c][positions[c]] for c in range(k)]).astype(subs[0].support_.dtype)
-
-    check_random_state(svc.random_state).randint(np.iinfo("i").max)  # the draw a serial fit makes
-    svc._sparse = False
-    svc._effective_probability = False
-    svc._gamma = gamma
-    svc.support_ = support
-    svc.support_vectors_ = X[support]
-    svc._n_support = n_sv
-    svc.dual_coef_ = dual
-    svc._dual_coef_ = dual
-    svc.intercept_ = intercept
-    svc._intercept_ = intercept.copy()
-    svc._probA = np.empty(0, dtype=np.float64)
-    svc._probB = np.empty(0, dtype=np.float64)
-    svc.fit_status_ = status
-    svc._num_iter = n_iter
-    svc.n_iter_ = n_iter
-    svc.shape_fit_ = X.shape
-    svc._warn_from_fit_status()
-    return svc
-
-
-def fit_model(model, X, y, n_jobs: int | None = None):
-    """``model.fit(X, y)``, with the RBF SVM's one-vs-one pairs trained in ``n_jobs`` threads
-    (default 1; same result, bit for bit). Returns the fitted model."""
-    from sklearn.svm import SVC
-
-    n_jobs = 1 if n_jobs is None else n_jobs
-    est = final_estimator(model)
-    if isinstance(est, SVC) and n_jobs > 1 and _svc_pairwise_ok(est):
-        Xt = X
-        for _, step in getattr(model, "steps", [])[:-1]:
-            Xt = step.fit_transform(Xt, y)
-        _fit_svc_pairwise(est, Xt, y, n_jobs)
-        return model
-    return model.fit(X, y)
-
-
-def _svc_ovo_decision(svc, X, block: int = 512) -> np.ndarray:
-    """libsvm's one-vs-one decision values of an RBF ``svc`` for rows X, (N, k(k-1)/2), computed
-    with matrix products (the same sums, in another order: equal to libsvm's to ~1e-12)."""
-    sv = svc.support_vectors_
-    n_sv = svc._n_support
-    start = np.concatenate([[0], np.cumsum(n_sv)[:-1]])
-    k = len(n_sv)
-    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
-    coef = np.zeros((sv.shape[0], len(pairs)))
-    for p, (i, j) in enumerate(pairs):
-        si = slice(start[i], start[i] + n_sv[i])
-        sj = slice(start[j], start[j] + n_sv[j])
-        coef[si, p] = svc._dual_coef_[j - 1, si]
-        coef[sj, p] = svc._dual_coef_[i, sj]
-    sv_sq = np.einsum("ij,ij->i", sv, sv)
-    out = np.empty((X.shape[0], len(pairs)))
-    for b in range(0, X.shape[0], block):
-        xb = X[b:b + block]
-        d2 = xb @ sv.T
-        d2 *= -2.0
-        d2 += sv_sq[None, :]
-        d2 += np.einsum("ij,ij->i", xb, xb)[:, None]
-        np.maximum(d2, 0.0, out=d2)
-        d2 *= -svc._gamma
-        np.exp(d2, out=d2)
-        out[b:b + block] = d2 @ coef
-    out += svc._intercept_[None, :]
-    return out
-
-
-def _svc_predict_blas(svc, X) -> np.ndarray:
-    """``svc.predict(X)`` for an RBF C-SVC with three or more classes: libsvm's vote (pair (i, j)
-    votes i when its decision value is > 0, else j; the first class with most votes wins) over
-    decision values from :func:`_svc_ovo_decision`. 5-10x faster than libsvm's per-row loop."""
-    dec = _svc_ovo_decision(svc, X)
-    k = len(svc.classes_)
-    votes = np.zeros((X.shape[0], k), dtype=np.int64)
-    p = 0
-    for i in range(k):
-        for j in range(i + 1, k):
-            pos = dec[:, p] > 0
-            votes[:, i] += pos
-            votes[:, j] += ~pos
-            p += 1
-    return svc.classes_[np.argmax(votes, axis=1)]
-
-
-def predict_model(model, X, n_jobs: int | None = None) -> np.ndarray:
-    """``model.predict(X)`` (``model`` fitted, or a :class:`LoadedModel`).
-
-    For an RBF SVM with three or more classes the decision values come from blocked matrix
-    products (``n_jobs`` BLAS threads, default 1) instead of libsvm's row-by-row kernel loop: the same model
-    and the same sums, rounded differently (~1e-12), so the labels agree with ``predict``
-    except on a row whose decision value is that close to 0 (``tests/test_models.py`` checks
-    equality on a generated dataset; the reproduction reports how many rows differ: none so far).
-    """
-    from sklearn.svm import SVC
-
-    est = getattr(model, "estimator", model)  # a LoadedModel holds its estimator
-    inner = final_estimator(est)
-    if not (isinstance(inner, SVC) and inner.kernel == "rbf" and len(inner.classes_) > 2):
-        return model.predict(X)
-    Xt = model._check_X(X) if isinstance(model, LoadedModel) else X
-    for _, step in getattr(est, "steps", [])[:-1]:
-        Xt = step.transform(Xt)
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1 if n_jobs is None else n_jobs, user_api="blas"):
-        return _svc_predict_blas(inner, np.ascontiguousarray(Xt, dtype=np.float64))
-
-
-# -- files ------------------------------------------------------------------------------------
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -395,22 +80,6 @@ def _versions() -> dict:
     return out
 
 
-def _jsonable(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, tuple):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, list):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    return v
-
-
 def _write_weights(model, name: str, folder: Path) -> tuple[str, dict]:
     """Write the weights into ``folder``; returns (kind, extra manifest fields)."""
     est = final_estimator(model)
@@ -431,7 +100,7 @@ def _write_weights(model, name: str, folder: Path) -> tuple[str, dict]:
             tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w)
             tensors[f"layers.{i}.bias"] = np.ascontiguousarray(b)
         save_file(tensors, str(folder / "model.safetensors"))
-        params = {k: _jsonable(v) for k, v in est.get_params().items()}
+        params = {k: jsonable(v) for k, v in est.get_params().items()}
         fitted = {"n_epochs_": int(est.n_epochs_), "best_epoch_": int(est.best_epoch_),
                   "best_validation_loss_": est.best_validation_loss_, "device_": est.device_,
                   "n_layers": len(est.coefs_), "scaled": scaler is not None,
@@ -475,8 +144,8 @@ def save_model(model, directory, feature_set: str, train_config: dict | None = N
         manifest = {
             "format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "model_name": name,
             "feature_set": feature_set, "feature_names": list(names), "n_features": len(names),
-            "classes": _jsonable(np.asarray(classes)) if classes is not None else None,
-            "train_config": _jsonable(train_config or {}), "metrics": _jsonable(metrics or {}),
+            "classes": jsonable(np.asarray(classes)) if classes is not None else None,
+            "train_config": jsonable(train_config or {}), "metrics": jsonable(metrics or {}),
             "gridnav_version": __version__, "versions": _versions(), "files": files, **extra,
         }
         manifest["manifest_sha256"] = hashlib.sha256(_canonical(manifest)).hexdigest()
@@ -539,7 +208,7 @@ class LoadedModel:
             raise FeatureSetMismatchError(
                 f"model: {str(self.path)!r} was trained on feature set {self.feature_set!r}, not {name!r}")
 
-    def _check_X(self, X) -> np.ndarray:
+    def check_X(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             got = X.shape[1] if X.ndim == 2 else f"shape {X.shape}"
@@ -550,13 +219,13 @@ class LoadedModel:
 
     def predict(self, X) -> np.ndarray:
         """The predicted move (0..7) of each row."""
-        return self.estimator.predict(self._check_X(X))
+        return self.estimator.predict(self.check_X(X))
 
     def predict_proba(self, X) -> np.ndarray:
         """(N, n_classes) class probabilities (columns in ``classes_`` order)."""
         if not hasattr(self.estimator, "predict_proba"):
             raise AttributeError(f"model: the {self.model_name} model gives no class probabilities; use predict")
-        return self.estimator.predict_proba(self._check_X(X))
+        return self.estimator.predict_proba(self.check_X(X))
 
     def predict_table(self, table) -> np.ndarray:
         """Predictions for a DataFrame or dict of columns (sensor_0..7, distance_to_goal, goal_direction)."""

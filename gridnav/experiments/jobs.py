@@ -1,0 +1,166 @@
+"""Running the reproduction's training jobs: cached datasets, one fit-and-score per job, worker
+processes, and the record of a run (machine, load, seconds).
+
+Jobs run in ``workers`` spawned processes, each model single-threaded (one process per core
+uses the cores better than threads inside one model: libsvm and the small torch MLPs are serial,
+and every fit is deterministic, so the results do not depend on ``workers``).
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..models import default_n_jobs
+
+ProgressFn = Callable[[int, int, str], None]
+"""``progress(done, total, message)``, called after each finished job."""
+
+
+def cached_dataset(preset_name: str, data_dir="data", runs: int | None = None):
+    """The preset's dataset from ``data_dir/<preset>.parquet``, generated (and saved atomically)
+    when missing or generated with another config. ``runs`` shrinks the preset (smoke tests;
+    cached as ``<preset>-<runs>runs.parquet``). Returns (DataFrame, path)."""
+    from dataclasses import replace
+
+    from ..dataset import dataset_config, generate_dataset, load_dataset, preset, save_dataset
+    from ..errors import DatasetError
+
+    config = preset(preset_name)
+    name = preset_name
+    if runs is not None:
+        config = replace(config, runs=runs)
+        name = f"{preset_name}-{runs}runs"
+    path = Path(data_dir) / f"{name}.parquet"
+    if path.is_file():
+        try:
+            df = load_dataset(path)
+            cached = dataset_config(df)
+        except DatasetError:
+            cached = None
+        if cached is not None and cached.to_dict() | {"workers": 1} == config.to_dict() | {"workers": 1}:
+            return df, path
+    df = generate_dataset(config)
+    save_dataset(df, path)
+    return df, path
+
+
+def tie_statistics(table) -> dict:
+    """How often A*'s label is one of several optimal moves."""
+    mask = np.asarray(table["optimal_actions"], dtype=np.int64)
+    n_opt = sum(((mask >> i) & 1) for i in range(8))
+    return {"rows": int(len(mask)), "runs": int(np.unique(np.asarray(table["run_id"])).size),
+            "share_rows_with_ties": float(np.mean(n_opt > 1)), "mean_optimal_moves": float(np.mean(n_opt))}
+
+
+# -- jobs -------------------------------------------------------------------------------------
+def _init_worker():
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+@lru_cache(maxsize=4)
+def _load(path: str):
+    from ..dataset import load_dataset
+
+    return load_dataset(path)
+
+
+@lru_cache(maxsize=8)
+def _split(path: str, split: str, seed: int):
+    from .training import split_indices
+
+    return split_indices(_load(path), split, 0.2, seed)
+
+
+def _run_job(job: dict) -> dict:
+    """One fit and score; ``job`` is a plain dict so it crosses process boundaries."""
+    from .training import TrainConfig, train_and_score
+
+    table = _load(job["data"])
+    config = TrainConfig(model=job["model"], features=job["features"], split=job["split"], seed=job["seed"],
+                         params=job.get("params", {}), scale=job.get("scale"))
+    labels = job.get("labels")
+    if labels == "goal-closest":
+        from .training import goal_closest_labels
+
+        table = table.copy()
+        table["action"] = goal_closest_labels(table).astype(table["action"].dtype)
+    result = train_and_score(table, config, n_jobs=job.get("n_jobs", 1),
+                             split=_split(job["data"], job["split"], job.get("split_seed", job["seed"])))
+    out = {k: job[k] for k in ("id", "model", "features", "split", "seed")}
+    out.update({k: job[k] for k in ("column", "dataset", "params", "labels", "scale") if k in job})
+    s = result.summary()
+    out.update({k: s[k] for k in ("accuracy", "optimal_move_accuracy", "fit_seconds", "predict_seconds",
+                                  "fit_cpu_seconds", "predict_cpu_seconds",
+                                  "n_train", "n_test", "n_train_runs", "n_test_runs", "per_class",
+                                  "confusion_matrix")})
+    est = getattr(result.model, "steps", [[None, result.model]])[-1][1]
+    if hasattr(est, "n_epochs_"):
+        out["epochs"] = int(est.n_epochs_)
+        out["best_epoch"] = int(est.best_epoch_)
+    return out
+
+
+def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn | None = None) -> list[dict]:
+    """Run ``jobs`` (dicts for :func:`_run_job`) in ``workers`` spawned processes (1: here,
+    multi-threaded models); results in job order whatever the completion order."""
+    workers = default_n_jobs() if workers is None else workers
+    if workers < 1:
+        raise ConfigError("workers", workers, "an integer >= 1")
+    done, out = 0, {}
+
+    def record(res):
+        nonlocal done
+        done += 1
+        out[res["id"]] = res
+        if progress is not None:
+            tag = f"{res['model']} {res.get('column', res['features'])} {res['split']}"
+            if res.get("params", {}).get("hidden_layers"):
+                tag += " " + str(list(res["params"]["hidden_layers"]))
+            progress(done, len(jobs), f"{tag}: accuracy {res['accuracy']:.3f}, any-optimal "
+                                      f"{res['optimal_move_accuracy']:.3f} (fit {res['fit_seconds']:.1f} s)")
+
+    if workers == 1 or len(jobs) == 1:
+        for job in jobs:
+            record(_run_job({**job, "n_jobs": 1}))
+    else:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+            for res in pool.imap_unordered(_run_job, [{**j, "n_jobs": 1} for j in jobs]):
+                record(res)
+    return [out[j["id"]] for j in jobs]
+
+
+
+def run_entry(what: str, results: list[dict], wall: float, workers: int, load0) -> dict:
+    """One entry of a result's run log: jobs, wall and CPU seconds, workers, load at start and end."""
+    cpu = sum(r.get("fit_cpu_seconds", 0.0) + r.get("predict_cpu_seconds", 0.0) for r in results)
+    return {"what": what, "jobs": len(results), "wall_seconds": round(wall, 1), "cpu_seconds": round(cpu, 1),
+            "workers": workers, "cpus": default_n_jobs(), "load_average_at_start": load0,
+            "load_average_at_end": machine_info()["load_average_1_5_15"]}
+
+
+
+def machine_info() -> dict:
+    """CPUs, platform, Python version and the 1/5/15-minute load average of this machine."""
+    import platform
+
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {"cpus": default_n_jobs(), "platform": platform.platform(), "python": platform.python_version(),
+            "load_average_1_5_15": [round(v, 2) for v in load]}
+
