@@ -1,17 +1,18 @@
 """Fit and predict times of the seven classifiers on the paper's datasets (80/20 row split), and
-the gain of gridnav's exact SVM speed-ups over plain scikit-learn.
+the gain of gridnav's exact SVM prediction over plain scikit-learn.
 
     python benchmarks/bench_models.py                         # all models, paper-10k + paper-10k-3walls
-    python benchmarks/bench_models.py --svc-gain --jobs 2     # the SVM speed-ups vs plain SVC, Dist+Dir_10k
+    python benchmarks/bench_models.py --svc-gain --jobs 2     # the SVM path vs plain SVC, Dist+Dir_10k
     python benchmarks/bench_models.py --presets paper-3k --runs 500 --models rf,nb   # quick
 
 Prints wall and CPU seconds per fit and per prediction of the test rows. CPU seconds do not grow
 when other work shares the machine; wall seconds do, so compare wall times only on an idle
 machine. ``--svc-gain`` times, on one preset (default paper-10k with feature set dist+dir, the
 paper's Dist+Dir_10k column), a plain ``sklearn.svm.SVC`` with the same parameters as
-``make_model("svm")`` (fit, then libsvm's ``predict``) against gridnav's ``fit_model`` (one-vs-one
-pairs in ``--jobs`` threads) and ``predict_model`` (decision values by matrix products), and prints
-both times, the ratio, whether the fitted arrays are bit-identical and how many labels differ.
+``make_model("svm")`` (fit, then libsvm's ``predict``) against gridnav's ``fit_model`` (a plain fit
+since the parallel one-vs-one fit was dropped) and ``predict_model`` (decision values by matrix
+products in ``--jobs`` BLAS threads), and prints both times, the ratios, whether the fitted
+arrays are identical and how many labels differ.
 Datasets are cached in ``--data-dir`` (default data/).
 """
 

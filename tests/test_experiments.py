@@ -1,5 +1,6 @@
-"""gridnav.experiments and gridnav.reproduce: splits, scores, training runs, the Table 3/4
-pipeline on shrunken datasets, the CLI's train / score / reproduce, and the example script."""
+"""gridnav.experiments (training, and the reproduction: paper, jobs, table3, table4, report): splits,
+scores, training runs, the paper's numbers against its text, the Table 3/4 pipeline on shrunken
+datasets, the CLI's train / score / reproduce, and the example script."""
 
 import json
 import subprocess
@@ -99,6 +100,16 @@ def test_goal_closest_labels_pick_an_optimal_move_nearest_the_bearing():
     assert list(goal_closest_labels(t)) == [0, 1, 7, 2]
 
 
+def test_goal_closest_labels_break_an_exact_tie_to_the_lowest_index():
+    from gridnav.evaluate import pick_optimal
+
+    # bearing exactly 7*pi/4 lies pi/4 from N (0) and from W (6); the rounding of the two gaps
+    # differs by 1e-15, and the tie goes to the lowest index, as in the evaluation expert
+    t = pd.DataFrame({"optimal_actions": [0b1000001, 0b1000001, 0b10100], "goal_direction": [7 * np.pi / 4, 7 * np.pi / 4 + 1e-6, np.pi]})
+    assert list(goal_closest_labels(t)) == [0, 6, 2]
+    assert [pick_optimal(m, b) for m, b in zip(t["optimal_actions"], t["goal_direction"])] == [0, 6, 2]
+
+
 # ----------------------------------------------------------------------------- training
 
 def test_train_and_score_world_split(df):
@@ -108,7 +119,7 @@ def test_train_and_score_world_split(df):
     for key in ("model", "features", "split", "accuracy", "optimal_move_accuracy", "fit_seconds", "n_train", "n_test"):
         assert key in s
     assert s["n_train"] + s["n_test"] == len(df) and s["n_train_runs"] + s["n_test_runs"] == 200
-    assert 0.3 < s["accuracy"] < s["optimal_move_accuracy"] <= 1.0
+    assert 0.3 < s["accuracy"] < s["optimal_move_accuracy"] < 1.0
     assert json.loads(json.dumps(s)) == s
 
 
@@ -143,8 +154,41 @@ def test_missing_columns_are_named(df):
 
 # ----------------------------------------------------------------------------- reproduce
 
+PAPER_TEXT = Path("/work/shared/paper/learning-based-navigation.txt")
+
+
+@pytest.mark.skipif(not PAPER_TEXT.is_file(), reason="the paper's text is not on this machine")
+def test_paper_constants_match_the_papers_text():
+    import re
+    import unicodedata
+
+    from gridnav.experiments.paper import PAPER_ROWS, PAPER_TABLE3, PAPER_TABLE4, TABLE3_COLUMNS
+    from gridnav.models import PAPER_NAMES
+
+    text = unicodedata.normalize("NFKD", PAPER_TEXT.read_text(encoding="utf-8"))
+    text = "".join(ch for ch in text if not unicodedata.combining(ch))  # Naïve -> Naive
+    lines = text.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.split("\t")[:1] == ["Model"] and "Dist_3k" in line)
+    assert lines[head].split("\t")[1:5] == [c.label for c in TABLE3_COLUMNS]
+    table3 = {}
+    for line in lines[head + 1:head + 8]:
+        name, *vals = line.split("\t")
+        table3[name.strip()] = tuple(float(v) for v in vals[:4])
+    assert table3 == {PAPER_NAMES[m]: v for m, v in PAPER_TABLE3.items()}
+    table4 = []
+    for line in lines:
+        m = re.match(r"\s*([23])-layer MLP\t(\[[\d, ]+\]).*?(0\.\d{3})\s*$", line)
+        if m:
+            layers = tuple(int(x) for x in m.group(2).strip("[]").split(","))
+            assert len(layers) == int(m.group(1))
+            table4.append((layers, float(m.group(3))))
+    assert tuple(table4) == PAPER_TABLE4
+    counts = [int(c.replace(",", "")) for c in re.findall(r"runs \(([\d,]+) labelled", text)]
+    assert counts == [PAPER_ROWS["paper-3k"]] * 2 + [PAPER_ROWS["paper-10k"], PAPER_ROWS["paper-10k-3walls"]]
+
+
 def test_table3_pipeline_on_shrunken_datasets(tmp_path):
-    from gridnav.experiments.reproduce import PAPER_TABLE3, run_table3, write_table3
+    from gridnav.experiments.reproduce import PAPER_TABLE3, TABLE3_COLUMNS, run_table3, write_table3
 
     seen = []
     res = run_table3(tmp_path / "data", models=("nb", "logreg"), splits=("row",), workers=1, runs=60,
@@ -155,7 +199,12 @@ def test_table3_pipeline_on_shrunken_datasets(tmp_path):
     rows = pd.read_csv(out["paths"]["csv"])
     assert len(rows) == 8 and {"paper", "ours", "difference"} <= set(rows.columns)
     nb = rows[(rows.model == "nb") & (rows.column == "Dist_3k")].iloc[0]
-    assert nb.paper == PAPER_TABLE3["nb"][0] and nb.difference == pytest.approx(nb.ours - nb.paper, abs=1e-4)
+    assert nb.paper == 0.233 and rows[(rows.model == "logreg") & (rows.column == "Dist+Dir_10k")].iloc[0].paper == 0.592
+    recs = {(r["model"], r["column"]): r["accuracy"] for r in res["records"]}
+    for _, row in rows.iterrows():  # the difference column is ours - paper, ours the run's own accuracy
+        ci = [c.label for c in TABLE3_COLUMNS].index(row.column)
+        assert row.ours == pytest.approx(recs[(row.model, row.column)], abs=5e-5)
+        assert row.difference == pytest.approx(recs[(row.model, row.column)] - PAPER_TABLE3[row.model][ci], abs=5e-5)
     md = out["paths"]["md"].read_text()
     import re
 
@@ -202,7 +251,16 @@ def test_table4_verdicts_respect_the_noise():
     assert verdicts["best 2-layer >= best 3-layer"] == "within noise"      # 0.846 vs 0.842
     assert verdicts["funnel [64, 32, 16] >= expanding [16, 32, 64]"] == "within noise"
     assert verdicts["the four widest nets score below every other"] == "yes"
-    assert all(c["ours_holds"] == c["paper_holds"] for c in table4_checks(result))  # ours = paper's numbers here
+    # ours: [64, 32] far below the rest, so two of our verdicts differ from the paper's
+    recs[[lay for lay, _ in PAPER_TABLE4].index((64, 32))]["accuracy"] = 0.790
+    ours = {c["claim"]: c for c in table4_checks(result)}
+    assert ours["[64, 32] is the best architecture"]["paper_holds"] == "within noise"  # 0.846 vs 0.844
+    assert ours["[64, 32] is the best architecture"]["ours_holds"] == "no"
+    assert ours["[64, 32] is the best architecture"]["ours_diff"] == pytest.approx(0.790 - 0.844)
+    assert ours["funnel [64, 32] >= expanding [32, 64]"]["ours_holds"] == "no"
+    assert ours["best 2-layer >= best 3-layer"]["ours_holds"] == "within noise"  # now [32, 64] 0.844 vs 0.842
+    assert ours["the four widest nets score below every other"]["ours_holds"] == "no"  # 0.808 > 0.790
+    recs[[lay for lay, _ in PAPER_TABLE4].index((64, 32))]["accuracy"] = 0.846
     result["seed_repeats"] = [{"accuracy": 0.846 - 0.05}]  # a huge seed spread swamps every difference
     assert {c["ours_holds"] for c in table4_checks(result)} == {"within noise"}
 

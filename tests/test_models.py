@@ -17,7 +17,7 @@ from gridnav.models import (MANIFEST, MODEL_NAMES, SKOPS_TRUSTED, final_estimato
                             model_name_of, predict_model, save_model)
 from gridnav.models.mlp import TorchMLPClassifier
 from gridnav.models.persist import _canonical
-from gridnav.models.svc import fit_svc_pairwise
+from gridnav.models.svc import SKLEARN_TESTED, blas_predict_applies, svc_fast_path_available
 
 FAST = {"mlp": {"max_epochs": 30, "learning_rate": 3e-3}, "xgb": {"n_estimators": 40}, "rf": {"n_estimators": 40}}
 """Smaller budgets than the paper's (100 trees) keep the suite fast; the families are the same."""
@@ -155,36 +155,32 @@ def test_mlp_passes_sklearn_estimator_checks(estimator, check):
 
 # ----------------------------------------------------------------------------- exact SVM speed-ups
 
-def test_pairwise_svc_fit_is_bit_identical_to_a_serial_fit(data):
-    _, X, y, tr, _ = data
-    tr = tr[:1200]
-    serial = make_model("svm").fit(X[tr], y[tr])
-    parallel = fit_model(make_model("svm"), X[tr], y[tr], n_jobs=2)
-    a, b = final_estimator(serial), final_estimator(parallel)
-    keys = {k for k in vars(a) if k.endswith("_") or k.startswith("_")}
-    assert keys == {k for k in vars(b) if k.endswith("_") or k.startswith("_")}
-    for k in sorted(keys):
-        va, vb = getattr(a, k), getattr(b, k)
-        if isinstance(va, np.ndarray):
-            assert va.dtype == vb.dtype and va.shape == vb.shape and np.array_equal(va, vb), k
-        else:
-            assert va == vb, k
-    assert np.array_equal(serial.predict(X), parallel.predict(X))
-
-
-def test_pairwise_svc_handles_two_classes(data):
-    _, X, y, tr, _ = data
-    keep = np.isin(y, (0, 4))
-    svc = make_model("svm")[-1]
-    fit_svc_pairwise(svc, X[keep], y[keep], 2)
-    ref = make_model("svm")[-1].fit(X[keep], y[keep])
-    assert np.array_equal(svc.dual_coef_, ref.dual_coef_) and np.array_equal(svc.intercept_, ref.intercept_)
-
-
 def test_blas_svm_prediction_equals_libsvm(data, fitted):
     _, X, _, _, _ = data
     m = fitted["svm"]
     assert np.array_equal(predict_model(m, X), m.predict(X))
+
+
+@pytest.mark.parametrize("version, ok", [("1.9.0", True), ("1.9.1", True), ("1.9.3.post1", True), ("1.8.2", False),
+                                         ("1.10.0", False), ("2.0.0", False), ("1.9.0rc1", False),
+                                         ("1.10.dev0", False), ("1", False), ("", False)])
+def test_svc_speed_ups_are_gated_to_the_tested_scikit_learn_releases(version, ok):
+    assert SKLEARN_TESTED == ((1, 9), (1, 10))
+    assert svc_fast_path_available(version) is ok
+
+
+def test_svc_speed_ups_fall_back_to_plain_svc_outside_the_gate(data, fitted, monkeypatch):
+    import sklearn
+
+    _, X, y, _, te = data
+    inner = final_estimator(fitted["svm"])
+    assert svc_fast_path_available() is True  # the scikit-learn this suite runs on is a tested one
+    assert blas_predict_applies(inner)
+    keep = np.isin(y, (0, 4))  # two classes: libsvm's one decision value, never the fast path
+    assert not blas_predict_applies(make_model("svm")[-1].fit(X[keep][:400], y[keep][:400]))
+    monkeypatch.setattr(sklearn, "__version__", "1.5.2")
+    assert not svc_fast_path_available() and not blas_predict_applies(inner)
+    assert np.array_equal(predict_model(fitted["svm"], X[te]), fitted["svm"].predict(X[te]))
 
 
 def test_predict_model_passes_other_models_through(data, fitted):
@@ -327,3 +323,22 @@ def test_bad_model_paths(tmp_path):
     (tmp_path / "junk" / MANIFEST).write_text("{not json")
     with pytest.raises(ModelFileError, match="not a readable manifest"):
         load_model(tmp_path / "junk")
+
+
+def test_jsonable_makes_strict_json():
+    from gridnav.files import jsonable
+
+    value = {"a": np.float32(0.5), 3: (np.int64(2), float("nan")), "arr": np.array([1.0, np.inf, -np.inf]),
+             "ok": np.bool_(True), "s": "x", "none": None}
+    out = jsonable(value)
+    assert out == {"a": 0.5, "3": [2, None], "arr": [1.0, None, None], "ok": True, "s": "x", "none": None}
+    assert type(out["a"]) is float and type(out["3"][0]) is int and type(out["ok"]) is bool
+    json.dumps(out, allow_nan=False)
+
+
+def test_manifest_is_strict_json_with_nan_metrics(fitted, tmp_path):
+    path = save_model(fitted["nb"], tmp_path / "nb", "dist+dir", train_config={"seed": np.int64(3)},
+                      metrics={"accuracy": np.float64(0.5), "optimal_move_accuracy": float("nan")})
+    manifest = json.loads((path / MANIFEST).read_text(), parse_constant=lambda c: pytest.fail(f"{c} in manifest"))
+    assert manifest["metrics"] == {"accuracy": 0.5, "optimal_move_accuracy": None}
+    assert load_model(path).train_config == {"seed": 3}

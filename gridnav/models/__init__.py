@@ -2,9 +2,9 @@
 
 - :mod:`gridnav.models.registry`: ``make_model(name)`` builds an unfitted estimator (a
   scikit-learn ``Pipeline`` where the inputs are standardised first); ``fit_model`` /
-  ``predict_model`` run it with the exact SVM speed-ups.
-- :mod:`gridnav.models.svc`: those speed-ups (one-vs-one pairs trained in threads, decision
-  values by matrix products), used only on the scikit-learn releases they were checked against.
+  ``predict_model`` run it, the latter with the exact SVM speed-up.
+- :mod:`gridnav.models.svc`: that speed-up (SVM decision values by matrix products), used only
+  on the scikit-learn releases it was checked against.
 - :mod:`gridnav.models.persist`: ``save_model`` / ``load_model``, a folder with a hashed manifest
   beside weights in safe formats (skops, XGBoost JSON, safetensors); pickles refused.
 - :mod:`gridnav.models.mlp`: ``TorchMLPClassifier``, the torch MLP as a scikit-learn estimator

@@ -1,5 +1,5 @@
-"""The paper's seven classifiers behind one scikit-learn interface: building them by name, and
-fitting / predicting with the exact SVM speed-ups of :mod:`gridnav.models.svc`.
+"""The paper's seven classifiers behind one scikit-learn interface: building them by name,
+fitting them, and predicting (with the exact SVM speed-up of :mod:`gridnav.models.svc`).
 
 =======  ==================================================================  ========
 name     estimator                                                           scaled
@@ -27,7 +27,7 @@ import os
 import numpy as np
 
 from ..errors import ConfigError
-from .svc import blas_predict_applies, fit_svc_pairwise, pairwise_fit_applies, svc_predict_blas
+from .svc import blas_predict_applies, svc_predict_blas
 
 MODEL_NAMES: tuple[str, ...] = ("rf", "xgb", "logreg", "svm", "nb", "knn", "mlp")
 """CLI names of the seven classifiers, in the paper's order of description."""
@@ -137,17 +137,8 @@ def model_name_of(model) -> str:
 
 
 def fit_model(model, X, y, n_jobs: int | None = None):
-    """``model.fit(X, y)``; an RBF SVM's one-vs-one pairs are trained in ``n_jobs`` threads
-    (default 1) where :func:`gridnav.models.svc.pairwise_fit_applies` (same result, bit for bit).
-    Returns the fitted model."""
-    n_jobs = 1 if n_jobs is None else n_jobs
-    est = final_estimator(model)
-    if pairwise_fit_applies(est, n_jobs):
-        Xt = X
-        for _, step in getattr(model, "steps", [])[:-1]:
-            Xt = step.fit_transform(Xt, y)
-        fit_svc_pairwise(est, Xt, y, n_jobs)
-        return model
+    """``model.fit(X, y)``; returns the fitted model. ``n_jobs`` is accepted for symmetry with
+    :func:`predict_model` and unused: a model's threads are set by ``make_model(n_jobs=...)``."""
     return model.fit(X, y)
 
 
