@@ -19,13 +19,14 @@ from __future__ import annotations
 import numpy as np
 
 SKLEARN_TESTED: tuple[tuple[int, int], tuple[int, int]] = ((1, 9), (1, 10))
-"""scikit-learn releases ``[low, high)`` (major, minor) the speed-ups were checked against
-(``tests/test_models.py``: labels equal to libsvm's)."""
+"""scikit-learn releases ``[low, high)`` (major, minor) the speed-up is used on: checked on 1.9.1
+(``tests/test_models.py``: labels equal to libsvm's); its patch releases are assumed to keep
+SVC's private attributes."""
 
 
 def _release(version: str) -> tuple[int, int] | None:
     """(major, minor) of a final release string such as "1.9.1"; None for a pre-release, a dev
-    build or anything unparsable (those are not the releases the speed-ups were checked on)."""
+    build or anything unparsable (not a release the speed-up was checked on)."""
     parts = version.split(".")
     if len(parts) < 2 or not all(p.isdigit() for p in parts[:3]):
         return None
