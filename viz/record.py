@@ -46,8 +46,9 @@ import numpy as np
 
 from gridnav.directions import NAMES
 from gridnav.errors import ConfigError
-
 from gridnav.files import AtomicFile, check_out_path
+from gridnav.validate import check_choice, check_int
+
 from .scene import COLORS, SENSOR_COLORS, Track, reading_colors
 
 LAYOUTS = ("tree", "files")
@@ -68,12 +69,10 @@ class RecordConfig:
     """Episodes that get a tab in the default blueprint (the rest are in the entity tree)."""
 
     def __post_init__(self):
-        if self.layout not in LAYOUTS:
-            raise ConfigError("layout", self.layout, "one of " + ", ".join(LAYOUTS))
+        check_choice("layout", self.layout, LAYOUTS)
         if not isinstance(self.application_id, str) or not self.application_id:
             raise ConfigError("application_id", self.application_id, "a non-empty string")
-        if isinstance(self.blueprint_tabs, bool) or not isinstance(self.blueprint_tabs, int) or self.blueprint_tabs < 1:
-            raise ConfigError("blueprint_tabs", self.blueprint_tabs, "an integer >= 1")
+        object.__setattr__(self, "blueprint_tabs", check_int("blueprint_tabs", self.blueprint_tabs, 1))
 
 
 def _rgba(rgb, a=255):

@@ -26,8 +26,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+import physics
 from gridnav.directions import DX, DY, NAMES, STEP_LENGTH
 from gridnav.sensors import grid_sensors
 
@@ -39,11 +39,7 @@ GRID_SPEED = 2.0
 """Nominal agent speed on the grid backend, world units per second."""
 GRID_SUBSTEPS = 8
 """Interpolated positions per move on the grid backend."""
-AGENT_RADIUS = 0.3
-"""Sphere radius when the backend has none (the physics agent's default), world units."""
 
-_DX = DX.copy()
-_DY = DY.copy()
 DIRS = np.stack([DX, DY], axis=1).astype(np.float64)
 """(8, 2) move vectors (x east, y north); the diagonal ones have length sqrt(2)."""
 
@@ -71,6 +67,11 @@ SENSOR_COLORS = [
     (0, 130, 200), (70, 60, 200), (145, 30, 180), (240, 50, 230),
 ]
 """One colour per direction N..NW for the per-sensor plots."""
+
+
+def bgr(rgb) -> tuple[int, int, int]:
+    """An RGB colour as OpenCV's (b, g, r) ints."""
+    return int(rgb[2]), int(rgb[1]), int(rgb[0])
 
 
 def reading_colors(readings, max_reading: float = 8.0) -> np.ndarray:
@@ -129,8 +130,6 @@ def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
     (``physics.PhysicsWorld.sensor_rays``). ``seen`` ((K, 8), K <= S) replaces the readings of
     the first K states by the ones an episode recorded (with sensor noise they are the draws
     the policy acted on); their ends then lie ``reading + 0.5`` move lengths along each ray."""
-    import physics
-
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     cfg = physics_config if physics_config is not None else physics.PhysicsConfig()
     rng = np.random.default_rng(0) if cfg.sensor_noise_std > 0 else None
@@ -146,76 +145,11 @@ def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
     return RaySet(positions.copy(), readings, ends)
 
 
-@njit(cache=True)
-def _cast_kernel(occ, px, py, out_d):
-    """Distance along each of the 8 directions from (px[k], py[k]) to the first blocked cell's
-    boundary or the world's edge (a zero-thickness line; touching a corner counts as a hit)."""
-    h, w = occ.shape
-    for k in range(px.shape[0]):
-        for i in range(8):
-            dx = _DX[i]
-            dy = _DY[i]
-            x0 = px[k]
-            y0 = py[k]
-            cx = int(math.floor(x0))
-            cy = int(math.floor(y0))
-            # parameter t along (dx, dy) (not normalised) to the next vertical / horizontal line
-            if dx > 0:
-                tx = (cx + 1 - x0) / dx
-            elif dx < 0:
-                tx = (x0 - cx) / -dx
-            else:
-                tx = np.inf
-            if dy > 0:
-                ty = (cy + 1 - y0) / dy
-            elif dy < 0:
-                ty = (y0 - cy) / -dy
-            else:
-                ty = np.inf
-            t = 0.0
-            while True:
-                if abs(tx - ty) < 1e-12:
-                    t = tx
-                    nx, ny = cx + dx, cy + dy
-                    side = (0 <= nx < w and 0 <= cy < h and occ[cy, nx]) or (0 <= cx < w and 0 <= ny < h and occ[ny, cx])
-                    if side:
-                        break
-                    cx, cy = nx, ny
-                    tx += 1.0
-                    ty += 1.0
-                elif tx < ty:
-                    t = tx
-                    cx += dx
-                    tx += 1.0
-                else:
-                    t = ty
-                    cy += dy
-                    ty += 1.0
-                if not (0 <= cx < w and 0 <= cy < h) or occ[cy, cx]:
-                    break
-            out_d[k, i] = t
-
-
-def metric_rays(occupancy: np.ndarray, positions) -> RaySet:
-    """Exact line rays from ``positions`` against the unit cells and the world's edge; readings
-    in free cells (distance / move length - 0.5, so a cell centre reads as the grid does unless a
-    diagonal ray touches a corner). Geometry only: the reference the physics rays are checked
-    against, and the stand-in when no physics world can be built."""
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    t = np.empty((len(positions), 8))
-    _cast_kernel(np.ascontiguousarray(occupancy, dtype=np.bool_), np.ascontiguousarray(positions[:, 0]),
-                 np.ascontiguousarray(positions[:, 1]), t)
-    ends = positions[:, None, :] + t[:, :, None] * DIRS[None]
-    return RaySet(positions.copy(), t - 0.5, ends)
-
-
 def agent_radius(physics_config=None) -> float:
-    """The physics agent's radius (its config's, else the physics default)."""
-    if physics_config is not None:
-        return float(physics_config.agent_radius)
-    import physics
-
-    return float(physics.PhysicsConfig().agent_radius)
+    """The agent's radius, world units: its physics config's, else the physics default (also
+    the sphere drawn for a grid episode)."""
+    cfg = physics_config if physics_config is not None else physics.PhysicsConfig()
+    return float(cfg.agent_radius)
 
 
 @dataclass
@@ -348,7 +282,7 @@ def build_track(episode, backend: str = "grid", expert_rule: str = "free", physi
     world = episode.world
     positions = np.asarray(episode.positions, dtype=np.float64).reshape(-1, 2)
     cells = np.asarray(episode.cells, dtype=np.int64).reshape(-1, 2)
-    radius = agent_radius(physics_config) if (backend == "physics" or with_physics) else AGENT_RADIUS
+    radius = agent_radius(physics_config)
     if backend == "physics":
         times, subs, sub_t, sub_k = _physics_motion(episode, positions)
     else:

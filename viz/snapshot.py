@@ -18,7 +18,8 @@ from gridnav.errors import GridnavError
 from gridnav.world import GridWorld
 
 from .scene import COLORS, RaySet, Track
-from .video import VideoConfig, _FrameState, _Renderer
+from .render import FrameState, Renderer
+from .video import VideoConfig
 
 
 @dataclass
@@ -101,12 +102,7 @@ def recording_frame(path, episode: int | None = 0, step: int = 0, width: int = 6
     step = min(step, track.states - 1)
     total = next(h for h in range(height + 2, height + 200, 2) if h - VideoConfig(height=h).band == height)
     config = VideoConfig(view="3d", width=width, height=total, rays=rays)
-    r = _Renderer(config)
-    r._prepare(track)
-    v = r._views[0]
-    np.copyto(v["out"], v["static"])
-    r._draw_3d(v, _FrameState(track, 0, 1, step, track.positions[step], False))
-    img = v["out"].copy()
+    img = Renderer(config).render_view(FrameState.at(track, step, final=False), "3d").copy()
     if caption:
         import cv2
 
