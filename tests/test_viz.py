@@ -14,10 +14,13 @@ from gridnav import ConfigError, GridWorld, WorldConfig
 from gridnav.app.cli import main
 from gridnav.evaluate import EvalConfig, ExpertPolicy, RandomPolicy, eval_worlds, run_episodes
 from viz.record import RecordConfig, episode_files, record_episodes
-from viz.scene import COLORS, DIRS, build_tracks, grid_rays, metric_rays, wall_mask
+from gridnav.sensors import grid_sensors
+from viz.camera import Camera
+from viz.layers import shade
+from viz.render import FrameState, Renderer
+from viz.scene import COLORS, DIRS, build_tracks, grid_rays, wall_mask
 from viz.video import (
-    Camera, VideoConfig, camera_for, frame_count, render_frame, render_frames, shade, topdown_for,
-    view_origin, write_video,
+    VideoConfig, camera_for, frame_count, render_frame, render_frames, topdown_for, view_origin, write_video,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -101,12 +104,26 @@ def test_episode_readings_are_the_logged_readings(tracks):
         np.testing.assert_array_equal(seen, own)
 
 
-def test_physics_hit_points_match_exact_geometry(tracks):
+def test_physics_rays_read_like_the_grid_sensors_at_cell_centres(tracks):
+    """At a cell centre a physics ray along an axis reads exactly what the grid sensor reads; a
+    diagonal one stops at the first blocked corner it touches, so it reads a whole number of
+    cells, never more than the grid's, and ends ``reading + 0.5`` move lengths from the centre."""
+    checked = corner_stops = 0
     for t in tracks:
-        ref = metric_rays(t.episode.world.occupancy, t.positions)
-        np.testing.assert_allclose(t.physics.ends, ref.ends, atol=1e-9)
-        np.testing.assert_allclose(t.physics.readings, ref.readings, atol=1e-9)
-        assert np.array_equal(t.disagree, np.abs(t.grid.readings - t.physics.readings) > 0.5)
+        occ = t.episode.world.occupancy
+        at_centre = np.all(np.abs(t.positions - (t.cells + 0.5)) < 1e-9, axis=1)
+        grid = grid_sensors(occ, t.cells[at_centre]).astype(np.float64)
+        phys = t.physics.readings[at_centre]
+        np.testing.assert_array_equal(phys[:, 0::2], grid[:, 0::2])
+        diag = phys[:, 1::2]
+        np.testing.assert_array_equal(diag, np.round(diag))
+        assert np.all(diag <= grid[:, 1::2])
+        ends = t.physics.origins[at_centre][:, None, :] + (phys + 0.5)[:, :, None] * DIRS[None]
+        np.testing.assert_allclose(t.physics.ends[at_centre], ends, atol=1e-9)
+        checked += int(at_centre.sum())
+        corner_stops += int((diag < grid[:, 1::2]).sum())
+    assert checked >= sum(t.states for t in tracks) // 2
+    assert corner_stops > 0  # these worlds do have diagonal rays that stop at a corner
 
 
 def test_physics_motion_is_smooth_in_sim_time(tracks):
@@ -236,7 +253,6 @@ def test_recording_read_back_draws_the_same_picture(rrd, tracks):
     """The scene rebuilt from the .rrd alone (obstacles, path, agent, both ray sets) renders
     pixel for pixel like the episode it was recorded from."""
     from viz.snapshot import recording_frame
-    from viz.video import _FrameState, _Renderer
 
     i = next(k for k, t in enumerate(tracks) if t.backend == "physics" and t.disagree.any())
     t = tracks[i]
@@ -244,13 +260,9 @@ def test_recording_read_back_draws_the_same_picture(rrd, tracks):
     img = recording_frame(rrd, i, s, 320, 240)
     assert img.shape == (240, 320, 3)
     cfg = VideoConfig(view="3d", width=320, height=276, rays="both")  # 276 - its 36-px text band = 240
-    r = _Renderer(cfg)
-    r._prepare(t)
-    v = r._views[0]
-    np.copyto(v["out"], v["static"])
-    r._draw_3d(v, _FrameState(t, 0, 1, s, t.positions[s], False))
-    assert v["out"].shape == img.shape
-    assert np.array_equal(v["out"], img)
+    own = Renderer(cfg).render_view(FrameState.at(t, s, final=False), "3d")
+    assert own.shape == img.shape
+    assert np.array_equal(own, img)
 
 
 def test_files_layout_writes_one_recording_each(tracks, tmp_path):
@@ -413,6 +425,36 @@ def test_3d_sphere_is_drawn_where_the_agent_is(single):
     assert abs(r / max(b, 1) - ar / ab) < 0.35 and b > g  # purple, shaded
 
 
+def test_render_view_is_that_view_of_the_frame(tracks):
+    """The renderer's public one-view call draws exactly the pixels the whole frame has there."""
+    t = next(t for t in tracks if t.backend == "physics")
+    cfg = VideoConfig(view="both", width=320, height=200, rays="both")
+    r = Renderer(cfg)
+    assert r.views == ("topdown", "3d")
+    state = FrameState.at(t, 2)
+    frame = r.render(state).copy()
+    for (view, w, h) in cfg.view_sizes():
+        x, y = view_origin(cfg, view)
+        part = r.render_view(state, view)
+        assert part.shape == (h, w, 3)
+        assert np.array_equal(part, frame[y:y + h, x:x + w])
+    assert not np.array_equal(frame[cfg.band:, :160], frame[cfg.band:, 160:])
+    with pytest.raises(ConfigError, match="view"):
+        Renderer(VideoConfig(view="topdown", width=160, height=128)).render_view(state, "3d")
+
+
+def test_sphere_radius_is_the_physics_agent_radius(world):
+    import physics
+
+    cfg = EvalConfig(backend="grid")
+    ep = run_episodes(ExpertPolicy(), [world], cfg)
+    (plain,) = build_tracks(ep, cfg, with_physics=False)
+    assert plain.radius == physics.PhysicsConfig().agent_radius
+    small = EvalConfig(backend="physics", physics=physics.PhysicsConfig(agent_radius=0.2))
+    (t,) = build_tracks(run_episodes(ExpertPolicy(), [world], small), small)
+    assert t.radius == 0.2
+
+
 def test_opencv_fallback_writes_a_playable_file(tracks, tmp_path):
     """Without PyAV (hidden from the import system in a child process) the OpenCV writer
     takes over with a warning; the file decodes to the expected frames."""
@@ -452,10 +494,25 @@ def test_failed_video_leaves_nothing(tracks, tmp_path):
 
 
 @pytest.mark.parametrize("kw", [dict(view="side"), dict(width=641), dict(height=0), dict(fps=0), dict(fps=-2.5),
-                                dict(rays="sonar"), dict(encoder="gif"), dict(frames_per_step=0)])
+                                dict(rays="sonar"), dict(encoder="gif"), dict(frames_per_step=0),
+                                dict(preset="warp"), dict(azimuth=float("nan")), dict(elevation="58"),
+                                dict(fov=5), dict(crf=52), dict(width=True), dict(hold_frames=1.0)])
 def test_bad_video_config_names_the_field(kw):
     with pytest.raises(ConfigError, match=next(iter(kw))):
         VideoConfig(**kw)
+
+
+def test_video_config_keeps_numbers_in_their_canonical_type():
+    c = VideoConfig(width=np.int64(320), height=np.int64(160), fps=np.float32(12.5), elevation=45)
+    assert (type(c.width), type(c.height), type(c.fps), type(c.elevation)) == (int, int, float, float)
+    assert (c.width, c.height, c.fps, c.elevation) == (320, 160, 12.5, 45.0)
+
+
+@pytest.mark.parametrize("kw", [dict(layout="flat"), dict(blueprint_tabs=0), dict(blueprint_tabs=True),
+                                dict(blueprint_tabs=2.0), dict(application_id="")])
+def test_bad_record_config_names_the_field(kw):
+    with pytest.raises(ConfigError, match=next(iter(kw))):
+        RecordConfig(**kw)
 
 
 # ----------------------------------------------------------------------------- CLI and example
