@@ -1,9 +1,9 @@
 """The renderer: draws the frames of one video configuration, a top-down view and a 3D view of
 a world, the agent and its rays, into one reused buffer.
 
-    renderer = Renderer(config)                      # a viz.video.VideoConfig
-    frame = renderer.render(FrameState.at(track, s))     # the whole frame, text band included
-    view = renderer.render_view(FrameState.at(track, s), "3d")   # one view, no band
+    renderer = Renderer(config)                                 # a viz.video.VideoConfig
+    frame = renderer.render(FrameState.at(track, s))            # the whole frame, band included
+    view = renderer.render_view(FrameState.at(track, s), "3d")  # one view, no band
 
 Both return views into the renderer's buffer, overwritten by the next call (copy to keep).
 Each episode's static layers (:mod:`viz.layers`) and projections are computed once, when the
