@@ -10,6 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+AZIMUTH = -105.0
+"""Default 3D camera direction seen from the world's centre, degrees counter-clockwise from east
+(the video's 3D view and the recordings' viewer camera)."""
+ELEVATION = 58.0
+"""Default 3D camera height angle above the floor, degrees."""
+FOV = 40.0
+"""Default vertical field of view, degrees."""
+
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera in OpenCV's convention.
@@ -72,16 +80,16 @@ class Camera:
         return cam @ self._R  # R^T applied to row vectors
 
     @classmethod
-    def fit(cls, world_w: float, world_h: float, width: int, height: int, azimuth: float = -105.0,
-            elevation: float = 52.0, fov: float = 40.0, margin: float = 0.04, top: float = 1.0) -> "Camera":
+    def fit(cls, world_w: float, world_h: float, width: int, height: int, azimuth: float = AZIMUTH,
+            elevation: float = ELEVATION, fov: float = FOV, margin: float = 0.04, top: float = 1.0) -> "Camera":
         """A camera at ``azimuth``/``elevation`` (degrees) whose view holds the whole world (floor
         and cubes of height ``top``) with ``margin`` (fraction of the image) around it, centred."""
         return _fit_camera(float(world_w), float(world_h), int(width), int(height), float(azimuth),
                            float(elevation), float(fov), float(margin), float(top))
 
     @classmethod
-    def _fit(cls, world_w: float, world_h: float, width: int, height: int, azimuth: float = -105.0,
-            elevation: float = 52.0, fov: float = 40.0, margin: float = 0.04, top: float = 1.0) -> "Camera":
+    def _fit(cls, world_w: float, world_h: float, width: int, height: int, azimuth: float = AZIMUTH,
+            elevation: float = ELEVATION, fov: float = FOV, margin: float = 0.04, top: float = 1.0) -> "Camera":
         """:meth:`fit` without the cache: centre the box, then scale the distance, until it fills
         the image."""
         az, el = math.radians(azimuth), math.radians(elevation)

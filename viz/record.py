@@ -49,6 +49,7 @@ from gridnav.errors import ConfigError
 from gridnav.files import AtomicFile, check_out_path
 from gridnav.validate import check_choice, check_int
 
+from .camera import AZIMUTH, ELEVATION
 from .scene import COLORS, SENSOR_COLORS, Track, reading_colors
 
 LAYOUTS = ("tree", "files")
@@ -251,7 +252,7 @@ def _eye(track: Track):
     H, W = track.episode.world.occupancy.shape
     target = (W / 2, H / 2, 0.0)
     d = 1.25 * max(W, H)
-    az, el = np.radians(-105.0), np.radians(58.0)
+    az, el = np.radians(AZIMUTH), np.radians(ELEVATION)
     pos = (target[0] + d * np.cos(el) * np.cos(az), target[1] + d * np.cos(el) * np.sin(az), d * np.sin(el))
     return tuple(float(v) for v in pos), target
 

@@ -35,7 +35,7 @@ from gridnav.errors import ConfigError
 from gridnav.files import AtomicFile, check_out_path
 from gridnav.validate import check_choice, check_int, check_number
 
-from .camera import Camera, TopDown
+from .camera import AZIMUTH, ELEVATION, FOV, Camera, TopDown
 from .encode import VideoError, open_writer
 from .layers import shade
 from .render import FrameState, Renderer
@@ -85,12 +85,12 @@ class VideoConfig:
     """Encoder threads (0: libx264 decides)."""
     encoder: str = "auto"
     """``auto`` (PyAV, else OpenCV with a warning), ``pyav`` or ``opencv``."""
-    azimuth: float = -105.0
+    azimuth: float = AZIMUTH
     """3D camera direction seen from the world's centre, degrees counter-clockwise from east
     (-90: the camera stands south of the world and looks north)."""
-    elevation: float = 58.0
+    elevation: float = ELEVATION
     """3D camera height angle above the floor, degrees."""
-    fov: float = 40.0
+    fov: float = FOV
     """3D camera vertical field of view, degrees."""
 
     def __post_init__(self):
