@@ -46,8 +46,10 @@ import numpy as np
 
 from gridnav.directions import NAMES
 from gridnav.errors import ConfigError
-
 from gridnav.files import AtomicFile, check_out_path
+from gridnav.validate import check_choice, check_int
+
+from .camera import AZIMUTH, ELEVATION
 from .scene import COLORS, SENSOR_COLORS, Track, reading_colors
 
 LAYOUTS = ("tree", "files")
@@ -68,12 +70,10 @@ class RecordConfig:
     """Episodes that get a tab in the default blueprint (the rest are in the entity tree)."""
 
     def __post_init__(self):
-        if self.layout not in LAYOUTS:
-            raise ConfigError("layout", self.layout, "one of " + ", ".join(LAYOUTS))
+        check_choice("layout", self.layout, LAYOUTS)
         if not isinstance(self.application_id, str) or not self.application_id:
             raise ConfigError("application_id", self.application_id, "a non-empty string")
-        if isinstance(self.blueprint_tabs, bool) or not isinstance(self.blueprint_tabs, int) or self.blueprint_tabs < 1:
-            raise ConfigError("blueprint_tabs", self.blueprint_tabs, "an integer >= 1")
+        object.__setattr__(self, "blueprint_tabs", check_int("blueprint_tabs", self.blueprint_tabs, 1))
 
 
 def _rgba(rgb, a=255):
@@ -252,7 +252,7 @@ def _eye(track: Track):
     H, W = track.episode.world.occupancy.shape
     target = (W / 2, H / 2, 0.0)
     d = 1.25 * max(W, H)
-    az, el = np.radians(-105.0), np.radians(58.0)
+    az, el = np.radians(AZIMUTH), np.radians(ELEVATION)
     pos = (target[0] + d * np.cos(el) * np.cos(az), target[1] + d * np.cos(el) * np.sin(az), d * np.sin(el))
     return tuple(float(v) for v in pos), target
 
