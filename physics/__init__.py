@@ -1,16 +1,35 @@
 """physics: the gridnav worlds as pymunk spaces.
 
 A :class:`PhysicsWorld` holds one grid world as a pymunk Space (blocked cells as boxes on the
-static body, four edge segments, a circular agent on a kinematic body) and implements the
-rollout backend interface of :mod:`gridnav.backend`. The fidelity study (how far its sensors
-and moves differ from the grid's) is an experiment: :mod:`gridnav.experiments.fidelity`.
+static body, four edge segments, a circular agent on a dynamic body pulled by a kinematic
+control body) and implements the rollout backend interface of :mod:`gridnav.backend`. The
+fidelity study (how far its sensors and moves differ from the grid's) is an experiment:
+:mod:`gridnav.experiments.fidelity`.
 """
 
+from gridnav import backend as _backend
+
 from .config import PhysicsConfig
+from .contacts import Contact, ContactLog
+from .geometry import AGENT_CATEGORY, SENSOR_FILTER, merged_rectangles
 from .replay import Replay, expert_replay, is_squeeze, replay_path
-from .world import AGENT_CATEGORY, CORNER_EPS, SENSOR_FILTER, PhysicsWorld, SensorRays, merged_rectangles
+from .sensors import CORNER_EPS, SensorRays
+from .world import DriveResult, PhysicsOutcome, PhysicsWorld, noise_streams
 
 __all__ = [
     "PhysicsConfig", "PhysicsWorld", "SensorRays", "merged_rectangles", "AGENT_CATEGORY", "SENSOR_FILTER",
-    "CORNER_EPS", "Replay", "replay_path", "expert_replay", "is_squeeze",
+    "CORNER_EPS", "Replay", "replay_path", "expert_replay", "is_squeeze", "PhysicsOutcome", "DriveResult",
+    "Contact", "ContactLog", "noise_streams", "make_backend",
 ]
+
+
+def make_backend(world, config, seed: int, index: int) -> PhysicsWorld:
+    """The backend registry's factory: world ``index`` of an evaluation with seed ``seed``, under
+    ``config.physics`` (an EvalConfig; None: the defaults), with its sensor and actuation noise
+    streams from :func:`noise_streams` (seed, index)."""
+    sensor_rng, actuation_rng = noise_streams(seed, index)
+    return PhysicsWorld(world, getattr(config, "physics", None), rng=sensor_rng, actuation_rng=actuation_rng)
+
+
+if hasattr(_backend, "register_backend"):  # the registry of gridnav.backend (issue 9)
+    _backend.register_backend("physics", make_backend)

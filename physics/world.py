@@ -1,212 +1,167 @@
-"""PhysicsWorld: a grid world as a pymunk space, a circular agent, and segment-query sensors.
+"""PhysicsWorld: a grid world as a pymunk space with a dynamic circular agent.
 
 It implements the rollout backend interface of :mod:`gridnav.backend` (``reset``, ``step``,
 ``cell``, ``position``, ``read_sensors``), so evaluation and recording take it in place of the
-exact grid.
+exact grid, and adds a continuous command, :meth:`PhysicsWorld.drive`.
 
-Geometry (world units are cells; x east, y north; cell (x, y) is [x, x+1) x [y, y+1)):
+World units are cells (x east, y north; cell (x, y) is [x, x+1) x [y, y+1)), times simulated
+seconds. The static geometry is :mod:`physics.geometry`; the sensors :mod:`physics.sensors`.
 
-- every blocked cell lies on ``space.static_body``: each vertical stack of identical horizontal
-  runs of blocked cells is one axis-aligned box (:func:`merged_rectangles`). The union of the
-  boxes is exactly the union of the blocked cells, so every query sees the same geometry as one
-  box per cell, with fewer shapes;
-- four segments on the static body close the world's edges;
-- the agent is a circle of ``agent_radius`` on a kinematic body, in its own collision category
-  (:data:`AGENT_CATEGORY`); sensor queries use :data:`SENSOR_FILTER`, which skips it.
+The agent is a DYNAMIC body (a disc of ``agent_radius`` and ``mass``) pulled by a kinematic
+control body through a ``PivotJoint`` and a ``GearJoint`` (pymunk's tank idiom), both with
+``max_bias = 0`` and ``max_force = mass * max_accel``: the joints make the agent's velocity
+follow the control body's with at most ``max_accel`` of acceleration, and pymunk's solver owns
+every contact (the agent slides along a wall it brushes; ``friction`` and ``elasticity`` are the
+contact's). Contacts are observed through ``space.on_collision`` (:mod:`physics.contacts`).
+Every motion comes from ``space.step``: a step of ``dt / substeps`` moves the agent at most
+``max_speed * dt / substeps <= slop``, so an impact overlaps an obstacle by at most the slop.
 
-Controller (why a kinematic body): the only moving thing is the agent and everything it can hit
-is static, so the exact first contact of a move is one swept-circle query,
-``segment_query_first(centre, target, agent_radius)`` — continuous collision detection, which
-cannot tunnel whatever the speed. The move then runs in fixed sub-steps of ``dt / substeps``
-(one ``space.step`` each): the body moves at ``max_speed`` along the line, the last sub-step at
-the speed that ends it exactly on the target or at the contact, and its final position is then
-set exactly. ``Outcome.trajectory`` holds the sub-step centres on that line. It ends:
+The controller (:meth:`PhysicsWorld.step`, one of the 8 moves): once per control period ``dt``
+it commands a velocity toward the target cell centre, of speed
+``min(max_speed, sqrt(max_accel * d), d / (2 dt))`` at distance ``d`` (a braking profile at half
+the available deceleration, then a proportional approach), and runs ``substeps`` pymunk steps.
+The move ends
 
-- ``arrived`` on the target centre (the last sub-step covers what is left);
-- ``collision`` at first contact (the last sub-step ends exactly there, touching: overlap 0 up to
-  rounding, never more than ``slop``), with the contact point on the obstacle's surface and the
-  pymunk shape hit; the agent is put back on the centre of the cell it left;
-- ``timeout`` when neither happens within ``step_timeout`` simulated seconds; the agent is put
+- ``arrived`` when the centre is within ``settle_tolerance`` of the target and the speed below
+  ``settle_speed`` (the agent is not snapped: the next move starts from where it settled);
+- ``collision`` at the end of the first control period in which the agent touched a static
+  shape (a new contact, or the solver pushing against one it already touched); the controller
+  then drives it back to the centre of the cell it left;
+- ``timeout`` when it has not settled after ``step_timeout`` simulated seconds; it is driven
   back too.
 
-A dynamic body would need a mass, a contact callback (``space.on_collision`` in pymunk 7) and
-would stop only after penetrating; the kinematic body plus the swept query gives the exact
-contact and a blocked move that leaves the agent where it was.
-
-Sensors: ray ``i`` (the direction order of :mod:`gridnav.directions`) is a segment query from the
-point along (dx_i, dy_i). Reading (grid unit, free cells) = ``distance / step_length - 0.5``,
-step length 1 (axis) or sqrt(2) (diagonal): from a cell centre, a ray with k free cells before the
-first blocked cell (or the edge) meets it after k + 0.5 steps and reads exactly k, the grid's value.
-
-The corner degeneracy, and the choice made here: a diagonal ray from a cell centre passes
-exactly through lattice corners. A ray touching a blocked cell's corner is a hit (the cell is
-there; a thin range beam would return from it). pymunk's zero-radius ``segment_query_first``
-decides such a touch from a rounded interpolated point: measured here on random worlds, with the
-ray's end at a distance that is not a power of two, 4-6% of the diagonal rays from cell centres
-miss a vertex they pass through and read through the blocked cell. So the query finds the
-first shape with a tiny radius, :data:`CORNER_EPS` (1e-9 cells: a swept circle that catches a
-vertex it passes through whatever the rounding), and the distance is then computed exactly
-from the hit box's edges (slab entry along the ray; with the ray's step vector of components
--1, 0 or 1 this is one subtraction). At cell centres the readings are therefore exact
-(bit-equal to the grid's count where nothing grazes); a shape passed within 1e-9 of its corner
-counts as touched. With ``ray_radius > 0`` the ray is a swept circle of that radius and its
-distance is pymunk's own (the centre of the circle at first contact).
+A return that does not settle within ``step_timeout`` either puts the agent on the centre
+(``PhysicsOutcome.placed``); in a free cell pair this is not expected.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pymunk
 
 from gridnav.backend import Outcome
-from gridnav.directions import DX, DY, STEP_LENGTH
+from gridnav.directions import DX, DY
 from gridnav.errors import ConfigError
+from gridnav.validate import check_number
 from gridnav.world import GridWorld
 
 from .config import PhysicsConfig
+from .contacts import Contact, ContactLog
+from .geometry import AGENT_FILTER, AGENT_TYPE, add_static_geometry
+from .sensors import RangeSensors, SensorRays
 
-OBSTACLE_CATEGORY = 0b01
-"""Collision category of the static shapes (obstacles and boundary)."""
-AGENT_CATEGORY = 0b10
-"""Collision category of the agent's circle."""
-_ALL = pymunk.ShapeFilter.ALL_MASKS()
-SENSOR_FILTER = pymunk.ShapeFilter(mask=_ALL ^ AGENT_CATEGORY)
-"""Query filter of the sensors (and of the controller's sweep): everything but the agent."""
-AGENT_FILTER = pymunk.ShapeFilter(categories=AGENT_CATEGORY, mask=_ALL ^ AGENT_CATEGORY)
-"""The agent shape's own filter."""
-OBSTACLE_FILTER = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
-CORNER_EPS = 1e-9
-"""Radius of the line sensor's query, world units: makes a touched corner a hit (see the
-module docstring); the reported distance does not depend on it."""
-
-_INF = math.inf
 _DIRS = tuple((int(DX[i]), int(DY[i])) for i in range(8))
-_STEP = STEP_LENGTH.astype(np.float64)
-_UNIT = tuple((DX[i] / STEP_LENGTH[i], DY[i] / STEP_LENGTH[i]) for i in range(8))
-_DIRVEC = np.stack([DX, DY], axis=1).astype(np.float64)
-
-
-def merged_rectangles(occupancy) -> list[tuple[int, int, int, int]]:
-    """Blocked cells of ``occupancy[y, x]`` as disjoint boxes (x0, y0, x1, y1), world units.
-
-    Each row's maximal runs of blocked cells are stacked upward while the run above has the same
-    x extent; the boxes cover exactly the blocked cells. Sorted by (y0, x0).
-    """
-    rows = np.asarray(occupancy, dtype=bool).tolist()
-    done: list[list[int]] = []
-    open_: dict[tuple[int, int], list[int]] = {}
-    for y, row in enumerate(rows):
-        nxt = {}
-        x, w = 0, len(row)
-        while x < w:
-            if not row[x]:
-                x += 1
-                continue
-            x0 = x
-            while x < w and row[x]:
-                x += 1
-            box = open_.pop((x0, x), None)
-            if box is None:
-                box = [x0, y, x, y + 1]
-            else:
-                box[3] = y + 1
-            nxt[(x0, x)] = box
-        done.extend(open_.values())
-        open_ = nxt
-    done.extend(open_.values())
-    return sorted((tuple(b) for b in done), key=lambda b: (b[1], b[0]))  # type: ignore[misc]
 
 
 @dataclass(frozen=True)
-class SensorRays:
-    """The 8 rays from each of N points (direction order N, NE, ..., NW)."""
+class PhysicsOutcome(Outcome):
+    """A :class:`gridnav.backend.Outcome` with what the dynamics did. ``contact`` and ``hit``
+    are the first contact's point and shape; ``trajectory`` holds the agent's centre at every
+    control period (the start first, ``dt`` apart, the return after a collision included), so
+    ``sim_time == (len(trajectory) - 1) * dt``."""
 
-    origins: np.ndarray
-    """(N, 2) ray origins, world units."""
-    readings: np.ndarray
-    """(N, 8) readings in the grid's unit (free cells): distance / step length - 0.5."""
-    distances: np.ndarray
-    """(N, 8) measured distances, world units (after ray thickness, range and noise)."""
-    hit_points: np.ndarray
-    """(N, 8, 2) where each ray ends: origin + distance along the ray, world units."""
-    hit: np.ndarray
-    """(N, 8) bool: the ray met an obstacle or the world's edge within range (False: it reads
-    the range)."""
-    noiseless: np.ndarray | None = None
-    """(N, 8) the readings before noise (after thickness and range), grid unit."""
-    exact: np.ndarray | None = None
-    """(N, 8) the geometric reading: a line ray, unlimited range, no noise (grid unit); only
-    when asked for."""
+    contacts: tuple[Contact, ...] = ()
+    """Every contact begun (or pushed against) during the move and its return."""
+    overshoot: float = 0.0
+    """Largest distance past the target along the move's direction, world units (>= 0)."""
+    settle_error: float = math.nan
+    """Distance from the target centre when the move arrived, world units (NaN otherwise)."""
+    placed: bool = False
+    """The return to the cell left did not settle in time and the agent was put there."""
+
+
+@dataclass(frozen=True)
+class DriveResult:
+    """What one :meth:`PhysicsWorld.drive` did."""
+
+    position: tuple[float, float]
+    """The agent's centre at the end, world units."""
+    velocity: tuple[float, float]
+    """The agent's velocity at the end, cells per second."""
+    contacts: tuple[Contact, ...] = ()
+    """Contacts begun during the command."""
+    sim_time: float = 0.0
+    """Simulated seconds it ran (whole pymunk steps)."""
+    command: tuple[float, float] = (0.0, 0.0)
+    """The velocity actually commanded (after clipping and actuation noise), cells per second."""
+    touching: tuple[Contact, ...] = field(default=())
+    """Contacts still open at the end."""
+
+
+def noise_streams(seed: int, index: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """(sensor, actuation) generators of world ``index`` under evaluation seed ``seed``: the two
+    children of ``SeedSequence([seed, index])``, so each stream is its own and both change with
+    the seed and the world."""
+    s, a = np.random.SeedSequence([int(seed), int(index)]).spawn(2)
+    return np.random.default_rng(s), np.random.default_rng(a)
 
 
 class PhysicsWorld:
-    """A :class:`gridnav.GridWorld` as a pymunk space with a circular agent.
+    """A :class:`gridnav.GridWorld` as a pymunk space with a dynamic circular agent.
 
     ``world``: the grid world; ``config``: a :class:`PhysicsConfig` (None: defaults); ``rng``:
-    the ``numpy.random.Generator`` that draws sensor noise (required when
-    ``config.sensor_noise_std > 0``; nothing else draws).
+    the sensor noise stream (required when ``config.sensor_noise_std > 0``); ``actuation_rng``:
+    the actuation noise stream (required when ``config.speed_noise_std`` or
+    ``heading_noise_std > 0``). :func:`noise_streams` derives both from (seed, world index).
 
-    Attributes: ``world``, ``config``, ``rng``, ``space`` (the pymunk Space), ``obstacles``
-    (the box shapes), ``boundary`` (the four edge segments: south, east, north, west),
-    ``agent_body`` (kinematic) and ``agent_shape`` (the circle).
+    Attributes: ``world``, ``config``, ``rng``, ``actuation_rng``, ``space`` (the pymunk Space),
+    ``obstacles`` (the box shapes), ``boundary`` (the four edge segments: south, east, north,
+    west), ``agent_body`` (DYNAMIC), ``agent_shape`` (the circle), ``control_body`` (KINEMATIC),
+    ``joints`` (pivot, gear), ``contact_log`` (:class:`physics.contacts.ContactLog`), ``time``
+    (simulated seconds since construction).
     """
 
     def __init__(self, world: GridWorld, config: PhysicsConfig | None = None,
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, actuation_rng: np.random.Generator | None = None):
         if not isinstance(world, GridWorld):
             raise ConfigError("world", type(world).__name__, "a gridnav.GridWorld")
         config = PhysicsConfig() if config is None else config
         if not isinstance(config, PhysicsConfig):
             raise ConfigError("config", type(config).__name__, "a physics.PhysicsConfig or None")
-        if rng is not None and not isinstance(rng, np.random.Generator):
-            raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator or None")
+        for name, g in (("rng", rng), ("actuation_rng", actuation_rng)):
+            if g is not None and not isinstance(g, np.random.Generator):
+                raise ConfigError(name, type(g).__name__, "a numpy.random.Generator or None")
         if config.sensor_noise_std > 0 and rng is None:
             raise ConfigError("rng", None, "a numpy.random.Generator when sensor_noise_std > 0")
-        self.world = world
-        self.config = config
-        self.rng = rng
+        if config.actuation_noise and actuation_rng is None:
+            raise ConfigError("actuation_rng", None,
+                              "a numpy.random.Generator when speed_noise_std or heading_noise_std > 0")
+        self.world, self.config, self.rng, self.actuation_rng = world, config, rng, actuation_rng
         occ = np.ascontiguousarray(world.occupancy, dtype=bool)
         self._occ = occ
-        h, w = occ.shape
-        self.width, self.height = w, h
+        self.height, self.width = occ.shape
 
         space = pymunk.Space()
         space.collision_slop = config.slop
-        static = space.static_body
-        self.rectangles = merged_rectangles(occ)
-        self.obstacles = tuple(pymunk.Poly.create_box_bb(static, pymunk.BB(*r)) for r in self.rectangles)
-        edges = (((0, 0), (w, 0)), ((w, 0), (w, h)), ((w, h), (0, h)), ((0, h), (0, 0)))
-        self.boundary = tuple(pymunk.Segment(static, a, b, 0.0) for a, b in edges)
-        # the region beyond each edge, as a box, for the exact distance of a hit
-        beyond = ((-_INF, -_INF, _INF, 0.0), (float(w), -_INF, _INF, _INF),
-                  (-_INF, float(h), _INF, _INF), (-_INF, -_INF, 0.0, _INF))
-        self._box: dict[pymunk.Shape, tuple[float, float, float, float]] = {}
-        for shape, r in zip(self.obstacles, self.rectangles):
-            self._box[shape] = tuple(float(v) for v in r)  # type: ignore[assignment]
-        for shape, r in zip(self.boundary, beyond):
-            self._box[shape] = r
-        for shape in self._box:
-            shape.filter = OBSTACLE_FILTER
-        body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        circle = pymunk.Circle(body, config.agent_radius)
+        self.rectangles, self.obstacles, self.boundary, self._box = add_static_geometry(space, occ)
+        r = config.agent_radius
+        body = pymunk.Body(config.mass, pymunk.moment_for_circle(config.mass, 0.0, r))
+        circle = pymunk.Circle(body, r)
         circle.filter = AGENT_FILTER
-        space.add(*self.obstacles, *self.boundary, body, circle)
-        self.space, self.agent_body, self.agent_shape = space, body, circle
+        circle.collision_type = AGENT_TYPE
+        circle.friction = config.friction
+        circle.elasticity = config.elasticity
+        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+        pivot.max_bias = 0.0  # velocity matching only: no pull toward the control body's position
+        pivot.max_force = config.max_force
+        gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+        gear.max_bias = 0.0
+        gear.max_force = config.max_force * r  # a torque: keeps the disc from spinning up on contacts
+        space.add(body, circle, control, pivot, gear)
+        self.space, self.agent_body, self.agent_shape, self.control_body = space, body, circle, control
+        self.joints = (pivot, gear)
+        self.time = 0.0
+        self.contact_log = ContactLog(space, lambda: self.time)
+        self.sensors = RangeSensors(space, self._box, occ, config, body, rng)
 
-        reach = float(max(w, h) + 1)  # steps: leaves the world from any point inside it
-        self._reach = reach
-        self._rays = tuple((dx, dy, reach * dx, reach * dy) for dx, dy in _DIRS)
-        if config.sensor_range is None:
-            self._range_steps = np.full(8, _INF)
-        else:
-            self._range_steps = config.sensor_range / _STEP
-        self._plain = config.ray_radius == 0.0 and config.sensor_range is None and config.sensor_noise_std == 0.0
         self._h = config.substep_dt
-        self._delta = config.substep_travel
-        self._max_substeps = max(1, math.floor(config.step_timeout / self._h + 1e-9))
+        self._periods = max(1, math.floor(config.step_timeout / config.dt + 1e-9))
+        self._brake = config.max_accel  # sqrt(2 * (max_accel / 2) * d)
+        self._gain = 1.0 / (2.0 * config.dt)
         self._cell = (0, 0)
         self.reset(world.start)
 
@@ -214,7 +169,8 @@ class PhysicsWorld:
 
     @property
     def cell(self) -> tuple[int, int]:
-        """The agent's cell (x, y): the last cell it arrived on."""
+        """The agent's cell (x, y): the last cell a move arrived on (after :meth:`drive`: the
+        cell holding the agent's centre)."""
         return self._cell
 
     @property
@@ -223,13 +179,20 @@ class PhysicsWorld:
         p = self.agent_body.position
         return float(p.x), float(p.y)
 
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """The agent's velocity, cells per second."""
+        v = self.agent_body.velocity
+        return float(v.x), float(v.y)
+
     def shape_box(self, shape) -> tuple[float, float, float, float] | None:
         """(x0, y0, x1, y1) of an obstacle shape, world units; for an edge segment, the region
         beyond the edge (infinite sides); None for a shape that is not this world's."""
         return self._box.get(shape)
 
     def reset(self, cell=None) -> None:
-        """Put the agent at rest on the centre of ``cell`` (default: the world's start)."""
+        """Put the agent at rest on the centre of ``cell`` (default: the world's start) and
+        forget the contact record."""
         cell = self.world.start if cell is None else cell
         try:
             x, y = (int(v) for v in cell)
@@ -239,216 +202,136 @@ class PhysicsWorld:
         if not ok or not (0 <= x < self.width and 0 <= y < self.height) or self._occ[y, x]:
             raise ConfigError("cell", cell, f"a free (x, y) cell inside the {self.width}x{self.height} grid")
         self._cell = (x, y)
-        self.agent_body.position = (x + 0.5, y + 0.5)
-        self.agent_body.velocity = (0.0, 0.0)
+        self._place(x, y)
+        self.contact_log.clear()
+
+    def _place(self, x: int, y: int) -> None:
+        for b in (self.agent_body, self.control_body):
+            b.position = (x + 0.5, y + 0.5)
+            b.velocity = (0.0, 0.0)
+            b.angular_velocity = 0.0
+            b.angle = 0.0
         self.space.reindex_shapes_for_body(self.agent_body)
 
-    # ------------------------------------------------------------------ moves
+    # ------------------------------------------------------------------ commands
 
-    def step(self, action: int) -> Outcome:
-        """Drive the agent from its cell centre toward the neighbour in direction ``action``."""
+    def _command(self, vx: float, vy: float) -> tuple[float, float]:
+        """Set the control body's velocity: actuation noise, then the speed clipped to max_speed."""
+        cfg = self.config
+        if self.actuation_rng is not None and cfg.actuation_noise:
+            ds, dh = self.actuation_rng.normal(0.0, 1.0, 2)
+            c, s = math.cos(dh * cfg.heading_noise_std), math.sin(dh * cfg.heading_noise_std)
+            k = max(0.0, 1.0 + ds * cfg.speed_noise_std)
+            vx, vy = k * (c * vx - s * vy), k * (s * vx + c * vy)
+        speed = math.hypot(vx, vy)
+        if speed > cfg.max_speed:
+            vx, vy = vx * cfg.max_speed / speed, vy * cfg.max_speed / speed
+        self.control_body.velocity = (vx, vy)
+        return vx, vy
+
+    def _goto(self, tx: float, ty: float, stop_on_contact: bool, traj: list) -> str:
+        """Drive toward (tx, ty) for at most ``step_timeout``; append the centre after each control
+        period to ``traj``. Returns arrived, collision (only with ``stop_on_contact``) or timeout."""
+        cfg = self.config
+        body, step, h, n = self.agent_body, self.space.step, self._h, cfg.substeps
+        tol, vtol, vmax = cfg.settle_tolerance, cfg.settle_speed, cfg.max_speed
+        brake, gain, log = self._brake, self._gain, self.contact_log
+        begins, pushes = log.begins, log.pushes
+        for _ in range(self._periods):
+            p = body.position
+            ex, ey = tx - p.x, ty - p.y
+            d = math.hypot(ex, ey)
+            if d <= tol and body.velocity.length <= vtol:
+                self.control_body.velocity = (0.0, 0.0)
+                return "arrived"
+            s = min(vmax, math.sqrt(brake * d), gain * d) / d if d > 0.0 else 0.0
+            self._command(ex * s, ey * s)
+            for _ in range(n):
+                step(h)
+            self.time += cfg.dt
+            p = body.position
+            traj.append((p.x, p.y))
+            if stop_on_contact and (log.begins != begins or log.pushes != pushes):
+                self.control_body.velocity = (0.0, 0.0)
+                return "collision"
+        self.control_body.velocity = (0.0, 0.0)
+        return "timeout"
+
+    def step(self, action: int) -> PhysicsOutcome:
+        """Drive the agent from its cell toward the centre of the neighbour in direction
+        ``action`` (see the module docstring for the controller and the three endings)."""
         if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not 0 <= action < 8:
             raise ConfigError("action", action, "an integer in [0, 7]")
-        a = int(action)
         x, y = self._cell
-        dx, dy = _DIRS[a]
-        ux, uy = _UNIT[a]
-        length = float(_STEP[a])
-        cx, cy = x + 0.5, y + 0.5
-        hit = self.space.segment_query_first((cx, cy), (cx + dx, cy + dy), self.config.agent_radius,
-                                             SENSOR_FILTER)
-        stop = hit.alpha * length if hit is not None else _INF
-        end = min(stop, length)
-        delta, h = self._delta, self._h
-        # sub-steps: full ones of `delta` while they stay short of the end, then one that
-        # reaches it exactly (arrival or first contact); a time-out cuts the sequence
-        full = max(0, math.ceil(end / delta - 1e-9) - 1)
-        n = min(full + 1, self._max_substeps)
-        reached = n == full + 1
-        body, space_step = self.agent_body, self.space.step
-        speed = delta / h
-        body.velocity = (ux * speed, uy * speed)
-        for _ in range(min(n, full)):
-            space_step(h)
-        if reached:
-            last = (end - full * delta) / h
-            body.velocity = (ux * last, uy * last)
-            space_step(h)
-        body.velocity = (0.0, 0.0)
-        pts = [(cx + (k * delta) * ux, cy + (k * delta) * uy) for k in range(n + 1)]
-        pts[0] = (cx, cy)
-        if reached:
-            pts[-1] = (cx + dx, cy + dy) if stop >= length else (cx + end * ux, cy + end * uy)
-        trajectory = np.array(pts)
-        sim_time = n * h
-        if reached and stop >= length:
+        dx, dy = _DIRS[int(action)]
+        tx, ty = x + dx + 0.5, y + dy + 0.5
+        log = self.contact_log
+        k0 = len(log.contacts)
+        p = self.agent_body.position
+        traj = [(p.x, p.y)]
+        status = self._goto(tx, ty, True, traj)
+        n_out = len(traj)
+        placed = False
+        if status == "arrived":
             self._cell = (x + dx, y + dy)
-            body.position = (cx + dx, cy + dy)
-            self.space.reindex_shapes_for_body(body)
-            return Outcome("arrived", self._cell, sim_time=sim_time, trajectory=trajectory)
-        body.position = (cx, cy)
-        self.space.reindex_shapes_for_body(body)
-        if reached:
-            pt = hit.point
-            return Outcome("collision", self._cell, (float(pt.x), float(pt.y)), hit.shape, sim_time, trajectory)
-        return Outcome("timeout", self._cell, sim_time=sim_time, trajectory=trajectory)
+        else:
+            if self._goto(x + 0.5, y + 0.5, False, traj) != "arrived":
+                self._place(x, y)
+                placed = True
+                traj.append((x + 0.5, y + 0.5))
+        trajectory = np.array(traj)
+        out = trajectory[:n_out]
+        norm = math.hypot(dx, dy)
+        along = ((out[:, 0] - tx) * dx + (out[:, 1] - ty) * dy) / norm
+        overshoot = max(0.0, float(along.max()))
+        contacts = tuple(log.contacts[k0:])
+        if status == "collision" and not contacts:  # pushing on a contact begun before this move
+            contacts = log.touching
+        first = contacts[0] if contacts and status == "collision" else None
+        settle = math.hypot(out[-1, 0] - tx, out[-1, 1] - ty) if status == "arrived" else math.nan
+        return PhysicsOutcome(status, self._cell, None if first is None else first.point,
+                              None if first is None else first.shape, (len(traj) - 1) * self.config.dt,
+                              trajectory, contacts, overshoot, settle, placed)
+
+    def drive(self, velocity, seconds: float) -> DriveResult:
+        """Command the planar ``velocity`` (vx, vy), cells per second (clipped to ``max_speed``,
+        perturbed by the actuation noise), for ``seconds`` of simulated time (rounded to whole
+        pymunk steps, at least one); the joints' bounded force accelerates the agent toward it.
+        Afterwards ``cell`` is the cell holding the agent's centre."""
+        try:
+            vx, vy = (float(v) for v in velocity)
+            ok = math.isfinite(vx) and math.isfinite(vy)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ConfigError("velocity", velocity, "a finite (vx, vy) pair, cells per second")
+        seconds = check_number("seconds", seconds, 0.0, lo_open=True)
+        n = max(1, round(seconds / self._h))
+        log = self.contact_log
+        k0 = len(log.contacts)
+        cmd = self._command(vx, vy)
+        step, h = self.space.step, self._h
+        for _ in range(n):
+            step(h)
+        self.time += n * h
+        p = self.agent_body.position
+        cx = min(max(int(math.floor(p.x)), 0), self.width - 1)
+        cy = min(max(int(math.floor(p.y)), 0), self.height - 1)
+        if not self._occ[cy, cx]:
+            self._cell = (cx, cy)
+        v = self.agent_body.velocity
+        return DriveResult((float(p.x), float(p.y)), (float(v.x), float(v.y)), tuple(log.contacts[k0:]),
+                           n * h, cmd, log.touching)
 
     # ------------------------------------------------------------------ sensors
 
-    def _points(self, points) -> tuple[np.ndarray | None, list, bool]:
-        """(array or None, list of (x, y), whether any point may lie inside an obstacle)."""
-        if points is None:  # the agent's centre: never inside an obstacle
-            p = self.agent_body.position
-            return None, [(p.x, p.y)], False
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.shape == (2,):
-            pts = pts[None, :]
-        if pts.ndim != 2 or pts.shape[1] != 2:
-            raise ConfigError("points", f"shape {pts.shape}", "an (N, 2) array of (x, y) world coordinates")
-        bad = ~(np.isfinite(pts).all(axis=1) & (pts[:, 0] > 0) & (pts[:, 0] < self.width)
-                & (pts[:, 1] > 0) & (pts[:, 1] < self.height))
-        if bad.any():
-            raise ConfigError("points", tuple(pts[np.argmax(bad)].tolist()),
-                              f"world coordinates strictly inside (0, {self.width}) x (0, {self.height})")
-        return pts, pts.tolist(), True
-
-    def _in_obstacle(self, pts: np.ndarray) -> np.ndarray:
-        # points are validated > 0 and < the size, so truncation is floor
-        return self._occ[pts[:, 1].astype(np.int64), pts[:, 0].astype(np.int64)]
-
-    def _line_steps(self, pts: list) -> list:
-        """Distance to the first touch along each line ray, in steps (N*8 floats): the query
-        names the first shape touched, the hit box's edges give the exact distance (the
-        entry of the ray into the box: one subtraction per axis, the larger one for a
-        diagonal). Unrolled over the 8 directions: this loop is the sensor's whole cost."""
-        query = self.space.segment_query_first
-        box = self._box
-        flt = SENSOR_FILTER
-        eps = CORNER_EPS
-        r = self._reach
-        out: list = []
-        put = out.append
-        for ox, oy in pts:
-            p = (ox, oy)
-            try:
-                b = box[query(p, (ox, oy + r), eps, flt).shape]  # N
-                put(b[1] - oy)
-                b = box[query(p, (ox + r, oy + r), eps, flt).shape]  # NE
-                tx, ty = b[0] - ox, b[1] - oy
-                put(tx if tx > ty else ty)
-                b = box[query(p, (ox + r, oy), eps, flt).shape]  # E
-                put(b[0] - ox)
-                b = box[query(p, (ox + r, oy - r), eps, flt).shape]  # SE
-                tx, ty = b[0] - ox, oy - b[3]
-                put(tx if tx > ty else ty)
-                b = box[query(p, (ox, oy - r), eps, flt).shape]  # S
-                put(oy - b[3])
-                b = box[query(p, (ox - r, oy - r), eps, flt).shape]  # SW
-                tx, ty = ox - b[2], oy - b[3]
-                put(tx if tx > ty else ty)
-                b = box[query(p, (ox - r, oy), eps, flt).shape]  # W
-                put(ox - b[2])
-                b = box[query(p, (ox - r, oy + r), eps, flt).shape]  # NW
-                tx, ty = ox - b[2], b[1] - oy
-                put(tx if tx > ty else ty)
-            except AttributeError:  # a ray that met nothing (not expected inside the closed world)
-                del out[len(out) - len(out) % 8:]
-                out.extend(self._line_steps_checked(ox, oy))
-        return out
-
-    def _line_steps_checked(self, ox: float, oy: float) -> list:
-        """:meth:`_line_steps` for one point, tolerating rays that meet nothing (inf)."""
-        query = self.space.segment_query_first
-        out = []
-        for dx, dy, ex, ey in self._rays:
-            hit = query((ox, oy), (ox + ex, oy + ey), CORNER_EPS, SENSOR_FILTER)
-            if hit is None:
-                out.append(_INF)
-                continue
-            x0, y0, x1, y1 = self._box[hit.shape]
-            tx = x0 - ox if dx > 0 else (ox - x1 if dx < 0 else -_INF)
-            ty = y0 - oy if dy > 0 else (oy - y1 if dy < 0 else -_INF)
-            t = tx if tx > ty else ty
-            out.append(t if t > 0.0 else 0.0)
-        return out
-
-    def _thick_steps(self, pts: list) -> list:
-        """Distance along each ray at which a circle of ``ray_radius`` swept along it first
-        touches something, in steps (N*8 floats)."""
-        query = self.space.segment_query_first
-        r = self.config.ray_radius
-        flt = SENSOR_FILTER
-        reach = self._reach
-        out: list = []
-        put = out.append
-        for ox, oy in pts:
-            p = (ox, oy)
-            for _, _, ex, ey in self._rays:
-                hit = query(p, (ox + ex, oy + ey), r, flt)
-                put(_INF if hit is None else hit.alpha * reach)
-        return out
-
-    def _steps(self, points, want_exact: bool):
-        """(origins array or None, origins list, t, line): distances in steps along each ray as
-        measured (thick or line), and the line distances when asked for (or when the ray is a
-        line)."""
-        pts, lst, check = self._points(points)
-        n = len(lst)
-        line_ray = self.config.ray_radius == 0.0
-        line = None
-        if want_exact or line_ray:
-            # never negative (a box entered before the origin can only be one the point touches)
-            line = np.maximum(np.array(self._line_steps(lst)).reshape(n, 8), 0.0)
-        t = line if line_ray else np.array(self._thick_steps(lst)).reshape(n, 8)
-        if check:
-            inside = self._in_obstacle(pts)
-            if inside.any():
-                t[inside] = 0.0
-                if line is not None:
-                    line[inside] = 0.0
-        return pts, lst, t, line
-
-    def _noisy_steps(self, t: np.ndarray, rng) -> np.ndarray:
-        rng = self.rng if rng is None else rng
-        if not isinstance(rng, np.random.Generator):
-            raise ConfigError("rng", rng, "a numpy.random.Generator when sensor_noise_std > 0")
-        d = t * _STEP + rng.normal(0.0, self.config.sensor_noise_std, size=t.shape)
-        hi = self._range_steps * _STEP
-        return np.clip(d, 0.0, hi) / _STEP
-
     def read_sensors(self, points=None, rng: np.random.Generator | None = None) -> np.ndarray:
         """(N, 8) readings in the grid's unit from each (x, y) point in world units (default:
-        the agent's centre). ``rng`` overrides the world's generator for the noise draw.
-
-        Points must lie strictly inside the world (ConfigError otherwise). A point inside a
-        blocked cell (or on its west or south edge) reads distance 0 on every ray (-0.5 in grid
-        units); a point exactly on an obstacle's east or north edge is not defined (a ray
-        starting on a shape's surface does not see that shape). The agent's centre is always at
-        least ``agent_radius`` from every obstacle."""
-        if points is None and self._plain:  # the rollout's call: a line ray, no range, no noise
-            c = self.agent_body.position
-            t = np.array(self._line_steps(((c.x, c.y),)))
-            t -= 0.5
-            return t.reshape(1, 8)
-        _, _, t, _ = self._steps(points, False)
-        if self.config.sensor_range is not None:
-            t = np.minimum(t, self._range_steps)
-        if self.config.sensor_noise_std > 0:
-            t = self._noisy_steps(t, rng)
-        return t - 0.5
+        the agent's continuous centre); see :meth:`physics.sensors.RangeSensors.read_sensors`."""
+        return self.sensors.read_sensors(points, rng)
 
     def sensor_rays(self, points=None, rng: np.random.Generator | None = None,
                     exact: bool = False) -> SensorRays:
-        """Readings plus metric distances and hit points (for recordings); ``exact`` adds the
-        geometric line reading (what the grid would be compared with, before range, thickness
-        and noise)."""
-        pts, lst, t, line = self._steps(points, exact)
-        pts = np.array(lst, dtype=np.float64).reshape(-1, 2) if pts is None else pts
-        hit = t <= self._range_steps
-        t = np.minimum(t, self._range_steps)
-        noiseless = t - 0.5
-        if self.config.sensor_noise_std > 0:
-            t = self._noisy_steps(t, rng)
-        dist = t * _STEP
-        ends = pts[:, None, :] + t[:, :, None] * _DIRVEC[None, :, :]
-        return SensorRays(pts, t - 0.5, dist, ends, hit, noiseless, None if line is None else line - 0.5)
+        """Readings plus metric distances and hit points; see
+        :meth:`physics.sensors.RangeSensors.sensor_rays`."""
+        return self.sensors.sensor_rays(points, rng, exact)

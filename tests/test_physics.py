@@ -1,4 +1,6 @@
-"""physics.PhysicsWorld: geometry, exact sensors, the corner degeneracy, the move controller.
+"""physics.PhysicsWorld: configuration, geometry, exact sensors, the corner degeneracy.
+
+The dynamic body, its moves and the continuous command are in tests/test_physics_dynamics.py.
 
 Expected values come from hand-built ASCII worlds or from independent models written here (a
 corner walk for the sensors, segment-to-box distances for the trajectories), never from the
@@ -14,10 +16,10 @@ import pymunk
 import pytest
 
 from gridnav import ConfigError, GridWorld, MapError, WorldConfig, generate_world, grid_sensors
-from gridnav.backend import Backend, Outcome
-from gridnav.directions import DX, DY, IS_DIAGONAL, NAMES, STEP_LENGTH
+from gridnav.backend import Backend
+from gridnav.directions import DX, DY, IS_DIAGONAL, STEP_LENGTH
 from physics import PhysicsConfig, PhysicsWorld, expert_replay, merged_rectangles, replay_path
-from physics.world import AGENT_CATEGORY, SENSOR_FILTER
+from physics.geometry import AGENT_CATEGORY, SENSOR_FILTER
 
 SQRT2 = math.sqrt(2.0)
 
@@ -83,8 +85,12 @@ def corner_model(occ, x, y, i) -> int:
     ("agent_radius", 0.0), ("agent_radius", -0.1), ("agent_radius", 0.5), ("agent_radius", 0.7),
     ("agent_radius", float("nan")), ("agent_radius", "0.3"), ("agent_radius", True),
     ("dt", 0.0), ("dt", -1.0), ("substeps", 0), ("substeps", 1.5), ("substeps", True),
-    ("sensor_noise_std", -0.01), ("max_speed", 0.0), ("max_speed", 100.0), ("step_timeout", 0.0),
-    ("slop", -1e-9), ("sensor_range", 0.0), ("ray_radius", -0.1), ("ray_radius", 0.3),
+    ("sensor_noise_std", -0.01), ("max_speed", 0.0), ("max_speed", 100.0), ("max_speed", 3.01),
+    ("step_timeout", 0.0), ("slop", -1e-9), ("slop", 0.0), ("slop", 0.3), ("sensor_range", 0.0),
+    ("ray_radius", -0.1), ("ray_radius", 0.3), ("mass", 0.0), ("mass", -1.0), ("friction", -0.1),
+    ("elasticity", 1.5), ("elasticity", -0.1), ("max_accel", 0.0), ("settle_tolerance", 0.0),
+    ("settle_tolerance", 0.5), ("settle_speed", 0.0), ("speed_noise_std", -0.1), ("heading_noise_std", -0.1),
+    ("substeps", 0.5),
 ])
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ConfigError) as exc:
@@ -97,9 +103,11 @@ def test_bad_config_names_the_field(field, value):
 def test_config_defaults_and_fastest():
     c = PhysicsConfig()
     assert (c.agent_radius, c.ray_radius, c.sensor_noise_std, c.sensor_range) == (0.3, 0.0, 0.0, None)
-    assert c.substep_travel <= c.agent_radius
-    f = PhysicsConfig.fastest()
-    assert f.substep_travel == pytest.approx(f.agent_radius, rel=1e-12)
+    assert (c.speed_noise_std, c.heading_noise_std, c.actuation_noise) == (0.0, 0.0, False)
+    assert c.substep_travel <= c.slop < c.agent_radius  # one pymunk step's travel bounds an impact's overlap
+    assert c.max_force == c.mass * c.max_accel
+    f = PhysicsConfig.fastest(slop=0.01)
+    assert f.substep_travel == pytest.approx(f.slop, rel=1e-12) and f.max_speed == pytest.approx(1.0)
     assert PhysicsConfig.from_dict(c.to_dict()) == c
 
 
@@ -113,6 +121,10 @@ def test_bad_world_config_and_rng():
         PhysicsWorld(w, PhysicsConfig(sensor_noise_std=0.1))
     with pytest.raises(ConfigError, match="^rng: "):
         PhysicsWorld(w, rng=np.random.RandomState(0))
+    with pytest.raises(ConfigError, match="^actuation_rng: "):
+        PhysicsWorld(w, PhysicsConfig(heading_noise_std=0.1), rng=np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="^actuation_rng: "):
+        PhysicsWorld(w, actuation_rng=np.random.RandomState(0))
 
 
 @pytest.mark.parametrize("text, what", [
@@ -143,7 +155,7 @@ def test_space_layout():
     assert all(s.body is static for s in pw.obstacles + pw.boundary)
     assert len(pw.boundary) == 4 and all(isinstance(s, pymunk.Segment) for s in pw.boundary)
     assert sum(s.area for s in pw.obstacles) == pytest.approx(w.occupancy.sum())
-    assert pw.agent_body.body_type == pymunk.Body.KINEMATIC
+    assert pw.agent_body.body_type == pymunk.Body.DYNAMIC and pw.control_body.body_type == pymunk.Body.KINEMATIC
     assert pw.agent_shape.radius == 0.3
     assert pw.agent_shape.filter.categories == AGENT_CATEGORY
     assert SENSOR_FILTER.mask & AGENT_CATEGORY == 0
@@ -269,198 +281,3 @@ def test_noise_from_an_explicit_generator():
     assert abs(err.mean()) < 0.02 and 0.03 < err.std() < 0.07
     pw = PhysicsWorld(w, cfg, rng=np.random.default_rng(5))
     assert np.array_equal(pw.read_sensors(pts, rng=np.random.default_rng(6)), c)  # per-call override
-
-
-# ----------------------------------------------------------------------------- moves
-
-def test_step_outcomes_on_a_hand_built_world():
-    w = GridWorld.from_ascii(SQUEEZE)
-    pw = PhysicsWorld(w)
-    cfg = pw.config
-    assert pw.cell == (0, 0) and pw.position == (0.5, 0.5)
-
-    out = pw.step(2)  # E: arrives on (1, 0)
-    assert isinstance(out, Outcome) and out.status == "arrived" and out.cell == (1, 0) == pw.cell
-    assert pw.position == (1.5, 0.5)
-    n = math.ceil(1.0 / cfg.substep_travel - 1e-9)
-    assert out.trajectory.shape == (n + 1, 2)
-    assert out.trajectory[0].tolist() == [0.5, 0.5] and out.trajectory[-1].tolist() == [1.5, 0.5]
-    assert np.all(out.trajectory[:, 1] == 0.5) and np.all(np.diff(out.trajectory[:, 0]) > 0)
-    assert out.sim_time == pytest.approx(n * cfg.substep_dt)
-    assert out.contact is None and out.hit is None
-
-    out = pw.step(1)  # NE from (1, 0): the free-only squeeze past blocked (1, 1) collides
-    assert out.status == "collision" and out.cell == (1, 0) == pw.cell and pw.position == (1.5, 0.5)
-    # the circle meets the south face y = 1 of the (merged) box over (0, 1)-(1, 1) when its
-    # centre has climbed 1 - 0.5 - radius = 0.2: centre (1.7, 0.7), contact (1.7, 1.0)
-    assert out.contact == pytest.approx((1.5 + 0.5 - cfg.agent_radius, 1.0), abs=1e-12)
-    assert out.hit in pw.obstacles and pw.shape_box(out.hit) == (0.0, 1.0, 2.0, 2.0)
-    assert out.trajectory[-1] == pytest.approx((1.7, 0.7), abs=1e-12)
-
-    out = pw.step(0)  # N into blocked (1, 1): contact on its south face
-    assert out.status == "collision" and pw.cell == (1, 0)
-    assert out.contact == pytest.approx((1.5, 1.0), abs=1e-12)
-    assert out.trajectory[-1] == pytest.approx((1.5, 1.0 - cfg.agent_radius), abs=1e-12)
-
-    out = pw.step(4)  # S out of the world: the boundary segment
-    assert out.status == "collision" and out.hit is pw.boundary[0] and pw.cell == (1, 0)
-    assert out.contact == pytest.approx((1.5, 0.0), abs=1e-12)
-
-    pw.reset((2, 0))
-    assert [pw.step(a).status for a in (0, 0)] == ["arrived", "arrived"] and pw.cell == (2, 2) == w.goal
-    for bad in (8, -1, 1.0, True, "N"):
-        with pytest.raises(ConfigError, match="^action: "):
-            pw.step(bad)
-    for bad in ((0, 1), (3, 0), (0.5, 0), (0,)):
-        with pytest.raises(ConfigError, match="^cell: "):
-            pw.reset(bad)
-
-
-def test_timeout_returns_the_agent():
-    pw = PhysicsWorld(GridWorld.from_ascii(SQUEEZE), PhysicsConfig(max_speed=1.0, dt=0.1, substeps=1, step_timeout=0.25))
-    out = pw.step(2)  # needs 1.0 s, may take 0.25 s: two sub-steps of 0.1
-    assert out.status == "timeout" and pw.cell == (0, 0) and pw.position == (0.5, 0.5)
-    assert out.trajectory[:, 0].tolist() == pytest.approx([0.5, 0.6, 0.7])
-    assert out.sim_time == pytest.approx(0.2)
-
-
-def test_squeeze_replays():
-    pw = PhysicsWorld(GridWorld.from_ascii(SQUEEZE))
-    free = expert_replay(pw, "free")
-    assert free.path == ((0, 0), (1, 0), (2, 1), (2, 2))
-    assert [o.status for o in free.outcomes] == ["arrived", "collision"]
-    assert not free.completed and free.failed_move == 1 and pw.cell == (1, 0)
-    nc = expert_replay(pw, "no-corner-cut")
-    assert nc.path == ((0, 0), (1, 0), (2, 0), (2, 1), (2, 2))
-    assert nc.completed and pw.cell == (2, 2)
-    assert nc.sim_time == pytest.approx(sum(o.sim_time for o in nc.outcomes))
-    with pytest.raises(ConfigError, match="^path: "):
-        replay_path(pw, [(0, 0), (2, 0)])
-
-
-def _nc_legal(occ, x, y, a) -> bool:
-    h, w = occ.shape
-    dx, dy = int(DX[a]), int(DY[a])
-    nx, ny = x + dx, y + dy
-    if not (0 <= nx < w and 0 <= ny < h) or occ[ny, nx]:
-        return False
-    return not (dx and dy and (occ[y, nx] or occ[ny, x]))
-
-
-@pytest.mark.parametrize("n_worlds, seed", [pytest.param(15, 21, id="15-worlds"),
-                                            pytest.param(120, 22, id="120-worlds", marks=pytest.mark.slow)])
-def test_every_move_collides_exactly_when_no_corner_cut_forbids_it(n_worlds, seed):
-    """From every free cell, every one of the 8 moves: a move into a blocked cell, out of the
-    world or a free-only diagonal squeeze reports a collision and leaves the agent on its cell;
-    every other move arrives."""
-    rng = np.random.default_rng(seed)
-    squeezes = blocked = 0
-    for _ in range(n_worlds):
-        w = random_world(rng)
-        pw = PhysicsWorld(w)
-        occ = w.occupancy
-        for x, y in free_cells(w).tolist():
-            for a in range(8):
-                pw.reset((x, y))
-                out = pw.step(a)
-                legal = _nc_legal(occ, x, y, a)
-                assert out.status == ("arrived" if legal else "collision"), (w.render(), (x, y), NAMES[a])
-                if legal:
-                    assert pw.cell == (x + DX[a], y + DY[a]) and out.contact is None
-                else:
-                    assert pw.cell == (x, y) and pw.position == (x + 0.5, y + 0.5)
-                    assert out.contact is not None and out.hit in pw.obstacles + pw.boundary
-                    nx, ny = x + DX[a], y + DY[a]
-                    free_target = 0 <= nx < occ.shape[1] and 0 <= ny < occ.shape[0] and not occ[ny, nx]
-                    squeezes += free_target
-                    blocked += not free_target
-    assert squeezes > 0 and blocked > 0
-
-
-def test_no_corner_cut_expert_always_arrives_on_500_worlds():
-    rng = np.random.default_rng(31)
-    moves = 0
-    for _ in range(500):
-        size = int(rng.integers(6, 17))
-        cfg = WorldConfig(size=size, obstacle_prob=float(rng.uniform(0.0, 0.35)), wall_count=int(rng.integers(0, 3)),
-                          wall_min_len=2, wall_max_len=min(size, 6), min_start_goal_distance=size / 2,
-                          diagonal="no-corner-cut")
-        w = generate_world(cfg, rng)  # start and goal connected under no-corner-cut
-        pw = PhysicsWorld(w)
-        rep = expert_replay(pw, "no-corner-cut")
-        assert rep.completed, w.render(list(rep.path))
-        assert all(o.status == "arrived" for o in rep.outcomes) and len(rep.outcomes) == len(rep.path) - 1
-        assert pw.cell == w.goal and pw.position == (w.goal[0] + 0.5, w.goal[1] + 0.5)
-        moves += len(rep.outcomes)
-    assert moves > 500 * 3
-
-
-def _box_clearance(p0, p1, boxes):
-    """Distance between each segment p0[k]->p1[k] and each box (x0, y0, x1, y1): (K, M)."""
-    p0 = p0[:, None, :]
-    p1 = p1[:, None, :]
-    lo, hi = boxes[None, :, :2], boxes[None, :, 2:]
-
-    def point_box(p):
-        d = np.maximum(np.maximum(lo - p, p - hi), 0.0)
-        return np.hypot(d[..., 0], d[..., 1])
-
-    def point_seg(q):
-        v = p1 - p0
-        t = np.clip(np.sum((q - p0) * v, -1) / np.maximum(np.sum(v * v, -1), 1e-300), 0, 1)
-        c = p0 + t[..., None] * v
-        return np.hypot(*(q - c).transpose(2, 0, 1))
-
-    corners = [np.stack([boxes[:, i], boxes[:, j]], 1)[None] for i, j in ((0, 1), (2, 1), (0, 3), (2, 3))]
-    d = np.minimum(point_box(p0), point_box(p1))
-    for c in corners:
-        d = np.minimum(d, point_seg(c))
-    # segments crossing a box (Liang-Barsky) are at distance 0
-    v = p1 - p0
-    t0 = np.zeros(d.shape)
-    t1 = np.ones(d.shape)
-    for ax in range(2):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            a = (lo[..., ax] - p0[..., ax]) / v[..., ax]
-            b = (hi[..., ax] - p0[..., ax]) / v[..., ax]
-        par = v[..., ax] == 0
-        inside = (p0[..., ax] >= lo[..., ax]) & (p0[..., ax] <= hi[..., ax])
-        t0 = np.where(par, np.where(inside, t0, 2.0), np.maximum(t0, np.minimum(a, b)))
-        t1 = np.where(par, np.where(inside, t1, -1.0), np.minimum(t1, np.maximum(a, b)))
-    return np.where(t0 <= t1, 0.0, d)
-
-
-@pytest.mark.slow
-def test_no_tunnelling_or_escape_in_1e5_moves_at_max_speed():
-    cfg = PhysicsConfig.fastest()
-    assert cfg.substep_travel == pytest.approx(cfg.agent_radius)
-    r, slop = cfg.agent_radius, cfg.slop
-    rng = np.random.default_rng(41)
-    moves = collisions = 0
-    while moves < 100_000:
-        w = random_world(rng, 4, 16)
-        pw = PhysicsWorld(w, cfg)
-        occ = w.occupancy
-        h, wd = occ.shape
-        ys, xs = np.nonzero(occ)
-        boxes = np.stack([xs, ys, xs + 1, ys + 1], 1).astype(float)  # one box per cell: independent of the merge
-        trajs, acts = [], []
-        for a in rng.integers(0, 8, size=1000).tolist():
-            x, y = pw.cell
-            out = pw.step(a)
-            assert out.status == ("arrived" if _nc_legal(occ, x, y, a) else "collision")
-            cx, cy = pw.cell
-            assert not occ[cy, cx] and pw.position == (cx + 0.5, cy + 0.5)
-            collisions += out.status == "collision"
-            trajs.append(out.trajectory)
-            acts.append(a)
-        tr = np.vstack(trajs)  # never outside the world by more than the slop
-        assert tr.min() >= r - slop and tr[:, 0].max() <= wd - r + slop and tr[:, 1].max() <= h - r + slop
-        seg0 = np.vstack([t[:-1] for t in trajs])
-        seg1 = np.vstack([t[1:] for t in trajs])
-        travel = np.hypot(*(seg1 - seg0).T)
-        assert travel.max() <= cfg.substep_travel * (1 + 1e-9)  # per sub-step travel <= radius
-        if len(boxes):  # the swept circle of every sub-step stays clear of every blocked cell
-            assert _box_clearance(seg0, seg1, boxes).min() >= r - slop
-        moves += len(acts)
-    assert collisions > 10_000

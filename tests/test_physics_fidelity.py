@@ -79,9 +79,12 @@ def test_trajectory_samples():
     c = s["causes"]["trajectory"]
     assert all(v == 0 for kind in c.values() for k, v in kind.items() if k != "off-centre")
     assert sum(c["axis"].values()) + sum(c["diagonal"].values()) == int(np.sum(r.grid["trajectory"] != r.physics["trajectory"]))
-    many = squeeze_result(samples_per_move=100)  # every interior sub-step centre, once
-    axis_inner = math.ceil(1.0 / PhysicsConfig().substep_travel - 1e-9) - 1
-    assert len(many.grid["trajectory"]) == 5 * axis_inner
+    many = squeeze_result(samples_per_move=100)  # every interior control-period centre, once
+    pw = physics.PhysicsWorld(GridWorld.from_ascii(SQUEEZE))
+    arrived = [o for rule in ("free", "no-corner-cut") for o in physics.expert_replay(pw, rule).outcomes
+               if o.status == "arrived"]
+    assert len(arrived) == 5 and all(len(o.trajectory) > 10 for o in arrived)
+    assert len(many.grid["trajectory"]) == sum(len(o.trajectory) - 2 for o in arrived)
 
 
 def test_causes_range_thickness_noise():

@@ -1,0 +1,93 @@
+"""The static geometry of a physics world: blocked cells as boxes, the world's edges, filters.
+
+World units are cells; x east, y north; cell (x, y) is [x, x+1) x [y, y+1). Every blocked
+cell lies on ``space.static_body``: each vertical stack of identical horizontal runs of blocked
+cells is one axis-aligned box (:func:`merged_rectangles`). The union of the boxes is exactly the
+union of the blocked cells, so every query sees the same geometry as one box per cell, with
+fewer shapes. Four segments on the static body close the world's edges.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+
+OBSTACLE_CATEGORY = 0b01
+"""Collision category of the static shapes (obstacles and boundary)."""
+AGENT_CATEGORY = 0b10
+"""Collision category of the agent's circle."""
+_ALL = pymunk.ShapeFilter.ALL_MASKS()
+SENSOR_FILTER = pymunk.ShapeFilter(mask=_ALL ^ AGENT_CATEGORY)
+"""Query filter of the sensors: everything but the agent."""
+AGENT_FILTER = pymunk.ShapeFilter(categories=AGENT_CATEGORY, mask=_ALL ^ AGENT_CATEGORY)
+"""The agent shape's own filter."""
+OBSTACLE_FILTER = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
+AGENT_TYPE = 1
+"""``collision_type`` of the agent's circle (the contact callbacks' first type)."""
+STATIC_TYPE = 2
+"""``collision_type`` of every obstacle box and edge segment."""
+STATIC_FRICTION = 1.0
+"""Friction coefficient of the static shapes (pymunk multiplies it by the agent's)."""
+STATIC_ELASTICITY = 1.0
+"""Elasticity of the static shapes (pymunk multiplies it by the agent's)."""
+
+_INF = math.inf
+
+
+def merged_rectangles(occupancy) -> list[tuple[int, int, int, int]]:
+    """Blocked cells of ``occupancy[y, x]`` as disjoint boxes (x0, y0, x1, y1), world units.
+
+    Each row's maximal runs of blocked cells are stacked upward while the run above has the same
+    x extent; the boxes cover exactly the blocked cells. Sorted by (y0, x0).
+    """
+    rows = np.asarray(occupancy, dtype=bool).tolist()
+    done: list[list[int]] = []
+    open_: dict[tuple[int, int], list[int]] = {}
+    for y, row in enumerate(rows):
+        nxt = {}
+        x, w = 0, len(row)
+        while x < w:
+            if not row[x]:
+                x += 1
+                continue
+            x0 = x
+            while x < w and row[x]:
+                x += 1
+            box = open_.pop((x0, x), None)
+            if box is None:
+                box = [x0, y, x, y + 1]
+            else:
+                box[3] = y + 1
+            nxt[(x0, x)] = box
+        done.extend(open_.values())
+        open_ = nxt
+    done.extend(open_.values())
+    return sorted((tuple(b) for b in done), key=lambda b: (b[1], b[0]))  # type: ignore[misc]
+
+
+def add_static_geometry(space: pymunk.Space, occupancy: np.ndarray):
+    """Add the boxes of the blocked cells and the four edge segments (south, east, north, west)
+    to ``space.static_body``. Returns (rectangles, obstacles, boundary, box): ``box`` maps each
+    shape to its (x0, y0, x1, y1), an edge segment to the region beyond it (infinite sides)."""
+    h, w = occupancy.shape
+    static = space.static_body
+    rectangles = merged_rectangles(occupancy)
+    obstacles = tuple(pymunk.Poly.create_box_bb(static, pymunk.BB(*r)) for r in rectangles)
+    edges = (((0, 0), (w, 0)), ((w, 0), (w, h)), ((w, h), (0, h)), ((0, h), (0, 0)))
+    boundary = tuple(pymunk.Segment(static, a, b, 0.0) for a, b in edges)
+    beyond = ((-_INF, -_INF, _INF, 0.0), (float(w), -_INF, _INF, _INF),
+              (-_INF, float(h), _INF, _INF), (-_INF, -_INF, 0.0, _INF))
+    box: dict[pymunk.Shape, tuple[float, float, float, float]] = {}
+    for shape, r in zip(obstacles, rectangles):
+        box[shape] = tuple(float(v) for v in r)  # type: ignore[assignment]
+    for shape, r in zip(boundary, beyond):
+        box[shape] = r
+    for shape in box:
+        shape.filter = OBSTACLE_FILTER
+        shape.collision_type = STATIC_TYPE
+        shape.friction = STATIC_FRICTION
+        shape.elasticity = STATIC_ELASTICITY
+    space.add(*obstacles, *boundary)
+    return rectangles, obstacles, boundary, box
