@@ -1,7 +1,7 @@
 """Contacts between the agent and the static shapes, as pymunk's solver reports them.
 
 :class:`ContactLog` installs ``space.on_collision`` callbacks for the agent's collision type
-against the static one: ``begin`` opens a :class:`Contact` (which shape, where, how deep),
+against any other (only static shapes can touch the agent): ``begin`` opens a :class:`Contact` (which shape, where, how deep),
 ``post_solve`` adds the impulse the solver applied and the deepest overlap seen, ``separate``
 closes it. Nothing here tests geometry itself: every figure comes from pymunk's arbiters.
 """
@@ -13,7 +13,7 @@ from typing import Callable
 
 import pymunk
 
-from .geometry import AGENT_TYPE, STATIC_TYPE
+from .geometry import AGENT_TYPE
 
 
 @dataclass
@@ -50,7 +50,7 @@ class ContactLog:
         self._clock = clock
         self.begins = 0
         self.pushes = 0
-        space.on_collision(AGENT_TYPE, STATIC_TYPE, begin=self._begin, post_solve=self._post_solve,
+        space.on_collision(AGENT_TYPE, None, begin=self._begin, post_solve=self._post_solve,
                            separate=self._separate)
 
     def clear(self) -> None:
@@ -65,7 +65,7 @@ class ContactLog:
         return tuple(self._open.values())
 
     def _begin(self, arbiter: pymunk.Arbiter, space, data) -> None:
-        shape = arbiter.shapes[1]  # handler (AGENT_TYPE, STATIC_TYPE): the agent comes first
+        shape = arbiter.shapes[1]  # handler (AGENT_TYPE, any): the agent comes first
         cps = arbiter.contact_point_set
         if cps.points:
             p = cps.points[0].point_b

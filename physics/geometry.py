@@ -25,9 +25,8 @@ AGENT_FILTER = pymunk.ShapeFilter(categories=AGENT_CATEGORY, mask=_ALL ^ AGENT_C
 """The agent shape's own filter."""
 OBSTACLE_FILTER = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
 AGENT_TYPE = 1
-"""``collision_type`` of the agent's circle (the contact callbacks' first type)."""
-STATIC_TYPE = 2
-"""``collision_type`` of every obstacle box and edge segment."""
+"""``collision_type`` of the agent's circle: the contact callbacks handle (AGENT_TYPE, any), and
+only static shapes can touch the agent."""
 STATIC_FRICTION = 1.0
 """Friction coefficient of the static shapes (pymunk multiplies it by the agent's)."""
 STATIC_ELASTICITY = 1.0
@@ -86,7 +85,6 @@ def add_static_geometry(space: pymunk.Space, occupancy: np.ndarray):
         box[shape] = r
     for shape in box:
         shape.filter = OBSTACLE_FILTER
-        shape.collision_type = STATIC_TYPE
         shape.friction = STATIC_FRICTION
         shape.elasticity = STATIC_ELASTICITY
     space.add(*obstacles, *boundary)
