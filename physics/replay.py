@@ -8,10 +8,13 @@ arrive, since the rest of the path starts from a cell the agent is not on.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from gridnav.backend import Outcome
-from gridnav.directions import DX, DY, from_delta, rule_code
+from gridnav.directions import DX, DY, STEP_LENGTH, from_delta, rule_code
 from gridnav.errors import ConfigError, NoPathError
 from gridnav.expert import astar
 
@@ -50,6 +53,34 @@ class Replay:
     @property
     def sim_time(self) -> float:
         return float(sum(o.sim_time for o in self.outcomes))
+
+    @property
+    def optimal_length(self) -> float:
+        """Length of the planned path, world units (1 per axis move, sqrt 2 per diagonal)."""
+        if self.path is None:
+            return math.nan
+        return float(sum(STEP_LENGTH[a] for a in path_actions(self.path)))
+
+    @property
+    def travelled(self) -> float:
+        """Length of the agent's continuous trajectory over every executed move (returns after a
+        failed move included), world units."""
+        return float(sum(np.hypot(*np.diff(np.asarray(o.trajectory), axis=0).T).sum()
+                         for o in self.outcomes if len(o.trajectory) > 1))
+
+    @property
+    def spl(self) -> float:
+        """Success weighted by path length: completed x optimal / max(travelled, optimal)
+        (NaN without a path)."""
+        if self.path is None:
+            return math.nan
+        lo = self.optimal_length
+        return float(self.completed) * (lo / max(self.travelled, lo) if lo > 0 else 1.0)
+
+    @property
+    def contacts(self) -> int:
+        """Contacts the agent made over the replay (0 on a backend that reports none)."""
+        return sum(len(getattr(o, "contacts", ())) for o in self.outcomes)
 
 
 def path_actions(path) -> list[int]:

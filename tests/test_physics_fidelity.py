@@ -71,6 +71,23 @@ def test_exact_figures_on_the_squeeze_world():
     assert s["labels_changed"] == 1
 
 
+def test_dynamics_figures_on_the_squeeze_world():
+    d = squeeze_result().summary()["dynamics"]
+    cfg = PhysicsConfig()
+    free, nc = d["free"], d["no-corner-cut"]
+    # free: E arrives, the NE squeeze collides (one contact); the replay stops there
+    assert (free["episodes"], free["success"], free["spl"], free["moves_arrived"]) == (1, 0.0, 0.0, 1)
+    assert free["contacts_per_episode"] == 1.0
+    # no-corner-cut: four axis moves, no contact; SPL = 4 / travelled, travelled a little over 4
+    assert (nc["episodes"], nc["success"], nc["moves_arrived"], nc["contacts_per_episode"]) == (1, 1.0, 4, 0.0)
+    assert 0.97 < nc["spl"] <= 1.0
+    assert math.isnan(nc["time_per_move_diagonal"])
+    for e in (free, nc):
+        assert e["time_per_move_axis"] >= 1.0 / cfg.max_speed  # accelerate, cruise, brake, settle
+        assert 0.0 <= e["overshoot_mean"] <= e["overshoot_max"] < 0.05
+        assert 0.0 <= e["settle_error_mean"] <= e["settle_error_max"] <= cfg.settle_tolerance
+
+
 def test_trajectory_samples():
     r = squeeze_result(samples_per_move=1)
     # one point per arrived move: 1 of the free replay (it stops at the squeeze) + 4 no-corner-cut
@@ -116,8 +133,14 @@ def test_dataset_source_and_progress(tmp_path, capsys):
     assert s["axis_agreement"] == 1.0 and s["causes"]["states"]["axis"]["other"] == 0
     assert s["expert"]["free"]["unexpected"] == 0 and s["expert"]["no-corner-cut"]["unexpected"] == 0
     assert s["expert_completion"]["no-corner-cut"] == 1.0
+    dyn = s["dynamics"]["no-corner-cut"]
+    assert dyn["success"] == 1.0 and dyn["contacts_per_episode"] == 0.0 and dyn["episodes"] == 4
+    assert 0.9 < dyn["spl"] <= 1.0 and dyn["time_per_move_diagonal"] > dyn["time_per_move_axis"] > 0
 
     paths = write_report(result, tmp_path / "rep", tmp_path / "x" / "s.json")
+    assert "## Dynamics of the expert in physics" in (tmp_path / "rep" / "report.md").read_text()
+    fig = pd.read_csv(tmp_path / "rep" / "figures.csv")
+    assert set(fig[fig.section == "dynamics"].metric) >= {"spl", "success", "overshoot_max", "contacts_per_episode"}
     names = sorted(p.name for p in paths)
     assert names == sorted(["report.md", "figures.csv", "confusion.csv", "fidelity.json", "agreement.png",
                             "causes.png", "confusion.png", "expert.png", "s.json"])

@@ -18,6 +18,11 @@ the grid reading of the cell the point lies in:
 - the expert in physics: the collision-free completion rate of the A* path of each diagonal rule
   replayed through :meth:`PhysicsWorld.step`, with each failure classified (a ``free``-only
   squeeze, or unexpected);
+- the dynamics of those replays (the agent is a dynamic pymunk body): simulated time per
+  arrived move (axis and diagonal), overshoot past the target and settling error at arrival
+  (world units), contacts per episode, and the expert's success and SPL (success x optimal
+  length / max(travelled length, optimal length), the travelled length being the continuous
+  trajectory's) under each diagonal rule;
 - labels: how many labelled states of the ``free`` expert carry a move that is not optimal for
   an expert that respects the physics (``no-corner-cut``), how many of those moves are illegal
   squeezes, and how many runs' paths change.
@@ -187,6 +192,45 @@ class _Expert:
 
 
 @dataclass
+class _Dynamics:
+    """What the dynamic body did over the expert replays of one rule."""
+
+    move_time: dict = field(default_factory=lambda: {k: [] for k in KINDS})
+    overshoot: list = field(default_factory=list)
+    settle_error: list = field(default_factory=list)
+    contacts: list = field(default_factory=list)
+    completed: list = field(default_factory=list)
+    spl: list = field(default_factory=list)
+
+    def add(self, rep: Replay) -> None:
+        if not rep.has_path:
+            return
+        for o, a in zip(rep.outcomes, path_actions(rep.path)):
+            if o.status == "arrived":
+                self.move_time["diagonal" if IS_DIAGONAL[a] else "axis"].append(o.sim_time)
+                self.overshoot.append(getattr(o, "overshoot", 0.0))
+                self.settle_error.append(getattr(o, "settle_error", 0.0))
+        self.contacts.append(rep.contacts)
+        self.completed.append(rep.completed)
+        self.spl.append(rep.spl)
+
+    def summary(self) -> dict:
+        def mean(v):
+            return float(np.mean(v)) if len(v) else float("nan")
+
+        def top(v):
+            return float(np.max(v)) if len(v) else float("nan")
+
+        return {"episodes": len(self.spl), "success": mean(self.completed), "spl": mean(self.spl),
+                "moves_arrived": sum(len(v) for v in self.move_time.values()),
+                "time_per_move_axis": mean(self.move_time["axis"]),
+                "time_per_move_diagonal": mean(self.move_time["diagonal"]),
+                "overshoot_mean": mean(self.overshoot), "overshoot_max": top(self.overshoot),
+                "settle_error_mean": mean(self.settle_error), "settle_error_max": top(self.settle_error),
+                "contacts_per_episode": mean(self.contacts)}
+
+
+@dataclass
 class FidelityResult:
     """Everything the report is drawn from (arrays per sample set, counters)."""
 
@@ -201,6 +245,8 @@ class FidelityResult:
     """Per sample set: (M, 8) int8 cause index into CAUSES, -1 where the readings agree."""
     expert: dict = field(default_factory=dict)
     """Per rule: an _Expert counter."""
+    dynamics: dict = field(default_factory=dict)
+    """Per rule: a _Dynamics record."""
     labels: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
@@ -229,6 +275,7 @@ class FidelityResult:
             "confusion": {s: {kind: _confusion(self.grid[s], self.physics[s], kind, k).tolist() for kind in KINDS}
                           for s in SAMPLE_SETS},
             "expert": expert,
+            "dynamics": {r: self.dynamics[r].summary() for r in RULES if r in self.dynamics},
             "labels": dict(self.labels),
         }
 
@@ -319,6 +366,7 @@ def compute_fidelity(episodes: Iterable[Episode], config: FidelityConfig | None 
     rng = np.random.Generator(np.random.PCG64(config.seed))
     samples = {s: _Samples() for s in SAMPLE_SETS}
     expert = {r: _Expert() for r in RULES}
+    dynamics = {r: _Dynamics() for r in RULES}
     labels = {"rows": 0, "changed": 0, "illegal": 0, "path_rows_changed": 0, "runs": 0,
               "runs_path_changed": 0, "runs_no_path_no_corner_cut": 0}
     range_steps = np.full(8, math.inf) if pcfg.sensor_range is None else pcfg.sensor_range / STEP_LENGTH
@@ -334,6 +382,7 @@ def compute_fidelity(episodes: Iterable[Episode], config: FidelityConfig | None 
         for rule in RULES:
             replays[rule] = replay_path(pw, ep.path, rule) if rule == ep.rule else expert_replay(pw, rule)
             _score_replay(expert[rule], replays[rule], occ)
+            dynamics[rule].add(replays[rule])
         pts = _sample_points(replays.values(), config.samples_per_move, rng)
         if len(pts):
             cells = np.minimum(np.floor(pts).astype(np.int64), [world.size - 1, occ.shape[0] - 1])
@@ -345,7 +394,7 @@ def compute_fidelity(episodes: Iterable[Episode], config: FidelityConfig | None 
         n += 1
         if progress is not None:
             progress(n, total if total is not None else n)
-    result = FidelityResult(config, dict(source or {}), runs=n, expert=expert, labels=labels)
+    result = FidelityResult(config, dict(source or {}), runs=n, expert=expert, dynamics=dynamics, labels=labels)
     for s in SAMPLE_SETS:
         result.grid[s], result.physics[s], result.cause[s] = samples[s].arrays()
     labels["changed_fraction"] = labels["changed"] / labels["rows"] if labels["rows"] else float("nan")
@@ -420,6 +469,9 @@ def figures_table(summary: dict) -> pd.DataFrame:
         rows.append(("expert", "", rule, "completion", summary["expert_completion"][rule]))
         for metric, v in summary["expert"][rule].items():
             rows.append(("expert", "", rule, metric, v))
+    for rule, d in summary.get("dynamics", {}).items():
+        for metric, v in d.items():
+            rows.append(("dynamics", "", rule, metric, v))
     for metric, v in summary["labels"].items():
         rows.append(("labels", "", "free vs no-corner-cut", metric, v))
     df = pd.DataFrame(rows, columns=["section", "samples", "group", "metric", "value"])
@@ -499,7 +551,25 @@ def markdown_report(summary: dict) -> str:
                      f"{e['collisions']} | {e['squeeze_collisions']} | {e['timeouts']} | {e['unexpected']} |")
     lines += ["", "Completion = episodes whose every move arrived / episodes with a path under the rule. A replay "
               "stops at its first failed move. 'unexpected' counts failures that are not squeezes plus squeezes "
-              "that arrived (0 when the physics matches the no-corner-cut rule).", "",
+              "that arrived (0 when the physics matches the no-corner-cut rule).", ""]
+    dyn = summary.get("dynamics", {})
+    if dyn:
+        lines += ["## Dynamics of the expert in physics", "",
+                  f"The agent is a dynamic body (mass {p.get('mass', float('nan')):g}, max acceleration "
+                  f"{p.get('max_accel', float('nan')):g} cells/s^2); a move arrives when it settles within "
+                  f"{p.get('settle_tolerance', float('nan')):g} cells of the target centre.", "",
+                  "| rule | episodes | success | SPL | s per axis move | s per diagonal move | overshoot mean / max | "
+                  "settling error mean / max | contacts per episode |", "|" + " --- |" * 9]
+        for rule in RULES:
+            d = dyn[rule]
+            lines.append(f"| {rule} | {d['episodes']} | {_pct(d['success'])} | {d['spl']:.4f} | "
+                         f"{d['time_per_move_axis']:.3f} | {d['time_per_move_diagonal']:.3f} | "
+                         f"{d['overshoot_mean']:.4f} / {d['overshoot_max']:.4f} | "
+                         f"{d['settle_error_mean']:.4f} / {d['settle_error_max']:.4f} | {d['contacts_per_episode']:.3f} |")
+        lines += ["", "SPL = success x optimal length / max(travelled, optimal), travelled along the continuous "
+                  "trajectory (the returns after a collision included). Overshoot and settling error are in cells, "
+                  "over arrived moves; times in simulated seconds.", ""]
+    lines += [
               "## Labels: free vs no-corner-cut", "",
               "| figure | value |", "| --- | --- |",
               f"| labelled states of the free expert | {lab['rows']} |",
