@@ -263,7 +263,7 @@ def test_physics_noise_comes_from_its_own_seed_and_index_stream():
         b = make_backend("physics", world, noisy, seed, index)
         assert isinstance(b, physics.PhysicsWorld)
         draws[seed, index] = b.rng.random(4)
-        assert np.array_equal(draws[seed, index], physics.noise_rng(seed, index).random(4))
+        assert np.array_equal(draws[seed, index], physics.noise_streams(seed, index)[0].random(4))
         assert not np.array_equal(draws[seed, index], eval_rng(seed, index).random(4))  # not the world's stream
     assert len({tuple(v) for v in draws.values()}) == 3
 

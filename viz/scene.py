@@ -132,8 +132,8 @@ def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
     the policy acted on); their ends then lie ``reading + 0.5`` move lengths along each ray."""
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     cfg = physics_config if physics_config is not None else physics.PhysicsConfig()
-    rng = np.random.default_rng(0) if cfg.sensor_noise_std > 0 else None
-    pw = physics.PhysicsWorld(world, cfg, rng=rng)
+    sensor_rng, actuation_rng = physics.noise_streams(0, 0)  # only the ray geometry is used
+    pw = physics.PhysicsWorld(world, cfg, rng=sensor_rng, actuation_rng=actuation_rng)
     rays = pw.sensor_rays(positions)
     readings = np.asarray(rays.readings, dtype=np.float64).reshape(-1, 8).copy()
     ends = np.asarray(rays.hit_points, dtype=np.float64).reshape(-1, 8, 2).copy()
