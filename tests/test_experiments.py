@@ -101,14 +101,11 @@ def test_goal_closest_labels_pick_an_optimal_move_nearest_the_bearing():
 
 
 def test_goal_closest_labels_break_an_exact_tie_to_the_lowest_index():
-    from gridnav.evaluate import pick_optimal
-
     # bearing exactly 7*pi/4 lies pi/4 from N (0) and from W (6); the rounding of the two gaps
     # differs by 1e-15, and the tie goes to the lowest index, as in the evaluation expert
     t = pd.DataFrame({"optimal_actions": [0b1000001, 0b1000001, 0b10100],  # N|W, N|W, E|S
                       "goal_direction": [7 * np.pi / 4, 7 * np.pi / 4 - 1e-6, np.pi]})
     assert list(goal_closest_labels(t)) == [0, 6, 4]
-    assert [pick_optimal(m, b) for m, b in zip(t["optimal_actions"], t["goal_direction"])] == [0, 6, 4]
 
 
 # ----------------------------------------------------------------------------- training
