@@ -10,8 +10,11 @@ from .errors import ConfigError
 
 
 def _interval(lo, hi, lo_open: bool, hi_open: bool) -> str:
-    left = ("(" if lo_open else "[") + ("-inf" if lo is None else f"{lo:g}")
-    right = ("inf" if hi is None else f"{hi:g}") + (")" if hi_open or hi is None else "]")
+    def fmt(v):
+        return str(v) if isinstance(v, Integral) else f"{v:g}"
+
+    left = ("(" if lo_open else "[") + ("-inf" if lo is None else fmt(lo))
+    right = ("inf" if hi is None else fmt(hi)) + (")" if hi_open or hi is None else "]")
     return f"{left}, {right}"
 
 
