@@ -1,6 +1,6 @@
 """Independent reference implementations used by the core tests (plain Python / scipy).
 
-Nothing here imports gridnav's kernels: the directions are spelled out again from DESIGN.md so
+Nothing here imports gridnav's kernels: the directions are spelled out again from docs/design.md so
 that a mistake in ``gridnav.directions`` cannot hide itself.
 """
 
@@ -12,7 +12,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-# DESIGN.md: N, NE, E, SE, S, SW, W, NW as (dx, dy), x east, y north.
+# docs/design.md: N, NE, E, SE, S, SW, W, NW as (dx, dy), x east, y north.
 MOVES = [(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)]
 SQRT2 = math.sqrt(2.0)
 COSTS = [SQRT2 if dx and dy else 1.0 for dx, dy in MOVES]
@@ -144,7 +144,7 @@ def reference_bearing(dx, dy):
 
 
 def reference_expert_move(occ, dist, cell, goal, rule):
-    """DESIGN.md's expert: of the optimal moves at ``cell`` (cost + D(target) == D(cell)), the one
+    """docs/design.md's expert: of the optimal moves at ``cell`` (cost + D(target) == D(cell)), the one
     whose heading (i * 45 degrees clockwise from north) is nearest the goal bearing; ties within
     1e-12 rad to the lowest index; 0 when there is none."""
     x, y = cell
@@ -172,7 +172,7 @@ def optimal_move_count(occ, dist, start, goal, rule):
 
 def reference_episode(occ, start, goal, policy, rule="free", on_collision="end", loop_window=5,
                       step_cap_factor=3.0):
-    """One grid episode, written plainly from DESIGN.md and the EvalConfig docstrings.
+    """One grid episode, written plainly from docs/design.md and the EvalConfig docstrings.
 
     ``policy(obs)`` gets ``{"sensors": [8 ints], "distance_to_goal", "goal_direction", "cell"}`` and
     returns a move. An illegal move is a collision (the agent stays; the episode ends unless

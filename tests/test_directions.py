@@ -1,4 +1,4 @@
-"""gridnav.directions: the one source of truth for index <-> (dx, dy) <-> name (DESIGN.md order)."""
+"""gridnav.directions: the one source of truth for index <-> (dx, dy) <-> name (docs/design.md order)."""
 
 import math
 
