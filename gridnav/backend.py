@@ -23,6 +23,7 @@ import numpy as np
 
 from .directions import DX, DY, rule_code
 from .errors import ConfigError
+from .expert import legal
 from .sensors import grid_sensors
 from .world import GridWorld
 
@@ -106,12 +107,13 @@ class GridBackend:
         occ = self.world.occupancy
         h, w = occ.shape
         hit: object = None
-        if not (0 <= nx < w and 0 <= ny < h):
-            hit = "boundary"
-        elif occ[ny, nx]:
-            hit = (nx, ny)
-        elif self._rule == 1 and dx and dy and (occ[y, nx] or occ[ny, x]):
-            hit = (nx, y) if occ[y, nx] else (x, ny)
+        if not legal(occ, x, y, int(action), self._rule):  # the expert's move rule, the one place it lives
+            if not (0 <= nx < w and 0 <= ny < h):
+                hit = "boundary"
+            elif occ[ny, nx]:
+                hit = (nx, ny)
+            else:  # a corner cut under no-corner-cut
+                hit = (nx, y) if occ[y, nx] else (x, ny)
         if hit is not None:
             cx, cy = cell_centre((x, y))
             contact = (cx + 0.5 * dx, cy + 0.5 * dy)
