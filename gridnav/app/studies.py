@@ -12,8 +12,37 @@ from .args import (
 )
 
 
-_PHYSICS_FLAGS = {"agent_radius": "agent_radius", "speed": "max_speed", "dt": "dt", "substeps": "substeps",
-                  "sensor_range": "sensor_range", "ray_radius": "ray_radius", "noise": "sensor_noise_std"}
+_PHYSICS_FLAGS = {  # argparse dest -> (physics.PhysicsConfig field, parser, help without the default)
+    "agent_radius": ("agent_radius", "number", "agent radius, cells"),
+    "mass": ("mass", "number", "agent mass (its moment is a uniform disc's)"),
+    "friction": ("friction", "number", "Coulomb friction against obstacles (pymunk multiplies it by theirs, 1)"),
+    "speed": ("max_speed", "number", "top speed, cells per simulated second; at most slop*substeps/dt (one pymunk "
+                                      "step's travel bounds an impact's overlap)"),
+    "max_accel": ("max_accel", "number", "largest acceleration of the controller, cells/s^2"),
+    "dt": ("dt", "number", "control period, simulated seconds"),
+    "substeps": ("substeps", "integer", "pymunk steps per control period"),
+    "settle_tolerance": ("settle_tolerance", "number", "a move arrives within this distance of the target centre, cells"),
+    "sensor_range": ("sensor_range", "number", "longest sensor reading, cells (None: unlimited)"),
+    "ray_radius": ("ray_radius", "number", "sensor ray thickness, cells"),
+    "noise": ("sensor_noise_std", "number", "sensor noise std, cells"),
+    "speed_noise": ("speed_noise_std", "number", "actuation noise: relative speed std"),
+    "heading_noise": ("heading_noise_std", "number", "actuation noise: heading std, radians"),
+}
+
+
+class _PhysicsDefault:
+    """A PhysicsConfig field's default, read when the help is printed (so that building the
+    parser does not import physics and pymunk)."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __str__(self) -> str:
+        import dataclasses
+
+        from physics.config import PhysicsConfig
+
+        return str({f.name: f.default for f in dataclasses.fields(PhysicsConfig)}[self.name])
 
 
 def parser_fidelity(sub):
@@ -24,13 +53,17 @@ def parser_fidelity(sub):
     src.add_argument("--map", type=Path, help="an ASCII map file (# blocked, . free, S start, G goal; north up)")
     p.add_argument("--runs", type=positive_int, help="with --preset: only this many runs")
     p.add_argument("--seed", type=integer, help="with --preset: the dataset seed; it also seeds sampling and noise")
-    p.add_argument("--agent-radius", type=number, help="cells (default 0.3)")
-    p.add_argument("--speed", type=number, help="cells per simulated second (default 3)")
-    p.add_argument("--dt", type=number, help="control period, simulated seconds (default 0.1)")
-    p.add_argument("--substeps", type=integer, help="pymunk steps per control period (default 2)")
-    p.add_argument("--sensor-range", type=number, help="cells (default unlimited)")
-    p.add_argument("--ray-radius", type=number, help="sensor ray thickness, cells (default 0)")
-    p.add_argument("--noise", type=number, help="sensor noise std, cells (default 0)")
+    for dest, (fname, kind, text) in _PHYSICS_FLAGS.items():
+        action = p.add_argument("--" + dest.replace("_", "-"), type=number if kind == "number" else integer,
+                                help=text + " (default %(physics_default)s)")
+        action.physics_default = _PhysicsDefault(fname)
+    p.add_argument("--closed-loop-worlds", type=integer, default=200,
+                   help="closed loop of grid-trained policies on grid / physics / physics+noise: evaluation worlds "
+                        "per setting (default 200; 0 skips it); physics+noise takes --noise, --speed-noise and "
+                        "--heading-noise when given, else sensor 0.05 cells, speed 0.1, heading 0.05 rad")
+    p.add_argument("--closed-loop-runs", type=positive_int, default=1000,
+                   help="runs of the no-corner-cut training dataset of the closed loop (default 1000)")
+    p.add_argument("--closed-loop-models", default="rf,mlp", help="models of the closed loop (default rf,mlp)")
     p.add_argument("--samples-per-move", type=integer, default=1, help="trajectory points per arrived move (default 1)")
     p.add_argument("--out", required=True, type=Path, help="report folder (created)")
     p.add_argument("--json", type=Path, help="also write the summary JSON here")
@@ -53,10 +86,19 @@ def cmd_fidelity(args) -> int:
             raise UsageError(f"{flag}: {str(path)!r} is a file, not a folder")
     if args.preset is None and (args.runs is not None or args.seed is not None):
         raise UsageError("--runs/--seed: only with --preset")
-    kw = {f: getattr(args, a) for a, f in _PHYSICS_FLAGS.items() if getattr(args, a) is not None}
+    kw = {f: getattr(args, a) for a, (f, _, _) in _PHYSICS_FLAGS.items() if getattr(args, a) is not None}
     pcfg = physics.PhysicsConfig(**kw)
+    if args.closed_loop_worlds < 0:
+        raise UsageError(f"--closed-loop-worlds: {args.closed_loop_worlds} is not >= 0")
+    loop = None
+    if args.closed_loop_worlds:
+        models = tuple(m.strip() for m in args.closed_loop_models.split(",") if m.strip())
+        noise = {f: getattr(args, a) for a, f in (("noise", "sensor_noise_std"), ("speed_noise", "speed_noise_std"),
+                                                  ("heading_noise", "heading_noise_std")) if getattr(args, a) is not None}
+        loop = fidelity.ClosedLoopConfig(models=models, train_runs=args.closed_loop_runs,
+                                         worlds=args.closed_loop_worlds, **noise)
     fcfg = fidelity.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
-                                  seed=args.seed if args.seed is not None else 0)
+                                  seed=args.seed if args.seed is not None else 0, closed_loop=loop)
     if args.map is not None:
         try:
             text = args.map.read_text()
@@ -86,6 +128,8 @@ def cmd_fidelity(args) -> int:
           f"no-corner-cut {pct(ec['no-corner-cut'])}")
     print(f"free labels not optimal under no-corner-cut: {lab['changed']} of {lab['rows']} "
           f"({pct(lab['changed_fraction'])}), {lab['illegal']} of them squeezes")
+    for policy, row in ((s.get("closed_loop") or {}).get("policies") or {}).items():
+        print(f"closed loop {policy}: success " + ", ".join(f"{k} {pct(v['success_rate'])}" for k, v in row.items()))
     print(f"-> {args.out / 'report.md'} (+ {len(paths) - 1} more files)")
     return 0
 

@@ -55,6 +55,7 @@ from physics.config import PhysicsConfig
 from physics.replay import expert_replay, replay_path
 from physics.world import PhysicsWorld
 
+from .fidelity_loop import ClosedLoopConfig, closed_loop_study
 from .fidelity_dynamics import DynamicsRecord, ExpertCounts, label_changes, score_replay
 from .fidelity_output import confusion_table, figures_table, markdown_report, write_report
 from .fidelity_samples import (
@@ -64,9 +65,10 @@ from .fidelity_samples import (
 
 __all__ = ["FidelityConfig", "FidelityResult", "compute_fidelity", "run_fidelity", "fidelity_report", "write_report",
            "dataset_episodes", "world_episode", "source_episodes", "Episode", "markdown_report", "figures_table",
-           "confusion_table", "RULES", "SAMPLE_SETS", "KINDS", "CAUSES"]
+           "confusion_table", "ClosedLoopConfig", "RULES", "SAMPLE_SETS", "KINDS", "CAUSES"]
 
 ProgressFn = Callable[[int, int], None]
+ACTUATION_STREAM = 0x616374  # "act": spawn key of the replays' actuation noise stream
 
 
 @dataclass(frozen=True)
@@ -79,13 +81,19 @@ class FidelityConfig:
     """Points drawn (without replacement) among the interior sub-step centres of every arrived
     move of both replays, for the ``trajectory`` set (>= 0)."""
     seed: int = 0
-    """Seed of the one Generator that draws the trajectory samples and the sensor noise."""
+    """Seed of the Generator that draws the trajectory samples and the sensor noise (the actuation
+    noise, when the physics config asks for it, comes from a stream spawned from it)."""
     max_reading: int = 10
     """Confusion matrices lump readings >= this value into one last row/column (>= 1)."""
+    closed_loop: ClosedLoopConfig | None = None
+    """The closed-loop table (policies trained on the grid, run on the grid, in physics and in
+    physics with noise; see :mod:`.fidelity_loop`); None: not run."""
 
     def __post_init__(self):
         if not isinstance(self.physics, PhysicsConfig):
             raise ConfigError("physics", type(self.physics).__name__, "a physics.PhysicsConfig")
+        if self.closed_loop is not None and not isinstance(self.closed_loop, ClosedLoopConfig):
+            raise ConfigError("closed_loop", type(self.closed_loop).__name__, "a ClosedLoopConfig or None")
         for name, lo in (("samples_per_move", 0), ("seed", 0), ("max_reading", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -111,6 +119,8 @@ class FidelityResult:
     dynamics: dict = field(default_factory=dict)
     """Per rule: a DynamicsRecord record."""
     labels: dict = field(default_factory=dict)
+    closed_loop: dict | None = None
+    """:func:`.fidelity_loop.closed_loop_study`'s result, when the config asks for it."""
 
     def summary(self) -> dict:
         """The figures as plain JSON-able values (see the module docstring)."""
@@ -140,6 +150,7 @@ class FidelityResult:
             "expert": expert,
             "dynamics": {r: self.dynamics[r].summary() for r in RULES if r in self.dynamics},
             "labels": dict(self.labels),
+            "closed_loop": self.closed_loop,
         }
 
 
@@ -157,11 +168,14 @@ def compute_fidelity(episodes: Iterable[Episode], config: FidelityConfig | None 
     labels = {"rows": 0, "changed": 0, "illegal": 0, "path_rows_changed": 0, "runs": 0,
               "runs_path_changed": 0, "runs_no_path_no_corner_cut": 0}
     range_steps = np.full(8, math.inf) if pcfg.sensor_range is None else pcfg.sensor_range / STEP_LENGTH
+    # actuation noise, when asked for, from its own stream (the sensor stream stays as it was)
+    act_rng = (np.random.Generator(np.random.PCG64(np.random.SeedSequence(config.seed, spawn_key=(ACTUATION_STREAM,))))
+               if pcfg.actuation_noise else None)
     n = 0
     for ep in episodes:
         world = ep.world
         occ = world.occupancy
-        pw = PhysicsWorld(world, pcfg, rng=rng if pcfg.sensor_noise_std > 0 else None)
+        pw = PhysicsWorld(world, pcfg, rng=rng if pcfg.sensor_noise_std > 0 else None, actuation_rng=act_rng)
         rays = pw.sensor_rays(ep.cells + 0.5, exact=True)
         samples["states"].add(ep.sensors, rays, True, range_steps)
 
@@ -212,11 +226,26 @@ def source_episodes(source):
 
 def run_fidelity(source, config: FidelityConfig | None = None, progress: ProgressFn | None = None,
                  source_label: str | None = None) -> FidelityResult:
-    """:func:`compute_fidelity` over ``source`` (see :func:`source_episodes`)."""
+    """:func:`compute_fidelity` over ``source`` (see :func:`source_episodes`), then the
+    closed-loop table when ``config.closed_loop`` asks for it (its worlds drawn like the source
+    dataset's, or with the defaults for a map; seeded by ``config.seed``). Progress counts the
+    runs, then the closed loop's (policy, setting) evaluations."""
+    config = FidelityConfig() if config is None else config
     episodes, total, desc = source_episodes(source)
     if source_label is not None:
         desc["label"] = source_label
-    return compute_fidelity(episodes, config, desc, total, progress)
+    cl = config.closed_loop
+    extra = 0 if cl is None else (1 + len(cl.models)) * 3
+    result = compute_fidelity(episodes, config, desc, total + extra, progress)
+    if cl is not None:
+        world = None
+        if isinstance(source, DatasetConfig):
+            world = source.world
+        elif isinstance(source, pd.DataFrame) and dataset_config(source) is not None:
+            world = dataset_config(source).world
+        step = None if progress is None else (lambda done, _n: progress(result.runs + done, result.runs + extra))
+        result.closed_loop = closed_loop_study(cl, config.physics, world, config.seed, step)
+    return result
 
 
 

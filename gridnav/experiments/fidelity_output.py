@@ -36,6 +36,10 @@ def figures_table(summary: dict) -> pd.DataFrame:
             rows.append(("dynamics", "", rule, metric, v))
     for metric, v in summary["labels"].items():
         rows.append(("labels", "", "free vs no-corner-cut", metric, v))
+    for policy, settings in ((summary.get("closed_loop") or {}).get("policies") or {}).items():
+        for setting, figures in settings.items():
+            for metric, v in figures.items():
+                rows.append(("closed loop", setting, policy, metric, v))
     df = pd.DataFrame(rows, columns=["section", "samples", "group", "metric", "value"])
     df["value"] = pd.Series([r[4] for r in rows], dtype=object)  # counts stay integers in the CSV
     return df
@@ -68,10 +72,13 @@ def markdown_report(summary: dict) -> str:
     lines.append(f"Source: {what}; {summary['runs']} runs, {summary['states']} labelled states, "
                  f"{summary['trajectory_samples']} trajectory samples ({summary['samples_per_move']} per arrived move), "
                  f"seed {summary['seed']}.")
-    lines.append(f"Physics: agent radius {p['agent_radius']:g}, dt {p['dt']:g} s x {p['substeps']} sub-steps, "
-                 f"speed {p['max_speed']:g} cells/s, sensor range "
+    lines.append(f"Physics: a dynamic body of radius {p['agent_radius']:g} and mass {p.get('mass', float('nan')):g}, "
+                 f"friction {p.get('friction', float('nan')):g}; dt {p['dt']:g} s x {p['substeps']} sub-steps, "
+                 f"max speed {p['max_speed']:g} cells/s, max acceleration {p.get('max_accel', float('nan')):g} "
+                 f"cells/s^2; sensor range "
                  f"{'unlimited' if p['sensor_range'] is None else format(p['sensor_range'], 'g')}, "
-                 f"ray radius {p['ray_radius']:g}, noise std {p['sensor_noise_std']:g}.")
+                 f"ray radius {p['ray_radius']:g}; noise std: sensors {p['sensor_noise_std']:g} cells, "
+                 f"speed {p.get('speed_noise_std', 0.0):g}, heading {p.get('heading_noise_std', 0.0):g} rad.")
     lines += ["", "## Headline", "", "| | axis rays | diagonal rays |", "| --- | --- | --- |",
               f"| exact agreement at labelled states | {_pct(summary['axis_agreement'])} | {_pct(summary['diagonal_agreement'])} |",
               f"| exact agreement along trajectories | {_pct(summary['trajectory_axis_agreement'])} | "
@@ -131,6 +138,7 @@ def markdown_report(summary: dict) -> str:
         lines += ["", "SPL = success x optimal length / max(travelled, optimal), travelled along the continuous "
                   "trajectory (the returns after a collision included). Overshoot and settling error are in cells, "
                   "over arrived moves; times in simulated seconds.", ""]
+    lines += closed_loop_lines(summary.get("closed_loop"))
     lines += [
               "## Labels: free vs no-corner-cut", "",
               "| figure | value |", "| --- | --- |",
@@ -144,6 +152,29 @@ def markdown_report(summary: dict) -> str:
               "`figures.csv` (every figure above, long format), `confusion.csv` (all four confusion matrices), "
               "`fidelity.json`, `agreement.png`, `causes.png`, `confusion.png`, `expert.png`.", ""]
     return "\n".join(lines)
+
+
+def closed_loop_lines(cl: dict | None) -> list[str]:
+    """The closed-loop section (empty when the study did not run)."""
+    if not cl:
+        return []
+    c = cl["config"]
+    settings = ("grid", "physics", "physics+noise")
+    lines = ["## Closed loop: policies trained on the grid, run in dynamic physics", "",
+             f"Models fitted on {cl['train_rows']} labelled states ({c['train_runs']} runs, no-corner-cut, features "
+             f"{c['features']}, seed {cl['seed']}), run in the same {c['worlds']} fresh worlds under each setting. "
+             f"physics+noise adds sensor noise std {c['sensor_noise_std']:g} cells, speed noise std "
+             f"{c['speed_noise_std']:g} (relative) and heading noise std {c['heading_noise_std']:g} rad.", "",
+             "| policy | " + " | ".join(f"success {s}" for s in settings) + " | "
+             + " | ".join(f"SPL {s}" for s in settings) + " | " + " | ".join(f"collisions {s}" for s in settings) + " |",
+             "|" + " --- |" * 10]
+    for policy, row in cl["policies"].items():
+        lines.append(f"| {policy} | " + " | ".join(_pct(row[s]["success_rate"]) for s in settings) + " | "
+                     + " | ".join(f"{row[s]['spl']:.3f}" for s in settings) + " | "
+                     + " | ".join(_pct(row[s]["collision_rate"]) for s in settings) + " |")
+    lines += ["", "Success, SPL and collisions are over episodes (an episode ends at its first collision); "
+              "the expert plans under no-corner-cut on every backend.", ""]
+    return lines
 
 
 def _figures(summary: dict) -> dict[str, bytes]:
