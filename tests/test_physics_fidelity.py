@@ -15,6 +15,7 @@ Physics at the centres: every axis ray agrees; three diagonal rays touch a corne
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 import math
 import runpy
 import sys
@@ -180,11 +181,13 @@ def test_cli_fidelity_on_a_map(tmp_path, capsys):
     m = tmp_path / "squeeze.txt"
     m.write_text(SQUEEZE)
     out, js = tmp_path / "rep", tmp_path / "f.json"
-    assert main(["fidelity", "--map", str(m), "--out", str(out), "--json", str(js), "--samples-per-move", "0"]) == 0
+    assert main(["fidelity", "--map", str(m), "--out", str(out), "--json", str(js), "--samples-per-move", "0",
+                 "--closed-loop-worlds", "0"]) == 0
     j = json.loads(js.read_text())
     assert j["axis_agreement"] == 1.0 and j["diagonal_agreement"] == 0.75
     assert j["expert_completion"] == {"free": 0.0, "no-corner-cut": 1.0}
     assert j["trajectory_axis_agreement"] is None  # no samples: NaN is written as null
+    assert j["closed_loop"] is None and "## Closed loop" not in (out / "report.md").read_text()
     text = capsys.readouterr().out
     assert "diagonal 75.00%" in text and "free 0.00%, no-corner-cut 100.00%" in text
 
@@ -192,12 +195,74 @@ def test_cli_fidelity_on_a_map(tmp_path, capsys):
 def test_cli_fidelity_on_a_preset(tmp_path, capsys):
     out, js = tmp_path / "rep", tmp_path / "f.json"
     rc = main(["fidelity", "--preset", "paper-3k", "--runs", "3", "--out", str(out), "--json", str(js),
-               "--noise", "0.01"])
+               "--noise", "0.01", "--closed-loop-worlds", "4", "--closed-loop-runs", "20", "--closed-loop-models", "rf"])
     assert rc == 0
     j = json.loads(js.read_text())
     assert j["runs"] == 3 and j["physics"]["sensor_noise_std"] == 0.01
     assert j["source"]["config"]["runs"] == 3 and j["source"]["config"]["world"]["size"] == 20
-    assert (out / "report.md").exists()
+    cl = j["closed_loop"]
+    assert cl["config"]["worlds"] == 4 and cl["config"]["train_runs"] == 20
+    assert cl["config"]["sensor_noise_std"] == 0.01  # --noise reaches the physics+noise setting
+    assert list(cl["policies"]) == ["expert", "rf"]
+    assert set(cl["policies"]["rf"]) == {"grid", "physics", "physics+noise"}
+    assert cl["policies"]["expert"]["physics"]["success_rate"] == 1.0
+    report = (out / "report.md").read_text()
+    assert "## Closed loop: policies trained on the grid, run in dynamic physics" in report
+    assert "| rf | " in report
+    figures = pd.read_csv(out / "figures.csv")
+    rows = figures[(figures.section == "closed loop") & (figures.group == "rf") & (figures.metric == "episodes")]
+    assert sorted(rows.samples) == ["grid", "physics", "physics+noise"] and set(rows.value.astype(int)) == {4}
+    assert "closed loop rf: success grid" in capsys.readouterr().out
+
+
+def test_closed_loop_study_on_the_three_settings():
+    from gridnav.evaluate import EvalConfig, ExpertPolicy, evaluate
+    from gridnav.experiments.fidelity_loop import ClosedLoopConfig, closed_loop_study
+
+    wc = WorldConfig(size=10, min_start_goal_distance=5.0)
+    cfg = ClosedLoopConfig(models=("rf",), train_runs=15, worlds=6)
+    r = closed_loop_study(cfg, PhysicsConfig(sensor_noise_std=0.2), wc, seed=5)
+    assert r["train_rows"] > 15 and list(r["policies"]) == ["expert", "rf"]
+    for setting in ("grid", "physics", "physics+noise"):
+        assert r["policies"]["expert"][setting] == {"episodes": 6, "success_rate": 1.0, "spl": 1.0,
+                                                    "collision_rate": 0.0}
+    # the physics column is the noiseless world, whatever noise the study's config carries
+    ref, _ = evaluate(ExpertPolicy(), replace(wc, diagonal="no-corner-cut"), 6, 5,
+                      EvalConfig(backend="physics", diagonal="no-corner-cut", physics=PhysicsConfig()))
+    assert ref["success_rate"] == r["policies"]["expert"]["physics"]["success_rate"]
+    noisy = cfg.noisy(PhysicsConfig())
+    assert (noisy.sensor_noise_std, noisy.speed_noise_std, noisy.heading_noise_std) == (0.05, 0.1, 0.05)
+    assert cfg.quiet(noisy) == PhysicsConfig()
+    rf = r["policies"]["rf"]
+    for setting in rf.values():  # every episode ends one way: the rates add up to at most 1, success >= SPL
+        assert setting["success_rate"] + setting["collision_rate"] <= 1.0 + 1e-12
+        assert setting["spl"] <= setting["success_rate"] + 1e-12
+    again = closed_loop_study(cfg, PhysicsConfig(sensor_noise_std=0.2), wc, seed=5)
+    assert again == r  # seeded: the same table
+
+
+@pytest.mark.parametrize("kw, field", [({"models": ("nope",)}, "model"), ({"worlds": 0}, "worlds"),
+                                       ({"train_runs": 0}, "train_runs"), ({"speed_noise_std": -1.0}, "speed_noise_std"),
+                                       ({"models": "rf"}, "models")])
+def test_closed_loop_config_rejects(kw, field):
+    from gridnav.experiments.fidelity_loop import ClosedLoopConfig
+
+    with pytest.raises(ConfigError, match=field):
+        ClosedLoopConfig(**kw)
+
+
+def test_cli_fidelity_help_shows_physics_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["fidelity", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    c = PhysicsConfig()
+    for flag, value in (("--dt", c.dt), ("--substeps", c.substeps), ("--mass", c.mass), ("--friction", c.friction),
+                        ("--max-accel", c.max_accel), ("--settle-tolerance", c.settle_tolerance),
+                        ("--speed-noise", c.speed_noise_std), ("--heading-noise", c.heading_noise_std),
+                        ("--speed", c.max_speed)):
+        seg = text.split(f" {flag} {flag[2:].upper().replace('-', '_')} ")[1]
+        assert f"(default {value})" in seg.split(" --")[0], flag
+    assert "slop*substeps/dt" in text
 
 
 BAD_MAPS = {"ragged": "S..\n..\n..G\n", "unknown": "S.x\n...\n..G\n", "no-start": "...\n...\n..G\n",
@@ -212,6 +277,10 @@ BAD_MAPS = {"ragged": "S..\n..\n..G\n", "unknown": "S.x\n...\n..G\n", "no-start"
     ("substeps", ["--substeps", "0"], "substeps"),
     ("noise", ["--noise", "-0.1"], "sensor_noise_std"),
     ("speed", ["--speed", "50"], "max_speed"),
+    ("mass", ["--mass", "0"], "mass"),
+    ("heading-noise", ["--heading-noise", "-1"], "heading_noise_std"),
+    ("loop-worlds", ["--closed-loop-worlds", "-1"], "--closed-loop-worlds"),
+    ("loop-models", ["--closed-loop-models", "nope"], "nope"),
     ("preset", ["--preset", "paper-1m"], "preset"),
     ("runs-with-map", ["--runs", "3"], "--runs"),
     ("missing-map", ["--map", "nope.txt"], "--map"),
@@ -224,7 +293,8 @@ def test_cli_fidelity_bad_input(tmp_path, capsys, case, args, needle):
         m = tmp_path / "bad.txt"
         m.write_text(BAD_MAPS[case[4:]])
         argv += ["--map", str(m)]
-    elif case in ("radius-high", "radius-zero", "dt", "substeps", "noise", "speed", "runs-with-map"):
+    elif case in ("radius-high", "radius-zero", "dt", "substeps", "noise", "speed", "runs-with-map", "mass",
+                  "heading-noise", "loop-worlds", "loop-models"):
         m = tmp_path / "ok.txt"
         m.write_text(SQUEEZE)
         argv += ["--map", str(m)] + args
