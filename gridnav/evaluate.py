@@ -159,6 +159,9 @@ class Episode:
     """Per step: the backend's 8 readings the policy saw."""
     trajectory: list = field(default_factory=list)
     """Per step: (K, 2) sub-step centres (physics; empty on the grid)."""
+    contacts: list = field(default_factory=list)
+    """Per step: the contacts the backend's outcome reported (physics: its ``contacts``, each with
+    ``point``, ``impulse`` and ``time``; empty on the grid)."""
     sim_time: list = field(default_factory=list)
     outcome: str = "timeout"
     path_length: float = 0.0
@@ -267,6 +270,7 @@ def _run_group(policy, worlds, ids, config, seed=0):
             out = b.step(a)
             ep.statuses.append(out.status)
             ep.trajectory.append(out.trajectory)
+            ep.contacts.append(tuple(getattr(out, "contacts", ())))
             ep.sim_time.append(out.sim_time)
             ep.cells.append(tuple(b.cell))
             ep.positions.append(tuple(b.position))

@@ -588,3 +588,102 @@ def test_many_random_episodes_record_and_render(tmp_path):
     info = write_video(tracks, tmp_path / "m.mp4", cfg)
     frames, _, _ = _decode(tmp_path / "m.mp4")
     assert len(frames) == info.frames == sum(3 * t.steps + 2 for t in tracks)
+
+
+# ----------------------------------------------------------------------------- continuous trail and contacts
+
+BUMP = """
+.....
+..#..
+..S..
+.....
+..G..
+"""
+
+
+class _North:
+    """Always N: from S straight into the obstacle above it."""
+
+    name = "north"
+
+    def reset(self, worlds, diagonal):
+        pass
+
+    def act(self, obs, episodes):
+        return np.zeros(len(episodes), dtype=np.int64)
+
+
+@pytest.fixture(scope="module")
+def bump(tmp_path_factory):
+    cfg = EvalConfig(backend="physics", diagonal="no-corner-cut")
+    (track,) = build_tracks(run_episodes(_North(), [GridWorld.from_ascii(BUMP)], cfg), cfg)
+    path = tmp_path_factory.mktemp("bump") / "bump.rrd"
+    record_episodes([track], path)
+    return track, path
+
+
+def test_rrd_trail_is_the_outcomes_trajectories(rrd, tracks):
+    e, _ = _read_rrd(rrd)
+    for i, t in enumerate(tracks):
+        if t.backend != "physics":
+            continue
+        ep = t.episode
+        # independently of viz.scene: the start, then every step's trajectory after its first point
+        expected = np.vstack([np.asarray(ep.trajectory[0])[:1]] + [np.asarray(tr)[1:] for tr in ep.trajectory])
+        rows = dict(_rows(e[f"/episodes/{i}/agent/trail"], "LineStrips3D:strips", "step"))
+        last = np.array(rows[t.steps][0], dtype=np.float64)
+        assert last.shape == (len(expected), 3)
+        np.testing.assert_allclose(last[:, :2], expected, atol=1e-5)
+        assert len(expected) > 3 * t.states  # many points per move, not the cell centres
+        first_move = np.array(rows[1][0], dtype=np.float64)[:, :2]
+        np.testing.assert_allclose(first_move, np.asarray(ep.trajectory[0]), atol=1e-5)
+
+
+def test_rrd_contacts_of_an_episode_that_collides(bump):
+    track, path = bump
+    ep = track.episode
+    assert ep.outcome == "collision" and ep.statuses == ["collision"]
+    (contacts,) = ep.contacts
+    assert len(contacts) >= 1
+    e, _ = _read_rrd(path)
+    rows = _rows(e["/episodes/0/agent/contacts"], "Points3D:positions", "step")
+    labels = dict(_rows(e["/episodes/0/agent/contacts"], "Points3D:labels", "step"))
+    (step, pts), = [r for r in rows if r[0] == max(s for s, _ in rows)]
+    assert step == 1  # shown from the state after the move that collided
+    pts = np.array(pts, dtype=np.float64)
+    np.testing.assert_allclose(pts[:, :2], [c.point for c in contacts], atol=1e-5)
+    # the point lies on the obstacle's bottom face (y = 3) above the agent's cell (2, 2)
+    assert pts[0, 1] == pytest.approx(3.0, abs=0.05) and 2.0 <= pts[0, 0] <= 3.0
+    assert labels[1][0] == f"impulse {contacts[0].impulse:.3f}" and contacts[0].impulse > 0
+    # an episode that touches nothing logs no contacts
+    e2, _ = _read_rrd(_expert_rrd(path.parent))
+    assert not any(k.endswith("agent/contacts") for k in e2)
+
+
+def _expert_rrd(folder):
+    cfg = EvalConfig(backend="physics", diagonal="no-corner-cut")
+    (track,) = build_tracks(run_episodes(ExpertPolicy(), [GridWorld.from_ascii(BUMP)], cfg), cfg)
+    assert len(track.contacts) == 0
+    out = folder / "expert.rrd"
+    record_episodes([track], out)
+    return out
+
+
+def test_video_draws_the_contact_point(bump):
+    track, _ = bump
+    cfg = VideoConfig(view="topdown", width=320, height=320, hold_frames=0, frames_per_step=1)
+    td = topdown_for(track, cfg)
+    ox, oy = view_origin(cfg, "topdown")
+    # beside the point (0.13 east, 0.07 south, on the floor): inside the contact's disc, clear of the N ray and its hit
+    u, v = td.project(track.contacts[:1] + [[0.13, -0.07]])[0]
+    at = (int(round(v)) + oy, int(round(u)) + ox)
+    before, after = render_frame(track, 0, cfg), render_frame(track, 1, cfg)
+    assert _rgb_close(after[at], COLORS["contact"], 0)
+    assert _rgb_close(before[at], COLORS["floor"], 0)
+
+
+def test_video_trail_follows_the_trajectory(tracks):
+    t = next(t for t in tracks if t.backend == "physics" and t.steps > 2)
+    assert len(t.trail) == t.trail_end[-1] + 1 and t.trail_end[0] == 0
+    for s in range(1, t.states):  # each state is reached at the end of its move's trajectory
+        np.testing.assert_allclose(t.trail[t.trail_end[s]], np.asarray(t.episode.trajectory[s - 1])[-1])

@@ -16,7 +16,10 @@ when each has its own file); world frame RIGHT_HAND_Z_UP, one cell = one unit::
     agent/body           Ellipsoids3D: a sphere resting on the floor (centre z = radius);
                          one position per state on ``step`` and ``sim_time``, plus the
                          physics sub-steps (or the grid's glide) on ``sim_time`` only
-    agent/trail          LineStrips3D: the states visited so far
+    agent/trail          LineStrips3D: the continuous path so far (physics: the outcomes'
+                         trajectories, one point per control period; see viz.scene)
+    agent/contacts       Points3D: where the agent touched an obstacle or an edge so far,
+                         labelled ``impulse <mass * cells / s>`` (physics only)
     agent/rays/grid      LineStrips3D: 8 rays per state, coloured by reading (cyan where the
                          backends disagree)
     agent/rays/grid/hits Points3D: their 8 end points
@@ -53,6 +56,8 @@ from .camera import AZIMUTH, ELEVATION
 from .scene import COLORS, SENSOR_COLORS, Track, reading_colors
 
 LAYOUTS = ("tree", "files")
+CONTACT_Z = 0.1
+"""Height of the contact markers, world units (above the floor, below the sphere's centre)."""
 RAY_RADIUS = 0.025
 """Ray line radius in the viewer, world units (disagreeing rays: twice that)."""
 
@@ -229,11 +234,16 @@ def log_track(rec, track: Track, prefix: str = "") -> None:
         sub = np.column_stack([track.sub_positions, np.full(len(track.sub_positions), r)])
         rec.send_columns(j("agent/body"), indexes=[rr.TimeColumn("sim_time", duration=track.sub_times)],
                          columns=rr.Ellipsoids3D.columns(centers=sub))
-    trail_pts = np.column_stack([track.positions, np.full(S, 0.02)])
-    trails = _strip_array([trail_pts[: s + 1] if s > 0 else np.repeat(trail_pts[:1], 2, axis=0) for s in range(S)])
+    trails = []
+    for s in range(S):
+        pts = track.trail_until(s)
+        pts = np.repeat(pts[:1], 2, axis=0) if len(pts) < 2 else pts
+        trails.append(np.column_stack([pts, np.full(len(pts), 0.02)]))
+    trails = _strip_array(trails)
     rec.send_columns(j("agent/trail"), indexes=index,
                      columns=rr.LineStrips3D.columns(strips=trails, radii=np.full(S, 0.03, np.float32),
                                                      colors=np.tile(_rgba(COLORS["trail"]), (S, 1))))
+    _log_contacts(rec, track, j("agent/contacts"))
     sets = [("grid", track.grid), ("physics", track.physics)]
     for backend, rays in sets:
         if rays is None:
@@ -245,6 +255,28 @@ def log_track(rec, track: Track, prefix: str = "") -> None:
                      columns=rr.Scalars.columns(scalars=track.disagree.sum(axis=1).astype(np.float64)))
     texts, levels = _step_text(track)
     rec.send_columns(j("log"), indexes=index, columns=rr.TextLog.columns(text=texts, level=levels))
+
+
+def _log_contacts(rec, track: Track, path: str) -> None:
+    """Every contact so far, from the one that began it: a point on the touched surface
+    labelled with the solver's impulse (on ``step``: the state after the move; on ``sim_time``:
+    when it began)."""
+    import rerun as rr
+
+    C = len(track.contacts)
+    if not C:
+        return
+    pts = np.column_stack([track.contacts, np.full(C, CONTACT_Z)])
+    labels = [f"impulse {v:.3f}" for v in track.contact_impulse]
+    rows = [np.arange(k + 1) for k in range(C)]
+    index = [rr.TimeColumn("step", sequence=track.contact_step + 1),
+             rr.TimeColumn("sim_time", duration=track.contact_time)]
+    flat = np.concatenate(rows)
+    rec.send_columns(path, indexes=index,
+                     columns=rr.Points3D.columns(positions=pts[flat], labels=[labels[i] for i in flat],
+                                                 radii=np.full(len(flat), 0.08, np.float32),
+                                                 colors=np.tile(_rgba(COLORS["contact"]), (len(flat), 1)))
+                     .partition([len(r) for r in rows]))
 
 
 def _eye(track: Track):

@@ -125,9 +125,10 @@ class Renderer:
                     if both and rs is track.physics:  # drawn over the grid rays: a thin dark core
                         col, wf = col * 0.5, np.full_like(wf, 0.45)
                     rays.append(_RayDraw(np.ascontiguousarray(seg), col, hw * wf))
-                trail = np.column_stack([td.project(track.positions), np.ones(track.states)])
+                trail = np.column_stack([td.project(track.trail), np.ones(len(track.trail))])
+                contacts = np.column_stack([td.project(track.contacts), np.ones(len(track.contacts))])
                 self._views.append(dict(view=view, out=out, static=static, zb=zb, td=td, rays=rays, trail=trail,
-                                        hw=hw, px=td.scale))
+                                        contacts=contacts, contact_r=max(2.0, 0.18 * td.scale), hw=hw, px=td.scale))
             else:
                 cam = Camera.fit(W, H, w, h, cfg.azimuth, cfg.elevation, cfg.fov)
                 layer = static_3d(track, cam)
@@ -146,10 +147,12 @@ class Renderer:
                     if both and rs is track.physics:  # drawn over the grid rays: a thin dark core
                         col, wf = col * 0.5, np.full_like(wf, 0.45)
                     rays.append(_RayDraw(np.ascontiguousarray(seg), col, hw * wf))
-                tuv, tz = cam.project(np.column_stack([track.positions, np.full(track.states, 0.01)]))
+                tuv, tz = cam.project(np.column_stack([track.trail, np.full(len(track.trail), 0.01)]))
+                cuv, cz = cam.project(np.column_stack([track.contacts, np.full(len(track.contacts), 0.1)]))
                 self._views.append(dict(view=view, out=out, static=layer.image, zb=layer.depth, layer=layer, cam=cam,
                                         eye=np.asarray(cam.eye, dtype=np.float64),
-                                        rays=rays, trail=np.column_stack([tuv, tz]), hw=hw))
+                                        rays=rays, trail=np.column_stack([tuv, tz]),
+                                        contacts=np.column_stack([cuv, cz]), contact_r=max(2.0, 3.5 * hw), hw=hw))
         self._track = track
 
     def render(self, state: FrameState) -> np.ndarray:
@@ -188,9 +191,11 @@ class Renderer:
 
     @staticmethod
     def _dynamic(v, state, trail_now, bias, hit_dz):
-        """Trail up to ``trail_now`` (u, v, z), then the rays of the shown state and their hits."""
+        """The continuous trail up to state ``state.step`` then ``trail_now`` (u, v, z), the rays of
+        the shown state and their hits, and the contacts of the moves before it (red discs)."""
         s = state.step
-        trail = np.vstack([v["trail"][: s + 1], trail_now[None]])
+        t = state.track
+        trail = np.vstack([v["trail"][: int(t.trail_end[min(s, t.steps)]) + 1], trail_now[None]])
         tc = bgr(COLORS["trail"])
         n = len(trail) - 1
         seg = [np.column_stack([trail[:-1], trail[1:]])]
@@ -205,6 +210,11 @@ class Renderer:
         hits = seg[n:, 3:6].copy()
         hits[:, 2] -= hit_dz
         discs(v["out"], v["zb"], hits, col[n:], np.maximum(2.0, hw[n:] * 2.4), bias)
+        seen = t.contact_step < s
+        if seen.any():
+            pts = v["contacts"][seen]
+            cc = np.tile(np.array(bgr(COLORS["contact"]), float), (len(pts), 1))
+            discs(v["out"], v["zb"], pts, cc, np.full(len(pts), v["contact_r"]), bias)
 
     def _draw_topdown(self, v, state: FrameState) -> None:
         td = v["td"]

@@ -15,6 +15,10 @@ was chosen from, so its grid readings are the ones the policy saw on the grid ba
   (``physics.PhysicsWorld``); their reading is in the grid's unit (free cells).
 * **Disagreement**: a ray whose grid and physics readings differ by more than
   ``disagree_tol`` cells (default :data:`DISAGREE_TOL`).
+* **Trail**: the continuous path (physics: the outcomes' trajectories, one point per control
+  period, the return after a collision included), not the cell centres.
+* **Contacts**: where pymunk reported the agent touching an obstacle or an edge, with the
+  impulse its solver applied.
 * **Time**: ``sim_time`` is the physics clock. The grid has no clock, so on the grid backend a
   move is given a nominal duration of its length / :data:`GRID_SPEED`, the agent glides along
   the straight line, and a collision is shown as a bump toward the contact and back.
@@ -58,6 +62,7 @@ COLORS = {
     "trail": (122, 62, 178),
     "expert": (30, 110, 230),
     "disagree": (0, 220, 255),       # cyan: rays whose two readings differ
+    "contact": (230, 40, 40),        # red: where the agent touched something (physics)
     "text": (250, 250, 250),
     "panel": (30, 30, 34),
 }
@@ -184,6 +189,34 @@ class Track:
     """(N, 2) blocked cells."""
     is_wall: np.ndarray
     """(N,) True for wall cells."""
+    trail: np.ndarray | None = None
+    """(P, 2) the agent's continuous path: the start, then every point the agent passed through
+    (physics: each step's trajectory after its first point, one per control period, the return
+    after a collision included; the grid: the glide). None: the states' centres."""
+    trail_end: np.ndarray | None = None
+    """(S,) index into ``trail`` of the point where state s is reached."""
+    contacts: np.ndarray | None = None
+    """(C, 2) where the agent touched an obstacle or an edge (physics contacts), world units."""
+    contact_impulse: np.ndarray | None = None
+    """(C,) the impulse the solver applied over each contact, mass * cells / s."""
+    contact_time: np.ndarray | None = None
+    """(C,) when each contact began, seconds from the episode's start."""
+    contact_step: np.ndarray | None = None
+    """(C,) the move during which each contact began."""
+
+    def __post_init__(self):
+        if self.trail is None:
+            self.trail = np.asarray(self.positions, dtype=np.float64).reshape(-1, 2)
+            self.trail_end = np.arange(len(self.trail))
+        if self.contacts is None:
+            self.contacts = np.zeros((0, 2))
+            self.contact_impulse = np.zeros(0)
+            self.contact_time = np.zeros(0)
+            self.contact_step = np.zeros(0, np.int64)
+
+    def trail_until(self, step: int) -> np.ndarray:
+        """The continuous path from the start to state ``step``."""
+        return self.trail[: int(self.trail_end[min(step, self.steps)]) + 1]
 
     @property
     def states(self) -> int:
@@ -270,6 +303,35 @@ def _physics_motion(ep, positions):
     return times, subs, sub_t, sub_k
 
 
+def _trail(ep, positions, backend: str, subs, sub_k) -> tuple[np.ndarray, np.ndarray]:
+    """(trail, trail_end) of an episode: physics from its outcomes' trajectories, the grid from
+    its glide."""
+    pts, ends = [positions[:1]], [0]
+    for t in range(len(positions) - 1):
+        if backend == "physics":
+            traj = np.asarray(ep.trajectory[t], dtype=np.float64).reshape(-1, 2) if t < len(ep.trajectory) else None
+            move = traj[1:] if traj is not None and len(traj) > 1 else positions[t + 1][None]
+        else:
+            move = np.concatenate([s for s, k in zip(subs, sub_k) if len(k) and k[0] == t] or [positions[t + 1][None]])
+        pts.append(move)
+        ends.append(ends[-1] + len(move))
+    return np.concatenate(pts), np.asarray(ends, dtype=np.int64)
+
+
+def _contacts(ep, times) -> tuple[np.ndarray, ...]:
+    """(points, impulses, times, steps) of the contacts an episode's outcomes reported; a
+    contact's world-clock time is placed within its step on the episode's clock."""
+    pts, imp, ts, ks = [], [], [], []
+    for t, cs in enumerate(getattr(ep, "contacts", []) or []):
+        for c in cs:
+            pts.append(tuple(c.point))
+            imp.append(float(c.impulse))
+            ts.append(float(np.clip(c.time, times[t], times[min(t + 1, len(times) - 1)])))
+            ks.append(t)
+    return (np.asarray(pts, dtype=np.float64).reshape(-1, 2), np.asarray(imp, dtype=np.float64),
+            np.asarray(ts, dtype=np.float64), np.asarray(ks, dtype=np.int64))
+
+
 def build_track(episode, backend: str = "grid", expert_rule: str = "free", physics_config=None,
                 with_physics: bool = True, disagree_tol: float = DISAGREE_TOL) -> Track:
     """Everything a recording or a video of ``episode`` needs.
@@ -297,9 +359,11 @@ def build_track(episode, backend: str = "grid", expert_rule: str = "free", physi
     obstacles, is_wall = blocked_cells(world.occupancy)
     path = np.asarray(astar(world.occupancy, world.start, world.goal, expert_rule), dtype=np.int64).reshape(-1, 2)
     cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
+    trail, trail_end = _trail(episode, positions, backend, subs, sub_k)
+    c_pts, c_imp, c_t, c_k = _contacts(episode, times)
     return Track(episode, backend, radius, positions, cells, times,
                  cat(subs, (0, 2)), cat(sub_t, (0,)), cat(sub_k, (0,)).astype(np.int64),
-                 grid, phys, disagree, path, obstacles, is_wall)
+                 grid, phys, disagree, path, obstacles, is_wall, trail, trail_end, c_pts, c_imp, c_t, c_k)
 
 
 def build_tracks(episodes, config=None, with_physics: bool = True, disagree_tol: float = DISAGREE_TOL) -> list[Track]:
