@@ -42,7 +42,7 @@ def main() -> None:
     args = parser.parse_args()
 
     world = GridWorld.from_ascii(MAP)
-    pw = physics.PhysicsWorld(world)  # default PhysicsConfig: radius 0.3, line rays, no noise
+    pw = physics.PhysicsWorld(world)  # default PhysicsConfig: a dynamic disc of radius 0.3, line rays, no sensor or actuation noise
     print(world.render())
 
     grid = grid_sensors(world.occupancy, [world.start])[0]

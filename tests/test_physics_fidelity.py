@@ -333,3 +333,14 @@ def test_cli_fidelity_out_below_a_file(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("gridnav: error: --")
     assert not (tmp_path / "rep").exists() and blocker.read_text() == "x"
+
+
+def test_drive_example_slides_along_the_wall(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["physics_drive.py", "--seconds", "1"])
+    runpy.run_path(str(ROOT / "examples" / "physics_drive.py"), run_name="__main__")
+    text = capsys.readouterr().out
+    slid = float(text.split("slid ")[1].split(" cells east")[0])
+    gap = float(text.split("gap to the face ")[1].split(" ")[0])
+    assert slid > 1.0  # pushed north-east into the wall, it moved east
+    assert -0.03 <= gap < 0.01  # resting on the wall's face, overlapping it by at most the slop
+    assert "contacts reported by pymunk: 1, the first at (" in text
