@@ -1,6 +1,8 @@
 """``gridnav demo``: every capability once, small enough for a few minutes (the README's "The
-demo"): expert data under both diagonal rules, models, closed loop on the grid and in physics,
-the fidelity report, a Rerun recording and a video, and ``results.md``."""
+demo"): expert data under both diagonal rules, models, closed loop on the grid and in the dynamic
+pymunk world (a body with mass pushed by bounded forces, contacts solved by pymunk), the
+fidelity report with the expert's dynamics, a Rerun recording and a video showing the continuous
+trajectory and the contact points, and ``results.md``."""
 
 from __future__ import annotations
 
@@ -94,7 +96,7 @@ def _closed_loop(base, data: dict, names: list, worlds: int, seed: int, out: Pat
 
 
 def _fidelity(base, seed: int, out: Path, files: list, stage) -> None:
-    """4. grid vs physics sensors and moves."""
+    """4. grid vs physics sensors and moves, and the dynamic body's figures for the expert."""
     from ..experiments import fidelity
 
     fcfg = fidelity.FidelityConfig(seed=seed)
@@ -104,10 +106,14 @@ def _fidelity(base, seed: int, out: Path, files: list, stage) -> None:
     stage(f"fidelity: axis agreement {fsum['axis_agreement']:.4f}, diagonal {fsum['diagonal_agreement']:.4f}, "
           f"expert completion in physics free {fsum['expert_completion']['free']:.4f} / "
           f"no-corner-cut {fsum['expert_completion']['no-corner-cut']:.4f}")
+    d = fsum["dynamics"]["no-corner-cut"]
+    stage(f"dynamics (no-corner-cut expert): SPL {d['spl']:.4f}, {d['time_per_move_axis']:.2f} s per axis move, "
+          f"{d['time_per_move_diagonal']:.2f} s per diagonal move, overshoot <= {d['overshoot_max']:.3f} cells; "
+          f"free expert: {fsum['dynamics']['free']['contacts_per_episode']:.2f} contacts per episode")
 
 
 def _recording(base, policies: dict, names: list, episodes: int, seed: int, out: Path, files: list, stage) -> None:
-    """5. a recording and a video of the first model driving in physics."""
+    """5. a recording and a video of the first model driving in physics (continuous trail, contacts)."""
     from viz.record import RecordConfig, record_episodes
     from viz.scene import build_tracks
     from viz.video import VideoConfig, write_video
@@ -121,7 +127,9 @@ def _recording(base, policies: dict, names: list, episodes: int, seed: int, out:
     files += record_episodes(tracks, out / "demo.rrd", RecordConfig())
     info = write_video(tracks, out / "demo.mp4", VideoConfig(view="both", width=960, height=480))
     files.append(info.path)
-    stage(f"recording and video of {len(tracks)} {policy.name} episodes in physics")
+    contacts = sum(len(t.contacts) for t in tracks)
+    stage(f"recording and video of {len(tracks)} {policy.name} episodes in physics "
+          f"({sum(len(t.trail) for t in tracks)} trail points, {contacts} contacts)")
 
 
 def _results(results: dict, out: Path, files: list) -> None:
