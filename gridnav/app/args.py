@@ -121,8 +121,9 @@ def dataset_config_from_args(args):
 
 
 def load_policy(spec: str, seed: int = 0, features: str | None = None):
-    """``expert``, ``random`` or a saved model directory -> a Policy; with ``features``, the
-    model must have been trained on that feature set."""
+    """``expert``, ``random``, a saved model directory or an RL policy directory (from
+    ``gridnav rl``) -> a Policy; with ``features``, the model must have been trained on (the RL
+    policy must observe) that feature set."""
     from ..evaluate import ExpertPolicy, ModelPolicy, RandomPolicy
 
     if spec == "expert":
@@ -131,6 +132,13 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
         return RandomPolicy(seed)
     if not Path(spec).is_dir():
         raise UsageError(f"--policy: {spec!r} is not expert, random, or a model directory")
+    if _is_rl_policy(Path(spec)):  # a folder from `gridnav rl`: its JSON names the format
+        from ..rl.policy import RLPolicy
+
+        policy = RLPolicy.load(spec)
+        if features is not None and features != policy.env_config.features:
+            raise UsageError(f"--features: the RL policy in {spec!r} observes {policy.env_config.features!r}, not {features!r}")
+        return policy
     from ..features import check_feature_set
     from ..models import load_model
 
@@ -139,6 +147,17 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
         check_feature_set(features)
         model.check_feature_set(features)
     return ModelPolicy(model)
+
+
+def _is_rl_policy(folder: Path) -> bool:
+    """Whether ``folder`` holds a gridnav RL policy (policy.json of format gridnav-rl-policy)."""
+    import json
+
+    try:
+        meta = json.loads((folder / "policy.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and meta.get("format") == "gridnav-rl-policy"
 
 
 def parse_params(items) -> dict:

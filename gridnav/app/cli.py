@@ -2,7 +2,7 @@
 
 Every subcommand has a ``parser_<name>`` function that declares its flags and a ``cmd_<name>``
 handler, in the module of its concept (:mod:`.data`, :mod:`.learning`, :mod:`.rollouts`,
-:mod:`.studies`, :mod:`.demo`). Library errors (GridnavError) and bad flags become one line on
+:mod:`.studies`, :mod:`.demo`, :mod:`.rl`). Library errors (GridnavError) and bad flags become one line on
 stderr and exit status 2; heavy modules (torch, pymunk, rerun, cv2) are imported inside the
 command that needs them.
 """
@@ -14,14 +14,14 @@ import signal
 import sys
 
 from ..errors import ConfigError, GridnavError
-from . import data, demo, learning, rollouts, studies
+from . import data, demo, learning, rl, rollouts, studies
 from .args import Parser, Progress, UsageError, dataset_config_from_args, load_policy  # noqa: F401 (public)
 from .reports import describe_dataset, deviation_table, metrics_table  # noqa: F401 (public)
 
 COMMANDS = {
     "generate": data, "world": data, "info": data, "evaluate": rollouts, "dagger": learning, "demo": demo,
     "record": rollouts, "video": rollouts, "fidelity": studies, "train": learning, "score": learning,
-    "reproduce": studies, "eda": studies,
+    "reproduce": studies, "eda": studies, "rl": rl,
 }
 """Subcommand -> the module holding its ``parser_<name>`` and ``cmd_<name>`` (help order)."""
 

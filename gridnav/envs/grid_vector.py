@@ -25,6 +25,7 @@ from numba import njit
 
 from ..directions import DX, DY, STEP_LENGTH, rule_code
 from ..errors import ConfigError
+from ..expert import legal
 from ..validate import check_int
 from .config import GridNavConfig
 from .render import top_down
@@ -42,9 +43,8 @@ def _step_kernel(actions, resetting, widx, occ, dist, goal, cell, steps, rule, e
                  step_limit, step_cost, collision_penalty, arrival_reward, shaping, gamma, scale,
                  rewards, terminated, truncated, collision):
     """Move every env not resetting this step; the terms of ``grid_env.step_reward`` in its
-    order, the move rule of ``gridnav.backend.GridBackend``."""
+    order, the move rule of ``gridnav.expert.legal`` (as gridnav.backend.GridBackend)."""
     n = actions.shape[0]
-    size = occ.shape[1]
     for i in range(n):
         rewards[i] = 0.0
         terminated[i] = False
@@ -56,18 +56,12 @@ def _step_kernel(actions, resetting, widx, occ, dist, goal, cell, steps, rule, e
         a = actions[i]
         x = cell[i, 0]
         y = cell[i, 1]
-        dx = _DX[a]
-        dy = _DY[a]
-        nx = x + dx
-        ny = y + dy
-        blocked = nx < 0 or ny < 0 or nx >= size or ny >= size
+        blocked = not legal(occ[w], x, y, a, rule)  # the one move rule (gridnav.expert.legal)
+        nx = x
+        ny = y
         if not blocked:
-            blocked = occ[w, ny, nx]
-        if not blocked and rule == 1 and dx != 0 and dy != 0:
-            blocked = occ[w, y, nx] or occ[w, ny, x]
-        if blocked:
-            nx = x
-            ny = y
+            nx = x + _DX[a]
+            ny = y + _DY[a]
         cell[i, 0] = nx
         cell[i, 1] = ny
         success = nx == goal[w, 0] and ny == goal[w, 1]

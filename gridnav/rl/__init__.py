@@ -5,9 +5,9 @@ writes safetensors + JSON; ``RLPolicy.load(dir)`` is a gridnav.evaluate Policy. 
 package imports torch (it is not imported by ``import gridnav``).
 """
 
-from .config import ALGOS, RLConfig
+from .config import ALGOS, RLConfig, check_algo_env, default_config
 from .policy import PolicyNet, RLPolicy, load_policy, save_policy
 from .train import LearningCurve, TrainResult, train
 
-__all__ = ["ALGOS", "RLConfig", "PolicyNet", "RLPolicy", "load_policy", "save_policy", "LearningCurve",
+__all__ = ["ALGOS", "RLConfig", "check_algo_env", "default_config", "PolicyNet", "RLPolicy", "load_policy", "save_policy", "LearningCurve",
            "TrainResult", "train"]

@@ -7,12 +7,43 @@ from dataclasses import asdict, dataclass, field
 from ..errors import ConfigError
 from ..validate import check_choice, check_int, check_number
 
-ALGOS = ("ppo", "dqn")
-"""Algorithms of stable-baselines3 gridnav trains (discrete moves)."""
+ALGOS = ("ppo", "dqn", "sac")
+"""Algorithms of stable-baselines3 the ``gridnav rl`` command accepts."""
+
+ACTION_KINDS = {"ppo": ("discrete", "box"), "dqn": ("discrete",), "sac": ("box",)}
+"""The action spaces each algorithm handles: Discrete(8) moves or a Box velocity command."""
+
+TRAINABLE = {"discrete": ("ppo", "dqn")}
+"""What :func:`gridnav.rl.train` trains today, by action kind. Adding SAC on a Box env is: a
+``"box": ("ppo", "sac")`` entry, a SAC branch in ``train._build`` and in ``policy.from_sb3``
+(the actor's latent_pi + mu layers, tanh-squashed), and the env ID in ``ENV_ACTIONS``."""
+
+ENV_ACTIONS = {"gridnav/GridNav-v0": "discrete", "gridnav/PhysicsNav-v0": "discrete",
+               "gridnav/PhysicsNavContinuous-v0": "box"}
+"""Action kind of each gridnav environment ID (the physics ones are registered by ``physics``)."""
+
+
+def check_algo_env(algo: str, env_id: str) -> str:
+    """The env's action kind; ConfigError when ``algo`` or ``env_id`` is unknown, the algorithm
+    cannot act in that action space (dqn on a Box, sac on Discrete moves), or gridnav cannot
+    train that pair yet."""
+    check_choice("algo", algo, ALGOS)
+    kind = ENV_ACTIONS.get(env_id)
+    if kind is None:
+        raise ConfigError("env", env_id, "one of " + ", ".join(ENV_ACTIONS))
+    if kind not in ACTION_KINDS[algo]:
+        other = "Discrete(8) moves" if kind == "discrete" else "a Box action"
+        raise ConfigError("algo", algo, f"an algorithm for {other} ({', '.join(a for a in ALGOS if kind in ACTION_KINDS[a])}) "
+                          f"since {env_id} has {other}")
+    if algo not in TRAINABLE.get(kind, ()):
+        raise ConfigError("env", env_id, "gridnav/GridNav-v0 (the environment gridnav.rl trains today)")
+    return kind
 
 
 def _default_env() -> dict:
-    return {"features": "dist+dir", "walls": 0, "shaping_gamma": 0.99}
+    # No shaping: with end-on-collision, phi = 0 at every terminal state makes a crash cancel the
+    # progress bonus banked before it, so shaping adds variance and no signal (see the README).
+    return {"features": "dist+dir", "walls": 0}
 
 
 @dataclass(frozen=True)
@@ -20,9 +51,11 @@ class RLConfig:
     """One training run: algorithm, environment, budget, seed and network."""
 
     algo: str = "ppo"
-    """``ppo`` or ``dqn``."""
+    """``ppo`` or ``dqn`` (``sac`` once a Box env is trainable, see TRAINABLE)."""
     env: dict = field(default_factory=_default_env)
-    """Keyword arguments of gridnav/GridNav-v0 (see gridnav.envs.config.GridNavConfig)."""
+    """Keyword arguments of the environment (gridnav/GridNav-v0: gridnav.envs.config.GridNavConfig)."""
+    env_id: str = "gridnav/GridNav-v0"
+    """Gymnasium ID of the environment."""
     steps: int = 200_000
     """Environment steps of training (summed over the parallel envs)."""
     seed: int = 0
@@ -41,18 +74,37 @@ class RLConfig:
     """Minibatch size (PPO and DQN)."""
     n_epochs: int = 10
     """PPO: passes over each rollout."""
+    gae_lambda: float = 0.95
+    """PPO: GAE lambda."""
     ent_coef: float = 0.01
     """PPO: entropy bonus."""
     buffer_size: int = 100_000
     """DQN: replay buffer transitions."""
     exploration_fraction: float = 0.3
-    """DQN: fraction of training over which epsilon falls from 1 to 0.05."""
+    """DQN: fraction of training over which epsilon falls from 1 to exploration_final_eps."""
+    exploration_final_eps: float = 0.05
+    """DQN: the final epsilon."""
+    learning_starts: int = 1000
+    """DQN: random steps before learning (at most a tenth of ``steps``)."""
+    train_freq: int = 4
+    """DQN: env steps (per env) between updates."""
+    gradient_steps: int = 1
+    """DQN: gradient steps per update."""
+    target_update_interval: int = 1000
+    """DQN: env steps between target-network copies."""
+    scale_obs: bool = True
+    """Pass observations through the fixed transform of gridnav.rl.preprocess (bounds onto
+    [-1, 1], sensors as nearness, the bearing as sine and cosine) inside the policy, saved with
+    it; False: raw observations."""
+    vec_env: str = "native"
+    """``native``: the compiled GridNavVectorEnv behind an SB3 adapter; ``sb3``: SB3's
+    DummyVecEnv of scalar envs (the same episodes, slower)."""
     threads: int = 1
     """torch intra-op threads while training (restored afterwards); small networks run fastest
     on one, and more oversubscribe a shared machine."""
 
     def __post_init__(self):
-        check_choice("algo", self.algo, ALGOS)
+        check_algo_env(self.algo, self.env_id)
         if not isinstance(self.env, dict):
             raise ConfigError("env", self.env, "a dict of GridNav-v0 keyword arguments")
         check_int("steps", self.steps, 1)
@@ -69,6 +121,13 @@ class RLConfig:
         check_int("buffer_size", self.buffer_size, 1)
         check_number("exploration_fraction", self.exploration_fraction, 0.0, 1.0)
         check_int("threads", self.threads, 1, 256)
+        check_number("gae_lambda", self.gae_lambda, 0.0, 1.0)
+        check_number("exploration_final_eps", self.exploration_final_eps, 0.0, 1.0)
+        for name in ("learning_starts", "train_freq", "gradient_steps", "target_update_interval"):
+            check_int(name, getattr(self, name), 0 if name == "learning_starts" else 1)
+        check_choice("vec_env", self.vec_env, ("native", "sb3"))
+        if not isinstance(self.scale_obs, bool):
+            raise ConfigError("scale_obs", self.scale_obs, "True or False")
         from ..envs.config import GridNavConfig
 
         GridNavConfig(**self.env)  # validates the env's keyword arguments now
@@ -83,3 +142,15 @@ class RLConfig:
         d = dict(d)
         d["hidden"] = tuple(d.get("hidden", (64, 64)))
         return cls(**d)
+
+
+DQN_DEFAULTS = dict(learning_rate=1e-3, batch_size=128, buffer_size=100_000, exploration_fraction=0.2,
+                    exploration_final_eps=0.02, learning_starts=1000, train_freq=4, gradient_steps=1,
+                    target_update_interval=1000)
+"""The DQN settings of ``default_config("dqn")`` (RLConfig's own defaults are PPO's)."""
+
+
+def default_config(algo: str = "ppo", **overrides) -> RLConfig:
+    """The default run of ``gridnav rl --algo ALGO`` (budget included), with ``overrides``."""
+    base = DQN_DEFAULTS if algo == "dqn" else {}
+    return RLConfig(**{"algo": algo, **base, **overrides})

@@ -13,9 +13,10 @@ from torch import nn
 from ..envs.config import GridNavConfig
 from ..envs.grid_env import observe
 from ..envs.worlds import world_tables
-from ..errors import ModelFileError
+from ..errors import ConfigError, ModelFileError
 from ..features import feature_matrix
 from ..files import write_text_atomic
+from .preprocess import ObsTransform
 
 FORMAT = "gridnav-rl-policy"
 FORMAT_VERSION = 1
@@ -25,22 +26,28 @@ ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
 class PolicyNet(nn.Module):
-    """Observation (float32, the env's vector) -> 8 action scores (PPO logits or DQN Q-values);
-    the greedy move is their argmax (ties to the lowest index, as torch.argmax)."""
+    """Observation (float32, the env's vector) -> ``n_out`` action scores (PPO logits or DQN
+    Q-values over the 8 moves); the greedy move is their argmax (ties to the lowest index, as
+    torch.argmax). The observation first goes through the fixed transform ``transform`` (a
+    spec of gridnav.rl.preprocess; None: the identity). A continuous-action policy (SAC) would
+    be the same net with ``n_out`` = the action dimension and a tanh squash for the argmax."""
 
-    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str):
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str, transform: dict | None = None,
+                 n_out: int = 8):
         super().__init__()
+        spec = transform or {"offset": [0.0] * obs_dim, "scale": [1.0] * obs_dim, "kinds": ["linear"] * obs_dim}
+        self.transform = ObsTransform(spec)
         layers: list[nn.Module] = []
-        last = obs_dim
+        last = self.transform.out_dim
         for h in hidden:
             layers += [nn.Linear(last, h), ACTIVATIONS[activation]()]
             last = h
-        layers.append(nn.Linear(last, 8))
+        layers.append(nn.Linear(last, n_out))
         self.net = nn.Sequential(*layers)
-        self.obs_dim, self.hidden, self.activation = obs_dim, tuple(hidden), activation
+        self.obs_dim, self.hidden, self.activation, self.n_out = obs_dim, tuple(hidden), activation, n_out
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        return self.net(self.transform(obs))
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -50,18 +57,22 @@ class PolicyNet(nn.Module):
 
 
 def from_sb3(model, algo: str) -> PolicyNet:
-    """The acting part of a trained SB3 model as a PolicyNet with the very same weights."""
+    """The acting part of a trained SB3 model as a PolicyNet with the very same weights and
+    observation transform (the model's features extractor, see gridnav.rl.train)."""
     pol = model.policy
     if algo == "ppo":
         mlp = pol.mlp_extractor.policy_net
         head = pol.action_net
         linears = [m for m in mlp if isinstance(m, nn.Linear)] + [head]
-        activation = "tanh" if isinstance(pol.activation_fn(), nn.Tanh) else "relu"
+        ext = pol.features_extractor if pol.share_features_extractor else pol.pi_features_extractor
     else:
         linears = [m for m in pol.q_net.q_net if isinstance(m, nn.Linear)]
-        activation = "tanh" if isinstance(pol.activation_fn(), nn.Tanh) else "relu"
+        ext = pol.q_net.features_extractor
+    activation = "tanh" if isinstance(pol.activation_fn(), nn.Tanh) else "relu"
+    tr = getattr(ext, "transform", None)
+    obs_dim = int(pol.observation_space.shape[0])
     hidden = tuple(l.out_features for l in linears[:-1])
-    net = PolicyNet(linears[0].in_features, hidden, activation)
+    net = PolicyNet(obs_dim, hidden, activation, None if tr is None else tr.spec, linears[-1].out_features)
     mine = [m for m in net.net if isinstance(m, nn.Linear)]
     with torch.no_grad():
         for dst, src in zip(mine, linears):
@@ -70,9 +81,12 @@ def from_sb3(model, algo: str) -> PolicyNet:
     return net.eval()
 
 
-def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = None) -> Path:
-    """Write ``policy.safetensors`` (the state dict) and ``policy.json`` (architecture, env
-    kwargs, what trained it) into ``out_dir``; returns the directory."""
+def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = None,
+                env_id: str = "gridnav/GridNav-v0") -> Path:
+    """Write ``policy.safetensors`` (the state dict: the linear layers) and ``policy.json``
+    (format, architecture, the observation transform, env ID and kwargs, what trained
+    it) into ``out_dir``; returns the directory. The JSON's float lists hold the float32
+    constants exactly (float32 -> float64 -> text round-trips)."""
     from safetensors.torch import save_file
 
     out = Path(out_dir)
@@ -80,9 +94,10 @@ def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = N
     tmp = out / (WEIGHTS + ".tmp")
     save_file({k: v.contiguous() for k, v in net.state_dict().items()}, str(tmp))
     tmp.replace(out / WEIGHTS)
-    meta = {"format": FORMAT, "version": FORMAT_VERSION, "obs_dim": net.obs_dim, "hidden": list(net.hidden),
-            "activation": net.activation, "env": "gridnav/GridNav-v0", "env_kwargs": env_kwargs,
-            "info": info or {}}
+    meta = {"format": FORMAT, "version": FORMAT_VERSION, "kind": "discrete", "obs_dim": net.obs_dim,
+            "n_out": net.n_out, "hidden": list(net.hidden), "activation": net.activation,
+            "obs_transform": net.transform.spec,
+            "env": env_id, "env_kwargs": env_kwargs, "info": info or {}}
     write_text_atomic(out / META, json.dumps(meta, indent=2, sort_keys=True))
     return out
 
@@ -101,7 +116,13 @@ def load_policy(path) -> tuple[PolicyNet, dict]:
         raise ModelFileError(f"{d}: not a {FORMAT} v{FORMAT_VERSION} directory")
     if meta.get("activation") not in ACTIVATIONS:
         raise ModelFileError(f"{d}: unknown activation {meta.get('activation')!r}")
-    net = PolicyNet(int(meta["obs_dim"]), tuple(int(h) for h in meta["hidden"]), meta["activation"])
+    if meta.get("kind", "discrete") != "discrete":
+        raise ModelFileError(f"{d}: policy kind {meta.get('kind')!r} is not supported by this gridnav")
+    try:
+        net = PolicyNet(int(meta["obs_dim"]), tuple(int(h) for h in meta["hidden"]), meta["activation"],
+                        meta["obs_transform"], int(meta.get("n_out", 8)))
+    except (KeyError, TypeError, ValueError, ConfigError) as e:
+        raise ModelFileError(f"{d}: bad {META} ({e})") from None
     try:
         net.load_state_dict(load_file(str(d / WEIGHTS)))
     except (OSError, RuntimeError) as e:

@@ -9,6 +9,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import ConfigError
 from .config import RLConfig
 from .policy import PolicyNet, from_sb3, save_policy
 
@@ -63,7 +64,16 @@ class TrainResult:
 
 
 def make_train_env(config: RLConfig):
-    """SB3 vector env of ``config.n_envs`` GridNavEnvs (env i seeded ``seed + i``), Monitor-wrapped."""
+    """SB3 vector env of ``config.n_envs`` envs (env i seeded ``seed + i``) with episode
+    statistics: the native vector env behind :class:`gridnav.rl.vec.NativeVecEnv`, or SB3's
+    DummyVecEnv of Monitor-wrapped GridNavEnvs (``vec_env="sb3"``)."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    if config.vec_env == "native":
+        from .vec import NativeVecEnv
+
+        return VecMonitor(NativeVecEnv(config.n_envs, dict(config.env), seed=config.seed),
+                          info_keywords=("is_success",))
     from stable_baselines3.common.env_util import make_vec_env
 
     from ..envs.grid_env import GridNavEnv
@@ -71,21 +81,49 @@ def make_train_env(config: RLConfig):
     return make_vec_env(GridNavEnv, n_envs=config.n_envs, seed=config.seed, env_kwargs=dict(config.env))
 
 
+def _extractor(config: RLConfig, observation_space):
+    """policy_kwargs entries of the features extractor: the fixed observation transform of
+    gridnav.rl.preprocess (the identity with ``scale_obs=False``)."""
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    from ..envs.config import GridNavConfig
+    from .preprocess import ObsTransform, transform_spec
+
+    spec = transform_spec(observation_space, GridNavConfig(**config.env).features, config.scale_obs)
+
+    class Preprocess(BaseFeaturesExtractor):
+        def __init__(self, space):
+            t = ObsTransform(spec)
+            super().__init__(space, t.out_dim)
+            self.transform = t
+
+        def forward(self, obs):
+            return self.transform(obs)
+
+    return {"features_extractor_class": Preprocess}
+
+
 def _build(config: RLConfig, env):
     import torch
     from stable_baselines3 import DQN, PPO
 
+    ext = _extractor(config, env.observation_space)
     if config.algo == "ppo":
         return PPO("MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
                    batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
-                   ent_coef=config.ent_coef, seed=config.seed, device="cpu", verbose=0,
-                   policy_kwargs=dict(net_arch=dict(pi=list(config.hidden), vf=list(config.hidden)),
-                                      activation_fn=torch.nn.Tanh))
-    return DQN("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
-               batch_size=config.batch_size, gamma=config.gamma, learning_starts=min(1000, config.steps // 10),
-               exploration_fraction=config.exploration_fraction, train_freq=4, target_update_interval=1000,
-               seed=config.seed, device="cpu", verbose=0,
-               policy_kwargs=dict(net_arch=list(config.hidden), activation_fn=torch.nn.ReLU))
+                   gae_lambda=config.gae_lambda, ent_coef=config.ent_coef, seed=config.seed, device="cpu",
+                   verbose=0, policy_kwargs=dict(net_arch=dict(pi=list(config.hidden), vf=list(config.hidden)),
+                                                 activation_fn=torch.nn.Tanh, **ext))
+    if config.algo == "dqn":
+        return DQN("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+                   batch_size=config.batch_size, gamma=config.gamma,
+                   learning_starts=min(config.learning_starts, config.steps // 10),
+                   exploration_fraction=config.exploration_fraction,
+                   exploration_final_eps=config.exploration_final_eps, train_freq=config.train_freq,
+                   gradient_steps=config.gradient_steps, target_update_interval=config.target_update_interval,
+                   seed=config.seed, device="cpu", verbose=0,
+                   policy_kwargs=dict(net_arch=list(config.hidden), activation_fn=torch.nn.ReLU, **ext))
+    raise ConfigError("algo", config.algo, "ppo or dqn (gridnav.rl.config.TRAINABLE)")
 
 
 def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = None) -> TrainResult:

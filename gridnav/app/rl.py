@@ -1,0 +1,120 @@
+"""The ``rl`` command: train a stable-baselines3 agent on a gridnav Gymnasium environment and
+save the policy (safetensors + JSON, never SB3's zip) with its learning curve (JSON, CSV, PNG).
+
+Everything is written into a temporary folder beside ``--out`` and renamed into place at the
+end, so a failure or Ctrl-C leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from .args import Progress, UsageError, check_out_folder, integer, positive_int
+
+CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
+
+
+def parser_rl(sub):
+    from ..envs import GRID_ENV_ID
+
+    p = sub.add_parser("rl", help="train PPO / DQN (SAC: continuous env) on a gridnav env, save policy + curve")
+    p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves) or sac (a Box action env)")
+    p.add_argument("--env", default=GRID_ENV_ID, help=f"Gymnasium ID (default {GRID_ENV_ID})")
+    p.add_argument("--steps", type=positive_int, help="training env steps (default: the algorithm's, see gridnav.rl.config)")
+    p.add_argument("--seed", type=integer, default=0, help="network, algorithm and training-env seed (default 0)")
+    p.add_argument("--walls", type=integer, default=0, help="walls per world (default 0)")
+    p.add_argument("--out", required=True, type=Path, help="folder for policy.json + policy.safetensors + curve.*")
+
+
+def check_policy_out(path: Path) -> None:
+    """Refuse an --out that is a file, or a non-empty folder that holds no gridnav RL policy."""
+    check_out_folder(path)
+    if path.is_dir() and any(path.iterdir()) and not (path / "policy.json").is_file():
+        raise UsageError(f"--out: {str(path)!r} is not empty and holds no gridnav RL policy; refusing to overwrite it")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"--out: {str(parent)!r} is a file, so {str(path)!r} cannot be created")
+            break
+
+
+def cmd_rl(args) -> int:
+    import json
+    import os
+
+    from ..rl.config import RLConfig, check_algo_env, default_config
+
+    check_algo_env(args.algo, args.env)  # unknown algo / env, or a mismatch: one line, before any work
+    check_policy_out(args.out)
+    base = default_config(args.algo)
+    env = {**base.env, "walls": args.walls}
+    steps = base.steps if args.steps is None else args.steps
+    config = RLConfig(**{**base.to_dict(), "hidden": base.hidden, "env": env, "env_id": args.env, "steps": steps,
+                         "seed": args.seed})
+    from ..rl.train import train
+
+    print(f"training {config.algo} on {config.env_id} ({env}) for {config.steps:,} steps, seed {config.seed}, "
+          f"{config.n_envs} envs", file=sys.stderr)
+    bar = Progress(f"rl {config.algo}", "step")
+    try:
+        result = train(config, progress=lambda done, total, stats: bar(done, total))
+    finally:
+        bar.close()
+    out = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
+    try:
+        result.save(tmp)
+        write_curve(result.curve, tmp)
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    w = result.curve.windowed()
+    last = f"{w['success'][-1]:.3f}" if len(w["success"]) else "n/a"
+    print(json.dumps({"algo": config.algo, "env": config.env_id, "steps": config.steps, "seed": config.seed,
+                      "episodes": int(len(result.curve.returns)), "train_success_last100": last,
+                      "wall_s": round(result.wall_time, 1), "out": str(out)}))
+    return 0
+
+
+def write_curve(curve, folder: Path) -> None:
+    """``curve.json`` (every episode), ``curve.csv`` (the same with 100-episode running means)
+    and ``curve.png`` (running success and return against training steps) into ``folder``."""
+    import json
+
+    from ..files import write_text_atomic
+    from ..plots import new_figure, save_png
+
+    w = curve.windowed()
+    write_text_atomic(folder / "curve.json", json.dumps({**curve.to_dict(), "window": 100,
+                                                          "success_100": w["success"].tolist(),
+                                                          "return_100": w["return"].tolist()}) + "\n")
+    rows = ["timesteps,return,length,success,success_100,return_100"]
+    rows += [f"{t},{r:.6g},{n},{int(s)},{a:.6g},{b:.6g}" for t, r, n, s, a, b in
+             zip(curve.timesteps, curve.returns, curve.lengths, curve.success, w["success"], w["return"])]
+    write_text_atomic(folder / "curve.csv", "\n".join(rows) + "\n")
+    fig = new_figure(6, 4, dpi=110)
+    ax = fig.subplots()
+    ax.plot(w["timesteps"], w["success"], color="C0", label="success (last 100 episodes)")
+    ax.set_xlabel("training env steps")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(w["timesteps"], w["return"], color="C1", alpha=0.7, label="return (last 100 episodes)")
+    ax2.set_ylabel("episode return")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="lower right")
+    fig.tight_layout()
+    save_png(fig, folder / "curve.png")

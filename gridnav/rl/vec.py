@@ -1,0 +1,79 @@
+"""stable-baselines3's VecEnv over gridnav's native vector env, so SB3 steps N worlds in one
+compiled call instead of N Python environments.
+
+SB3 expects same-step autoreset (the observation after a done is the next episode's first, the
+last one in ``info["terminal_observation"]``); the native env resets on the next step
+(Gymnasium 1.x), so the adapter resets the finished sub-envs itself, right after the step,
+through the native env's ``reset_mask``. Sub-env i is seeded ``seed + i`` and then draws its
+worlds from its own stream: the episodes are those of N scalar GridNavEnvs seeded the same way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+
+class NativeVecEnv(VecEnv):
+    """An SB3 VecEnv of ``num_envs`` ``gridnav/GridNav-v0`` envs with keyword arguments ``env_kwargs``.
+
+    ``info`` per env: ``is_success``, ``collision``, ``optimal_actions``, SB3's
+    ``TimeLimit.truncated`` (a time-out, so the value is bootstrapped) and, on a done,
+    ``terminal_observation``.
+    """
+
+    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0):
+        from ..envs.grid_vector import GridNavVectorEnv
+
+        self.venv = GridNavVectorEnv(num_envs=num_envs, **env_kwargs)
+        super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        self._seed = seed
+        self._seeded = False
+        self._actions = None
+
+    def reset(self):
+        seed = None if self._seeded else self._seed
+        self._seeded = True
+        obs, _ = self.venv.reset(seed=seed)
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs
+
+    def step_async(self, actions) -> None:
+        self._actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+
+    def step_wait(self):
+        obs, rew, term, trunc, info = self.venv.step(self._actions)
+        done = term | trunc
+        infos = [{"is_success": bool(s), "collision": bool(c), "optimal_actions": int(o),
+                  "TimeLimit.truncated": bool(tr and not te)}
+                 for s, c, o, te, tr in zip(info["is_success"], info["collision"], info["optimal_actions"],
+                                            term, trunc)]
+        if done.any():
+            idx = np.flatnonzero(done)
+            for i in idx:
+                infos[i]["terminal_observation"] = obs[i].copy()
+            obs, _ = self.venv.reset(options={"reset_mask": done})
+        return obs, rew.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    # -- the rest of SB3's VecEnv interface -----------------------------------
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [getattr(self.venv, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
+
+    def seed(self, seed=None):
+        self._seed, self._seeded = (0 if seed is None else int(seed)), False
+        return [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+
+    def get_images(self):
+        return list(self.venv.render() or [])

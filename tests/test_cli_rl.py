@@ -1,0 +1,77 @@
+"""`gridnav rl`: bad input is one line on stderr with exit 2 and writes nothing; a tiny run
+writes the policy, the curve and its plot, and `gridnav evaluate --policy DIR` runs it."""
+
+import json
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from gridnav.app.cli import main  # noqa: E402
+
+
+def _err(capsys):
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("gridnav: error:")
+    return err
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--algo", "a2c"], "algo"),
+    (["--algo", "dqn", "--env", "gridnav/PhysicsNavContinuous-v0"], "Box"),
+    (["--algo", "sac"], "Discrete"),
+    (["--env", "gridnav/Nope-v0"], "env"),
+    (["--steps", "0"], "--steps"),
+    (["--steps", "ten"], "--steps"),
+    (["--seed", "-1"], "seed"),
+    (["--walls", "-2"], "wall"),
+])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, argv, needle):
+    out = tmp_path / "pol"
+    assert main(["rl", "--out", str(out), "--steps", "64", *argv]) == 2
+    assert needle in _err(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_that_is_a_file_or_a_foreign_folder_is_refused(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["rl", "--steps", "64", "--out", str(f)]) == 2
+    assert "not a folder" in _err(capsys)
+    assert main(["rl", "--steps", "64", "--out", str(f / "sub")]) == 2
+    assert "is a file" in _err(capsys)
+    d = tmp_path / "mine"
+    d.mkdir()
+    (d / "notes.txt").write_text("keep")
+    assert main(["rl", "--steps", "64", "--out", str(d)]) == 2
+    assert "refusing" in _err(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "mine"] and (d / "notes.txt").read_text() == "keep"
+
+
+def test_tiny_run_writes_policy_and_curve_then_evaluates(tmp_path, capsys):
+    out = tmp_path / "ppo"
+    assert main(["rl", "--algo", "ppo", "--steps", "2048", "--seed", "1", "--out", str(out)]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["steps"] == 2048 and line["algo"] == "ppo"
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["curve.csv", "curve.json", "curve.png", "policy.json", "policy.safetensors"]
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+    assert (out / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    curve = json.loads((out / "curve.json").read_text())
+    rows = (out / "curve.csv").read_text().strip().splitlines()
+    assert len(rows) - 1 == len(curve["returns"]) > 10
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["format"] == "gridnav-rl-policy" and meta["info"]["config"]["steps"] == 2048
+    js = tmp_path / "eval.json"
+    assert main(["evaluate", "--policy", str(out), "--worlds", "20", "--json", str(js)]) == 0
+    text = capsys.readouterr().out
+    assert "rl-ppo" in text
+    record = json.loads(js.read_text())
+    assert record["episodes"] == 20
+    # --features must match what the policy observes
+    assert main(["evaluate", "--policy", str(out), "--worlds", "5", "--features", "dist"]) == 2
+    assert "observes" in _err(capsys)
+    # a rerun replaces the policy in place (the folder holds a gridnav RL policy)
+    assert main(["rl", "--algo", "dqn", "--steps", "1024", "--out", str(out)]) == 0
+    assert json.loads((out / "policy.json").read_text())["info"]["algo"] == "dqn"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.json", "ppo"]
