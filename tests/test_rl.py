@@ -2,6 +2,11 @@
 PolicyNet that acts exactly as the SB3 model, and run by gridnav.evaluate's closed loop."""
 
 import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +16,10 @@ pytest.importorskip("stable_baselines3")
 from gridnav.envs.grid_env import GridNavEnv  # noqa: E402
 from gridnav.errors import ConfigError, ModelFileError  # noqa: E402
 from gridnav.evaluate import EvalConfig, evaluate  # noqa: E402
-from gridnav.rl import RLConfig, RLPolicy, load_policy, train  # noqa: E402
+from gridnav.rl import RLConfig, RLPolicy, check_algo_env, default_config, load_policy, train  # noqa: E402
+from gridnav.rl.preprocess import ObsTransform, transform_spec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _observations(env_kwargs, n=400, seed=123):
@@ -40,6 +48,8 @@ def test_train_save_reload_acts_identically(tmp_path, algo, env):
     assert sorted(p.name for p in out.iterdir()) == ["policy.json", "policy.safetensors"]
     meta = json.loads((out / "policy.json").read_text())
     assert meta["env_kwargs"] == env and meta["info"]["algo"] == algo
+    spec = meta["obs_transform"]
+    assert len(spec["kinds"]) == meta["obs_dim"] and (("angle" in spec["kinds"]) == (algo == "ppo"))
     net, _ = load_policy(out)
     obs = _observations(env)
     want, _ = res.model.predict(obs, deterministic=True)
@@ -69,6 +79,13 @@ def test_same_seed_same_policy(tmp_path):
 def test_bad_config_and_bad_files(tmp_path):
     with pytest.raises(ConfigError, match="algo"):
         RLConfig(algo="sac")
+    with pytest.raises(ConfigError, match="Box"):
+        check_algo_env("dqn", "gridnav/PhysicsNavContinuous-v0")
+    with pytest.raises(ConfigError, match="env"):
+        check_algo_env("ppo", "CartPole-v1")
+    with pytest.raises(ConfigError, match="vec_env"):
+        RLConfig(vec_env="subproc")
+    assert check_algo_env("ppo", "gridnav/GridNav-v0") == "discrete"
     with pytest.raises(ConfigError, match="features"):
         RLConfig(env={"features": "sonar"})
     (tmp_path / "policy.json").write_text('{"format": "something-else"}')
@@ -76,3 +93,66 @@ def test_bad_config_and_bad_files(tmp_path):
         load_policy(tmp_path)
     with pytest.raises(ModelFileError):
         load_policy(tmp_path / "missing")
+
+
+def test_observation_transform_values_and_json_round_trip():
+    env = GridNavEnv(features="dist+dir")
+    spec = transform_spec(env.observation_space, "dist+dir")
+    assert spec["kinds"] == ["nearness"] * 8 + ["linear", "angle"]
+    spec = json.loads(json.dumps(spec))  # what the policy's JSON holds
+    t = ObsTransform(spec)
+    far = 19 * math.sqrt(2.0)
+    obs = np.array([[0, 1, 3, 19, 0, 0, 0, 0, far, 0.0], [0] * 8 + [0.0, math.pi / 2]], dtype=np.float32)
+    import torch
+
+    y = t(torch.as_tensor(obs)).numpy()
+    assert t.out_dim == 11 and y.shape == (2, 11)
+    # order: linear columns, nearness columns, sin, cos of the angle columns
+    np.testing.assert_allclose(y[0, 0], 1.0, atol=1e-6)
+    np.testing.assert_allclose(y[1, 0], -1.0, atol=1e-6)
+    np.testing.assert_allclose(y[0, 1:5], [1.0, 0.0, -0.5, -0.9], atol=1e-6)
+    np.testing.assert_allclose(y[:, 9:], [[0.0, 1.0], [1.0, 0.0]], atol=1e-6)
+    with pytest.raises(ConfigError):
+        ObsTransform({**spec, "kinds": spec["kinds"][:-1]})
+
+
+def test_native_adapter_steps_the_same_episodes_as_scalar_envs():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from gridnav.rl.vec import NativeVecEnv
+
+    kw = {"features": "dist+dir"}
+    a = NativeVecEnv(4, kw, seed=5)
+    b = make_vec_env(GridNavEnv, n_envs=4, seed=5, env_kwargs=kw)
+    oa, ob = a.reset(), b.reset()
+    rng = np.random.default_rng(0)
+    dones = 0
+    for _ in range(300):
+        assert np.array_equal(oa, ob)
+        act = rng.integers(8, size=4)
+        a.step_async(act)
+        b.step_async(act)
+        oa, ra, da, ia = a.step_wait()
+        ob, rb, db, ib = b.step_wait()
+        assert np.array_equal(ra, rb) and np.array_equal(da, db)
+        for x, y in zip(ia, ib):
+            assert x["is_success"] == y["is_success"]
+            assert x["TimeLimit.truncated"] == y.get("TimeLimit.truncated", False)
+            if "terminal_observation" in y:
+                assert np.array_equal(x["terminal_observation"], y["terminal_observation"])
+        dones += int(da.sum())
+    assert dones > 20
+
+
+def test_default_configs():
+    ppo, dqn = default_config("ppo"), default_config("dqn", steps=10)
+    assert ppo.algo == "ppo" and ppo.steps == 200_000 and "shaping_gamma" not in ppo.env
+    assert dqn.algo == "dqn" and dqn.steps == 10 and dqn.learning_rate == 1e-3
+
+
+def test_rl_baseline_example_runs():
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "examples/rl_baseline.py", "--steps", "1024", "--worlds", "10"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "ppo: 1,024 steps" in r.stdout and "on 10 fresh worlds: success" in r.stdout
