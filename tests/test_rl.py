@@ -147,7 +147,7 @@ def test_native_adapter_steps_the_same_episodes_as_scalar_envs():
 def test_default_configs():
     ppo, dqn = default_config("ppo"), default_config("dqn", steps=10)
     assert ppo.algo == "ppo" and ppo.steps == 200_000 and "shaping_gamma" not in ppo.env
-    assert dqn.algo == "dqn" and dqn.steps == 10 and dqn.learning_rate == 1e-3
+    assert dqn.algo == "dqn" and dqn.steps == 10 and dqn.learning_rate == 5e-4 and dqn.n_envs == 4
 
 
 def test_rl_baseline_example_runs():

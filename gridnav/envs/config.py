@@ -49,7 +49,11 @@ class GridNavConfig:
     undiscounted optimum is the expert's shortest path."""
     shaping_gamma: float | None = None
     """Potential-based shaping gamma * phi(s') - phi(s), phi = -shaping_scale * cost-to-go
-    (phi = 0 at a terminal state); None: off. Set it to the learner's discount."""
+    (phi = 0 at a terminal state); None: off. Set it to the learner's discount. With
+    ``end_on_collision``, phi = 0 at a crash hands back the whole progress bonus earned before
+    it (a crash d units from the goal pays +shaping_scale * d), so the return of every crash
+    telescopes to the same value whatever the progress: no dense signal, only variance. PPO on
+    dist+dir reached 0.07 validation success with it and 0.99 without (gridnav.rl's default)."""
     shaping_scale: float = 0.1
     """Potential per world unit of cost-to-go."""
     end_on_collision: bool = True

@@ -98,7 +98,7 @@ class RLConfig:
     it; False: raw observations."""
     vec_env: str = "native"
     """``native``: the compiled GridNavVectorEnv behind an SB3 adapter; ``sb3``: SB3's
-    DummyVecEnv of scalar envs (the same episodes, slower)."""
+    DummyVecEnv of scalar envs (the same episodes, slower; tested)."""
     threads: int = 1
     """torch intra-op threads while training (restored afterwards); small networks run fastest
     on one, and more oversubscribe a shared machine."""
@@ -144,9 +144,9 @@ class RLConfig:
         return cls(**d)
 
 
-DQN_DEFAULTS = dict(learning_rate=1e-3, batch_size=128, buffer_size=100_000, exploration_fraction=0.2,
-                    exploration_final_eps=0.02, learning_starts=1000, train_freq=4, gradient_steps=1,
-                    target_update_interval=1000)
+DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
+                    exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
+                    target_update_interval=2000)
 """The DQN settings of ``default_config("dqn")`` (RLConfig's own defaults are PPO's)."""
 
 

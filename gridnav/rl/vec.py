@@ -5,7 +5,8 @@ SB3 expects same-step autoreset (the observation after a done is the next episod
 last one in ``info["terminal_observation"]``); the native env resets on the next step
 (Gymnasium 1.x), so the adapter resets the finished sub-envs itself, right after the step,
 through the native env's ``reset_mask``. Sub-env i is seeded ``seed + i`` and then draws its
-worlds from its own stream: the episodes are those of N scalar GridNavEnvs seeded the same way.
+worlds from its own stream: the episodes are those of SB3's DummyVecEnv of N scalar GridNavEnvs
+seeded the same way (tested), several times faster.
 """
 
 from __future__ import annotations
