@@ -84,10 +84,10 @@ class MixturePolicy:
         self.expert = ExpertPolicy()
         self.name = f"mixture({beta:g})"
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index: int = 0):
         self.expert.reset(worlds, diagonal)
         self.learner.reset(worlds, diagonal)
-        self._rngs = [np.random.default_rng([self.seed, i]) for i in range(len(worlds))]
+        self._rngs = [np.random.default_rng([self.seed, first_index + i]) for i in range(len(worlds))]
 
     def act(self, obs, episodes):
         mine = self.learner.act(obs, episodes)
@@ -153,11 +153,13 @@ def fit(make_model: Callable[[], object], features: str, df: pd.DataFrame):
 
 
 def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig = DaggerConfig(),
-           on_iteration: Callable[[Iteration], None] | None = None) -> list[Iteration]:
-    """Run behaviour cloning then ``config.iterations`` DAgger iterations; returns them all."""
+           on_iteration: Callable[[Iteration], None] | None = None, executor=None) -> list[Iteration]:
+    """Run behaviour cloning then ``config.iterations`` DAgger iterations; returns them all.
+    ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) generates the dataset and runs the
+    rollouts and evaluations in chunks of worlds (the fits stay here); the results are the same."""
     train = config.train
     rule = config.rule  # == train.world.diagonal, checked by DaggerConfig
-    data = generate_dataset(train)
+    data = generate_dataset(train, executor=executor)
     worlds = [rebuild_world(train, r) for r in range(train.runs)]
     collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
                          loop_window=0, step_cap_factor=config.eval.step_cap_factor, physics=config.eval.physics)
@@ -167,11 +169,12 @@ def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig
         beta = config.beta_at(i)
         if i > 0:
             mix = MixturePolicy(ModelPolicy(model, features, "learner"), beta, config.seed * 1000 + i)
-            eps = run_episodes(mix, worlds, collect)
+            eps = run_episodes(mix, worlds, collect, executor=executor)
             new = [label_rows(w, r, e.cells[:-1], e.sensors, rule) for r, (w, e) in enumerate(zip(worlds, eps))]
             data = pd.concat([data, *new], ignore_index=True)
         model = fit(make_model, features, data)
-        summary, _ = evaluate(ModelPolicy(model, features), train.world, config.eval_worlds, config.seed, config.eval)
+        summary, _ = evaluate(ModelPolicy(model, features), train.world, config.eval_worlds, config.seed, config.eval,
+                              executor=executor)
         it = Iteration(i, beta, len(data), summary, model)
         out.append(it)
         if on_iteration is not None:

@@ -194,17 +194,21 @@ def _chunk_job(job):
     return _chunk_frame(config, lo, hi)
 
 
-def _chunks(config: DatasetConfig, chunk_runs: int) -> list[tuple[int, int]]:
-    if config.workers > 1:  # enough chunks to keep every worker busy
-        chunk_runs = min(chunk_runs, max(256, -(-config.runs // (4 * config.workers))))
+def _chunks(config: DatasetConfig, chunk_runs: int, workers: int | None = None) -> list[tuple[int, int]]:
+    workers = config.workers if workers is None else workers
+    if workers > 1:  # enough chunks to keep every worker busy
+        chunk_runs = min(chunk_runs, max(256, -(-config.runs // (4 * workers))))
     return [(lo, min(lo + chunk_runs, config.runs)) for lo in range(0, config.runs, chunk_runs)]
 
 
 def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
-                progress: ProgressFn | None = None) -> Iterator[pd.DataFrame]:
+                progress: ProgressFn | None = None, executor=None) -> Iterator[pd.DataFrame]:
     """The dataset as consecutive frames of at most ``chunk_runs`` runs each, in run order, with
-    global timestamps; memory stays bounded by the chunk size whatever ``config.runs`` is."""
-    jobs = [(config, lo, hi) for lo, hi in _chunks(config, chunk_runs)]
+    global timestamps; memory stays bounded by the chunk size whatever ``config.runs`` is.
+    ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the chunks instead of the local pool
+    of ``config.workers`` processes; the frames are the same."""
+    workers = None if executor is None else executor.parallelism
+    jobs = [(config, lo, hi) for lo, hi in _chunks(config, chunk_runs, workers)]
     offset = 0
     done = 0
 
@@ -217,6 +221,14 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
             progress(done, config.runs)
         return frame
 
+    if executor is not None:
+        frames = executor.imap(_chunk_job, jobs)
+        try:
+            for job, frame in zip(jobs, frames):
+                yield emit(frame, job[1:])
+        finally:
+            frames.close()  # stopped early: cancels the chunks in flight
+        return
     if config.workers == 1 or len(jobs) == 1:
         for job in jobs:
             yield emit(_chunk_job(job), job[1:])
@@ -239,9 +251,10 @@ def _metadata(config: DatasetConfig) -> dict:
     return {"config": config.to_dict(), "seed": config.seed, "gridnav_version": __version__}
 
 
-def generate_dataset(config: DatasetConfig, progress: ProgressFn | None = None) -> pd.DataFrame:
-    """The whole dataset as one frame; its ``attrs['gridnav']`` holds config, seed and version."""
-    frames = list(iter_chunks(config, progress=progress))
+def generate_dataset(config: DatasetConfig, progress: ProgressFn | None = None, executor=None) -> pd.DataFrame:
+    """The whole dataset as one frame; its ``attrs['gridnav']`` holds config, seed and version
+    (``executor``: as for :func:`iter_chunks`)."""
+    frames = list(iter_chunks(config, progress=progress, executor=executor))
     df = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
     df.attrs["gridnav"] = _metadata(config)
     return df
@@ -289,9 +302,10 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
 
 
 def write_dataset(config: DatasetConfig, path, format: str | None = None,
-                  progress: ProgressFn | None = None, chunk_runs: int = 20000) -> tuple[Path, int]:
+                  progress: ProgressFn | None = None, chunk_runs: int = 20000, executor=None) -> tuple[Path, int]:
     """Generate ``config`` straight to ``path`` chunk by chunk (bounded memory, atomic: an
-    interrupted write leaves nothing at ``path``). Returns (path, rows)."""
+    interrupted write leaves nothing at ``path``). Returns (path, rows). ``executor``: as for
+    :func:`iter_chunks`."""
     path = Path(path)
     fmt = _format_for(path, format)
     _check_out(path)
@@ -302,7 +316,7 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
 
             writer = None
             try:
-                for frame in iter_chunks(config, chunk_runs, progress):
+                for frame in iter_chunks(config, chunk_runs, progress, executor):
                     table = _arrow_table(frame, _metadata(config))
                     if writer is None:
                         writer = pq.ParquetWriter(tmp, table.schema)
@@ -313,7 +327,7 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
                     writer.close()
         else:
             with open(tmp, "w", newline="") as fh:
-                for i, frame in enumerate(iter_chunks(config, chunk_runs, progress)):
+                for i, frame in enumerate(iter_chunks(config, chunk_runs, progress, executor)):
                     frame.to_csv(fh, index=False, header=i == 0)
                     rows += len(frame)
     return path, rows

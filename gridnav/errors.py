@@ -14,6 +14,9 @@ class ConfigError(GridnavError, ValueError):
         self.field, self.value, self.allowed = field, value, allowed
         super().__init__(f"{field}: {value!r} is not allowed; expected {allowed}")
 
+    def __reduce__(self):  # picklable, so it crosses process (and Ray task) boundaries intact
+        return type(self), (self.field, self.value, self.allowed)
+
 
 class WorldGenerationError(GridnavError, RuntimeError):
     """The generator could not meet a constraint within its bounded number of attempts."""

@@ -9,6 +9,7 @@ no evaluation world can repeat a training world's draws.
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence
@@ -48,7 +49,10 @@ class Policy(Protocol):
     name: str
 
     def reset(self, worlds: Sequence[GridWorld], diagonal: str) -> None:
-        """Called once before the episodes start; ``worlds[i]`` is episode i's world."""
+        """Called once before the episodes start; ``worlds[i]`` is episode i's world. A policy
+        whose moves depend on the episode's index (its own random stream per episode) also
+        takes ``first_index``, the index of ``worlds[0]`` among all the evaluation's worlds
+        (non-zero when the worlds run in chunks), and keys its streams on first_index + i."""
 
     def act(self, obs: dict[str, np.ndarray], episodes: np.ndarray) -> np.ndarray:
         """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
@@ -77,8 +81,8 @@ class RandomPolicy:
     def __init__(self, seed: int = 0):
         self.seed = seed
 
-    def reset(self, worlds, diagonal):
-        self._rngs = [np.random.default_rng([self.seed, i]) for i in range(len(worlds))]
+    def reset(self, worlds, diagonal, first_index: int = 0):
+        self._rngs = [np.random.default_rng([self.seed, first_index + i]) for i in range(len(worlds))]
 
     def act(self, obs, episodes):
         return np.array([self._rngs[e].integers(8) for e in episodes], dtype=np.int64)
@@ -218,12 +222,19 @@ def observe(backends, goals) -> dict[str, np.ndarray]:
 
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
                  lockstep: bool = True, progress: Callable[[int, int], None] | None = None,
-                 seed: int = 0) -> list[Episode]:
+                 seed: int = 0, executor=None, first_index: int = 0) -> list[Episode]:
     """Drive ``policy`` from start toward goal in every world. ``lockstep`` steps all episodes
     together (one policy call per step); otherwise one episode at a time, one call per step
-    (the slow reference that must give the same episodes). ``seed`` and the world's index are
-    handed to the backend factory (physics derives its sensor noise from them)."""
-    policy.reset(worlds, config.expert_rule)
+    (the slow reference that must give the same episodes). ``seed`` and the world's index
+    (``first_index`` + its position in ``worlds``) are handed to the backend factory (physics
+    derives its sensor noise from them). ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs
+    the worlds in chunks, each chunk in lockstep; the episodes are the same."""
+    if executor is not None:
+        return _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index)
+    if first_index and "first_index" in inspect.signature(policy.reset).parameters:
+        policy.reset(worlds, config.expert_rule, first_index=first_index)
+    else:
+        policy.reset(worlds, config.expert_rule)
     if lockstep:
         groups = [list(range(len(worlds)))]
     else:
@@ -231,7 +242,7 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     episodes: list[Episode | None] = [None] * len(worlds)
     done = 0
     for group in groups:
-        for i, ep in zip(group, _run_group(policy, worlds, group, config, seed)):
+        for i, ep in zip(group, _run_group(policy, worlds, group, config, seed, first_index)):
             episodes[i] = ep
         done += len(group)
         if progress is not None:
@@ -239,11 +250,42 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     return episodes  # type: ignore[return-value]
 
 
-def _run_group(policy, worlds, ids, config, seed=0):
+def _episodes_job(job) -> list[Episode]:
+    """One chunk of worlds, run where an executor puts it (the backend's factory travels with
+    it, so a fresh worker process needs no import of the backend's package)."""
+    from .backend import backend_names, register_backend
+
+    policy, worlds, config, lockstep, seed, first_index, factories = job
+    for name, factory in factories.items():
+        if name not in backend_names():
+            register_backend(name, factory)
+    return run_episodes(policy, worlds, config, lockstep, seed=seed, first_index=first_index)
+
+
+def _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index) -> list[Episode]:
+    from .backend import _FACTORIES
+    from .parallel import chunk_bounds
+
+    factories = {config.backend: _FACTORIES[config.backend]} if config.backend in _FACTORIES else {}
+    bounds = chunk_bounds(len(worlds), executor.parallelism, minimum=32)
+    jobs = [(policy, list(worlds[lo:hi]), config, lockstep, seed, first_index + lo, factories) for lo, hi in bounds]
+    episodes: list[Episode] = []
+    results = executor.imap(_episodes_job, jobs)
+    try:
+        for chunk in results:
+            episodes.extend(chunk)
+            if progress is not None:
+                progress(len(episodes), len(worlds))
+    finally:
+        results.close()  # stopped early: cancels the chunks in flight
+    return episodes
+
+
+def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
     eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
     for i in ids:
         ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
-        b = make_backend(worlds[i], config, seed, i)
+        b = make_backend(worlds[i], config, seed, first_index + i)
         b.reset(worlds[i].start)
         ep.cells.append(tuple(b.cell))
         ep.positions.append(tuple(b.position))
@@ -346,9 +388,10 @@ def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) ->
 
 
 def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: int = 1000, seed: int = 0,
-             config: EvalConfig = EvalConfig(), progress=None) -> tuple[dict, list[Episode]]:
-    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds."""
+             config: EvalConfig = EvalConfig(), progress=None, executor=None) -> tuple[dict, list[Episode]]:
+    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds
+    (``executor``: chunks of worlds elsewhere, the same episodes; see :func:`run_episodes`)."""
     check_int("worlds", worlds, 1)
     ws = eval_worlds(world_config, worlds, seed)
-    episodes = run_episodes(policy, ws, config, progress=progress, seed=seed)
+    episodes = run_episodes(policy, ws, config, progress=progress, seed=seed, executor=executor)
     return summarize(episodes, seed=seed), episodes

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -65,6 +66,33 @@ class Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def add_ray_flag(p) -> None:
+    """``--ray ADDRESS`` on a command whose work fans out (one line per command that has it)."""
+    p.add_argument("--ray", metavar="ADDRESS",
+                   help="run the work as Ray tasks: 'local' starts a local instance (--workers CPUs if given), "
+                        "HOST:PORT or 'auto' joins a cluster started with `ray start --head`; "
+                        "needs pip install -e '.[ray]'")
+
+
+@contextmanager
+def executor_from_args(args):
+    """The executor ``--ray`` names (closed on exit), or None for the local pool; Ray is
+    imported only when the flag is given."""
+    address = getattr(args, "ray", None)
+    if address is None:
+        yield None
+        return
+    if not address.strip():
+        raise UsageError("--ray: give local, auto or HOST:PORT")
+    from ..parallel import connect_ray
+
+    executor = connect_ray(address, num_cpus=getattr(args, "workers", None) if address == "local" else None)
+    try:
+        yield executor
+    finally:
+        executor.close()
 
 
 def register_backends() -> None:

@@ -5,7 +5,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .args import Progress, UsageError, dataset_config_from_args, default_distance, integer, number, positive_int
+from .args import (
+    Progress, UsageError, add_ray_flag, dataset_config_from_args, default_distance, executor_from_args, integer, number,
+    positive_int,
+)
 from .reports import describe_dataset
 
 
@@ -24,6 +27,7 @@ def parser_generate(sub):
     p.add_argument("--workers", type=integer)
     p.add_argument("--format", help="parquet (default) or csv")
     p.add_argument("--out", required=True, type=Path, help="output file (parent folders are created)")
+    add_ray_flag(p)
 
 
 def cmd_generate(args) -> int:
@@ -33,7 +37,8 @@ def cmd_generate(args) -> int:
     progress = Progress("generate")
     t0 = time.perf_counter()
     try:
-        path, rows = write_dataset(config, args.out, format=args.format, progress=progress)
+        with executor_from_args(args) as executor:
+            path, rows = write_dataset(config, args.out, format=args.format, progress=progress, executor=executor)
     finally:
         progress.close()
     dt = time.perf_counter() - t0

@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    UsageError, check_model_out, check_out_file, check_out_folder, integer, number, parse_params, positive_int,
-    register_backends,
+    UsageError, add_ray_flag, check_model_out, check_out_file, check_out_folder, integer, number, parse_params, positive_int,
+    executor_from_args, register_backends,
 )
 from .reports import dagger_report, plot_dagger
 
@@ -117,6 +117,7 @@ def parser_dagger(sub):
     p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
     p.add_argument("--seed", type=integer, default=0)
     p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
+    add_ray_flag(p)
 
 
 
@@ -153,13 +154,16 @@ def cmd_dagger(args) -> int:
               f"  SPL {it.summary['spl']:.3f}  collisions {it.summary['collision_rate']:.3f}"
               f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
 
-    dagger(make, args.features, config, on_iteration=done)
-    full = None
-    if args.full_coverage:
-        df = full_coverage_dataset(train)
-        model = fit(make, args.features, df)
-        full, _ = evaluate(ModelPolicy(model, args.features), train.world, args.eval_worlds, args.seed, ev)
-        full["rows"] = len(df)
+    with executor_from_args(args) as executor:
+        dagger(make, args.features, config, on_iteration=done, executor=executor)
+        full = None
+        if args.full_coverage:
+            df = full_coverage_dataset(train)
+            model = fit(make, args.features, df)
+            full, _ = evaluate(ModelPolicy(model, args.features), train.world, args.eval_worlds, args.seed, ev,
+                               executor=executor)
+            full["rows"] = len(df)
+    if full is not None:
         save_model(model, args.out / "full_coverage", args.features, train_config={"dataset": train.to_dict(),
                                                                                    "full_coverage": True})
         print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")

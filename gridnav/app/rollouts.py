@@ -6,7 +6,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .args import Progress, check_out_file, integer, load_policy, number, positive_int, register_backends
+from .args import (
+    Progress, add_ray_flag, check_out_file, executor_from_args, integer, load_policy, number, positive_int,
+    register_backends,
+)
 from .reports import evaluation_report, results_tables
 
 
@@ -22,6 +25,7 @@ def parser_evaluate(sub):
     p.add_argument("--seed", type=integer, default=0)
     p.add_argument("--out", type=Path, help="markdown report")
     p.add_argument("--json", type=Path, help="metrics as JSON")
+    add_ray_flag(p)
 
 
 
@@ -40,7 +44,8 @@ def cmd_evaluate(args) -> int:
     policy = load_policy(args.policy, args.seed, args.features)
     progress = Progress("evaluate", "episode")
     try:
-        summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress)
+        with executor_from_args(args) as executor:
+            summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress, executor=executor)
     finally:
         progress.close()
     label = f"{policy.name} ({args.backend})"

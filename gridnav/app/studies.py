@@ -8,7 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, UsageError, check_out_file, check_out_folder, dataset_config_from_args, integer, number, positive_int,
+    Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args, executor_from_args,
+    integer, number, positive_int,
 )
 
 
@@ -104,6 +105,7 @@ def parser_reproduce(sub):
     p.add_argument("--runs", type=positive_int, help="shrink every dataset to this many runs (a smoke test)")
     p.add_argument("--overfit-check", action="store_true",
                    help="table4: also train three nets 100 epochs without early stopping (~9 CPU minutes more)")
+    add_ray_flag(p)
 
 
 def cmd_reproduce(args) -> int:
@@ -129,14 +131,14 @@ def cmd_reproduce(args) -> int:
     def progress(done, total, message):
         print(f"[{done:>2}/{total}] {time.perf_counter() - t0:6.0f} s  {message}", file=sys.stderr, flush=True)
 
-    if args.table == "table3":
-        result = rp.run_table3(args.data_dir, models, splits, args.seed, args.workers, sensitivity="row" in splits,
-                               runs=args.runs, progress=progress)
-        written = rp.write_table3(result, args.out)
-    else:
-        result = rp.run_table4(args.data_dir, splits, args.seed, args.workers, runs=args.runs,
-                               overfit_check=args.overfit_check, progress=progress)
-        written = rp.write_table4(result, args.out)
+    with executor_from_args(args) as executor:
+        if args.table == "table3":
+            result = rp.run_table3(args.data_dir, models, splits, args.seed, args.workers, sensitivity="row" in splits,
+                                   runs=args.runs, progress=progress, executor=executor)
+        else:
+            result = rp.run_table4(args.data_dir, splits, args.seed, args.workers, runs=args.runs,
+                                   overfit_check=args.overfit_check, progress=progress, executor=executor)
+    written = (rp.write_table3 if args.table == "table3" else rp.write_table4)(result, args.out)
     print(written["paths"]["md"].read_text())
     print(f"{args.table}: {result['wall_seconds']:.0f} s -> " + ", ".join(str(p) for p in written["paths"].values()))
     return 0

@@ -114,9 +114,18 @@ def _run_job(job: dict) -> dict:
     return out
 
 
-def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn | None = None) -> list[dict]:
+def _run_job_alone(job: dict) -> dict:
+    """:func:`_run_job` in a worker of an executor: single-threaded, as in the local pool."""
+    _init_worker()
+    return _run_job(job)
+
+
+def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn | None = None,
+             executor=None) -> list[dict]:
     """Run ``jobs`` (dicts for :func:`_run_job`) in ``workers`` spawned processes (1: here,
-    multi-threaded models); results in job order whatever the completion order."""
+    multi-threaded models); results in job order whatever the completion order. ``executor``
+    (:mod:`gridnav.parallel`, e.g. Ray) runs them instead, one single-threaded job per task
+    (``workers`` is then ignored; the datasets' paths must be readable where the tasks run)."""
     workers = default_n_jobs() if workers is None else workers
     if workers < 1:
         raise ConfigError("workers", workers, "an integer >= 1")
@@ -133,7 +142,15 @@ def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn 
             progress(done, len(jobs), f"{tag}: accuracy {res['accuracy']:.3f}, any-optimal "
                                       f"{res['optimal_move_accuracy']:.3f} (fit {res['fit_seconds']:.1f} s)")
 
-    if workers == 1 or len(jobs) == 1:
+    if executor is not None:
+        remote = [{**j, "n_jobs": 1, "data": str(Path(j["data"]).resolve())} for j in jobs]  # any cwd
+        results = executor.imap(_run_job_alone, remote)
+        try:
+            for res in results:
+                record(res)
+        finally:
+            results.close()  # stopped early: cancels the jobs in flight
+    elif workers == 1 or len(jobs) == 1:
         for job in jobs:
             record(_run_job({**job, "n_jobs": 1}))
     else:

@@ -29,9 +29,10 @@ _COST = {"svm": 0, "mlp": 1, "rf": 2, "xgb": 3, "logreg": 4, "knn": 5, "nb": 6}
 
 def run_table3(data_dir="data", models=MODEL_NAMES, splits=("row", "world"), seed: int = SEED,
                workers: int | None = None, sensitivity: bool = True, runs: int | None = None,
-               progress: ProgressFn | None = None) -> dict:
+               progress: ProgressFn | None = None, executor=None) -> dict:
     """Train and score every (model, column, split) of Table 3; returns a JSON-able dict.
-    ``runs`` shrinks every dataset to that many runs (smoke tests; not comparable to the paper)."""
+    ``runs`` shrinks every dataset to that many runs (smoke tests; not comparable to the paper).
+    ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the jobs instead of ``workers`` processes."""
     for m in models:
         check_model_name(m)
     for s in splits:
@@ -65,7 +66,9 @@ def run_table3(data_dir="data", models=MODEL_NAMES, splits=("row", "world"), see
     for i, j in enumerate(jobs):
         j["id"] = i
     order = sorted(jobs, key=lambda j: j.pop("_cost"))
-    results = run_jobs(order, workers, progress)
+    results = run_jobs(order, workers, progress, executor)
+    if executor is not None:  # the run log names the CPUs the jobs ran on
+        workers = executor.parallelism
     records = [r for r in results if "labels" not in r and "scale" not in r]
     sens = [r for r in results if "labels" in r or "scale" in r]
     n_workers = default_n_jobs() if workers is None else workers

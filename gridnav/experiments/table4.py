@@ -27,9 +27,10 @@ OVERFIT_CHECK = ((64, 32), (256, 128), (256, 256, 256))
 
 def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int | None = None,
                seed_repeats: int = 2, runs: int | None = None, max_epochs: int | None = None,
-               overfit_check: bool = False, progress: ProgressFn | None = None) -> dict:
+               overfit_check: bool = False, progress: ProgressFn | None = None, executor=None) -> dict:
     """Train the twelve MLPs of Table 4 (and ``seed_repeats`` extra seeds of the paper's best,
-    [64, 32], to show the seed-to-seed spread); returns a JSON-able dict."""
+    [64, 32], to show the seed-to-seed spread); returns a JSON-able dict. ``executor``
+    (:mod:`gridnav.parallel`, e.g. Ray) runs the jobs instead of ``workers`` processes."""
     t0 = time.perf_counter()
     load0 = machine_info()["load_average_1_5_15"]
     col = TABLE4_COLUMN
@@ -56,7 +57,9 @@ def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int 
     for i, j in enumerate(jobs):
         j["id"] = i
     order = sorted(jobs, key=lambda j: j.pop("_cost"))
-    results = run_jobs(order, workers, progress)
+    results = run_jobs(order, workers, progress, executor)
+    if executor is not None:  # the run log names the CPUs the jobs ran on
+        workers = executor.parallelism
     overfit_ids = {j["id"] for j in jobs if j.get("overfit")}
     repeat_ids = {j["id"] for j in jobs if j.get("repeat")} | overfit_ids
     n_workers = default_n_jobs() if workers is None else workers

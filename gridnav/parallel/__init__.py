@@ -1,0 +1,53 @@
+"""The executor seam: where gridnav fans work out (chunks of dataset runs, training jobs,
+chunks of evaluation worlds) to something other than its local process pool.
+
+An executor is any object with
+
+- ``parallelism``: how many jobs it runs at once (used to size chunks; results never depend on it);
+- ``imap(fn, jobs)``: an iterator over ``fn(job)`` for every job, **in the order of ``jobs``**,
+  whatever order they finish in; closing the iterator early (an exception, Ctrl-C, SIGTERM in
+  the CLI) cancels the jobs still running;
+- ``close()``: release what the executor started.
+
+``fn`` and the jobs must be picklable (module-level functions, plain data). The library's
+functions take ``executor=None`` for the local pool (their default code path, unchanged).
+:class:`gridnav.parallel.ray_executor.RayExecutor` runs the jobs as Ray tasks; Ray is imported
+only there, so this package is core (it imports neither physics nor viz nor any third party).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable, Iterator, Protocol, runtime_checkable
+
+from ..errors import GridnavError
+
+
+class ExecutorError(GridnavError):
+    """The executor could not run a job (a lost worker, an unreachable cluster): one line."""
+
+
+@runtime_checkable
+class Executor(Protocol):
+    parallelism: int
+
+    def imap(self, fn: Callable[[Any], Any], jobs: Iterable) -> Iterator: ...
+
+    def close(self) -> None: ...
+
+
+def chunk_bounds(n: int, parallelism: int, minimum: int = 1, per_worker: int = 4,
+                 maximum: int | None = None) -> list[tuple[int, int]]:
+    """``[lo, hi)`` ranges covering ``0 .. n-1``: about ``per_worker`` chunks per worker, each of
+    at least ``minimum`` (and at most ``maximum``) items."""
+    size = max(minimum, -(-n // max(1, per_worker * parallelism)))
+    if maximum is not None:
+        size = min(size, maximum)
+    return [(lo, min(lo + size, n)) for lo in range(0, n, size)]
+
+
+def connect_ray(address: str, num_cpus: int | None = None) -> "Executor":
+    """A :class:`~gridnav.parallel.ray_executor.RayExecutor` on ``address`` (``local`` starts a
+    local instance with ``num_cpus`` CPUs; anything else is a cluster's ``HOST:PORT`` or ``auto``)."""
+    from .ray_executor import RayExecutor
+
+    return RayExecutor(address, num_cpus=num_cpus)

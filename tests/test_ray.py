@@ -1,0 +1,215 @@
+"""Scale-out on Ray: one real local Ray instance (2 CPUs) for the whole module; every result
+through it must equal the local pool's, bit for bit."""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from gridnav.dataset import DatasetConfig, generate_dataset, load_dataset, preset
+from gridnav.errors import ConfigError
+from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, RandomPolicy, evaluate
+from gridnav.parallel import ExecutorError
+
+ray = pytest.importorskip("ray")
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMING = ("fit_seconds", "predict_seconds", "fit_cpu_seconds", "predict_cpu_seconds")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """(address, executor) of a local Ray instance with 2 CPUs, shut down after the module."""
+    from gridnav.parallel.ray_executor import RayExecutor
+
+    ctx = ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        executor = RayExecutor("local")  # joins the connection above and leaves it open
+        assert executor.parallelism == 2
+        yield ctx.address_info["address"], executor
+    finally:
+        ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def paper3k():
+    return generate_dataset(preset("paper-3k"))
+
+
+def test_paper_3k_through_ray_equals_the_local_pool(cluster, paper3k, tmp_path):
+    from gridnav.app.cli import main
+
+    address, executor = cluster
+    pooled = generate_dataset(DatasetConfig(runs=3000, workers=2))
+    pd.testing.assert_frame_equal(pooled, paper3k)
+    out = tmp_path / "p3k.parquet"
+    assert main(["generate", "--preset", "paper-3k", "--out", str(out), "--ray", address]) == 0
+    through_ray = load_dataset(out)
+    assert len(through_ray) == len(paper3k) > 30000
+    pd.testing.assert_frame_equal(through_ray, paper3k, check_like=False)
+    # and more chunks than workers, smaller than the local pool's: the table cannot change
+    small = generate_dataset(DatasetConfig(runs=1000, seed=7), executor=executor)
+    pd.testing.assert_frame_equal(small, generate_dataset(DatasetConfig(runs=1000, seed=7)))
+
+
+def test_a_table3_model_column_through_ray_equals_local(cluster, tmp_path):
+    from gridnav.experiments.reproduce import run_table3
+
+    _, executor = cluster
+    kw = dict(models=("nb",), splits=("row",), sensitivity=False)
+    local = run_table3(tmp_path / "data", workers=1, **kw)
+    remote = run_table3(tmp_path / "data", executor=executor, **kw)
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in TIMING} for r in rs]  # noqa: E731
+    assert len(local["records"]) == 4  # the four dataset columns of Table 3
+    assert strip(remote["records"]) == strip(local["records"])
+    assert {r["dataset"] for r in local["records"]} == {"paper-3k", "paper-10k", "paper-10k-3walls"}
+    assert remote["workers"] == 2
+
+
+def _same_episodes(a, b):
+    assert [e.actions for e in a] == [e.actions for e in b]
+    assert [e.outcome for e in a] == [e.outcome for e in b]
+    assert [e.cells for e in a] == [e.cells for e in b]
+
+
+def test_evaluation_through_ray_equals_local(cluster, paper3k):
+    from gridnav.models import fit_model, make_model
+    from gridnav.features import feature_matrix
+
+    _, executor = cluster
+    model = fit_model(make_model("nb"), feature_matrix(paper3k, "dist+dir"), paper3k["action"].to_numpy())
+    for policy in (ModelPolicy(model, "dist+dir"), RandomPolicy(3)):
+        here, eps_here = evaluate(policy, worlds=150, seed=11)
+        there, eps_there = evaluate(policy, worlds=150, seed=11, executor=executor)  # 5 chunks of 32
+        assert there == here
+        _same_episodes(eps_there, eps_here)
+    assert len({e.outcome for e in eps_here}) > 1  # the random policy: a mix, not one outcome
+
+
+def test_physics_evaluation_through_ray_equals_local(cluster):
+    """The physics backend's factory travels with the chunk: the workers never imported physics."""
+    _, executor = cluster
+    config = EvalConfig(backend="physics", diagonal="no-corner-cut")
+    from gridnav.world import WorldConfig
+
+    world = WorldConfig(size=12, diagonal="no-corner-cut", min_start_goal_distance=5.0)
+    here, eps_here = evaluate(ExpertPolicy(), world, 40, seed=2, config=config)
+    there, eps_there = evaluate(ExpertPolicy(), world, 40, seed=2, config=config, executor=executor)
+    assert there == here
+    _same_episodes(eps_there, eps_here)
+    assert [e.positions for e in eps_there] == [e.positions for e in eps_here]
+
+
+def test_dagger_through_ray_equals_local(cluster):
+    from gridnav.dagger import DaggerConfig, dagger
+    from gridnav.models import make_model
+
+    _, executor = cluster
+    config = DaggerConfig(train=DatasetConfig(runs=120, seed=4), iterations=1, eval_worlds=64, seed=4)
+    make = lambda: make_model("nb")  # noqa: E731
+    here = dagger(make, "dist+dir", config)
+    there = dagger(make, "dist+dir", config, executor=executor)
+    assert [(i.rows, i.summary) for i in there] == [(i.rows, i.summary) for i in here]
+    assert here[1].rows > here[0].rows
+
+
+def test_a_failing_task_is_one_line_exit_2_and_leaves_no_file(cluster, tmp_path, capsys):
+    from gridnav.app.cli import main
+
+    address, _ = cluster
+    argv = ["generate", "--runs", "3", "--obstacle-prob", "1.0", "--seed", "1"]
+    assert main(argv + ["--out", str(tmp_path / "local.parquet")]) == 2
+    local_err = capsys.readouterr().err
+    out = tmp_path / "ray.parquet"
+    assert main(argv + ["--out", str(out), "--ray", address]) == 2
+    err = capsys.readouterr().err
+    assert err == local_err and err.startswith("gridnav: error: run 0: ") and err.count("\n") == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_task_exceptions_come_back_as_one_line(cluster):
+    _, executor = cluster
+
+    def bad_config(x):
+        raise ConfigError("runs", x, "an integer >= 1")
+
+    def bug(x):
+        raise ValueError(f"boom {x}\nsecond line")
+
+    with pytest.raises(ConfigError) as info:
+        list(executor.imap(bad_config, [-1]))
+    assert str(info.value) == str(ConfigError("runs", -1, "an integer >= 1"))
+    with pytest.raises(ExecutorError) as info:
+        list(executor.imap(bug, [1, 2]))
+    assert str(info.value) == "a Ray task failed: ValueError: boom 1"
+
+    class Odd(Exception):  # cannot be rebuilt from its args: Ray cannot send it back as itself
+        def __init__(self, a, b):
+            super().__init__(f"odd {a} {b}")
+
+    def odd(x):
+        raise Odd(x, 2)
+
+    with pytest.raises(ExecutorError) as info:
+        list(executor.imap(odd, [1]))
+    assert str(info.value).startswith("a Ray task failed: ") and str(info.value).endswith("Odd: odd 1 2")
+    assert "\n" not in str(info.value)
+
+
+def test_results_come_in_submission_order_with_a_bounded_window(cluster):
+    import time
+
+    from gridnav.parallel.ray_executor import RayExecutor
+
+    _, executor = cluster
+    small = RayExecutor("local", max_in_flight=3)
+
+    def slow_first(x):
+        time.sleep(0.3 if x == 0 else 0.0)
+        return x * x
+
+    assert list(small.imap(slow_first, range(10))) == [x * x for x in range(10)]
+    small.close()
+    assert ray.is_initialized()  # it joined the module's instance, so it leaves it running
+
+
+def test_bad_address_is_one_line():
+    """Only when no instance is connected does the address matter; run it apart."""
+    code = ("import sys; from gridnav.app.cli import main; "
+            "sys.exit(main(['generate', '--runs', '5', '--out', sys.argv[1], '--ray', '127.0.0.1:1']))")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-c", code, "/tmp/gridnav-never.parquet"], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("gridnav:")]
+    assert lines and lines[-1].startswith("gridnav: error: --ray: cannot connect to '127.0.0.1:1'")
+
+
+def test_without_the_flag_ray_is_never_imported(tmp_path):
+    code = ("import sys; from gridnav.app.cli import main; "
+            "assert main(['generate', '--runs', '20', '--workers', '2', '--out', sys.argv[1]]) == 0; "
+            "assert main(['evaluate', '--policy', 'random', '--worlds', '5']) == 0; "
+            "print('ray' in sys.modules, 'gridnav.parallel.ray_executor' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "d.parquet")], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "False False"
+
+
+def test_only_the_ray_executor_imports_ray():
+    from tests.test_layers import _module_name, imported_names
+
+    found = []
+    for pkg in ("gridnav", "physics", "viz"):
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            module, is_pkg = _module_name(ROOT, path)
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            if any(n == "ray" or n.startswith("ray.") for _, n in imported_names(tree, module, is_pkg)):
+                found.append(module)
+    assert found == ["gridnav.parallel.ray_executor"]
