@@ -179,6 +179,25 @@ def test_results_come_in_submission_order_with_a_bounded_window(cluster):
     assert ray.is_initialized()  # it joined the module's instance, so it leaves it running
 
 
+def test_stopping_early_cancels_the_tasks_in_flight(cluster):
+    """Closing the iterator (what Ctrl-C does) frees the CPUs at once, not after the tasks' 60 s."""
+    import time
+
+    _, executor = cluster
+
+    def sleepy(x):
+        time.sleep(0 if x == 0 else 60)
+        return x
+
+    results = executor.imap(sleepy, range(8))
+    assert next(results) == 0  # by now the window (4 tasks) is submitted and running
+    results.close()
+    deadline = time.monotonic() + 30
+    while ray.available_resources().get("CPU", 0) < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert ray.available_resources().get("CPU", 0) == 2
+
+
 def test_bad_address_is_one_line():
     """Only when no instance is connected does the address matter; run it apart."""
     code = ("import sys; from gridnav.app.cli import main; "

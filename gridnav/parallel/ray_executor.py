@@ -13,6 +13,8 @@ Ray traceback.
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 import time
 from collections import deque
 from typing import Any, Callable, Iterable, Iterator
@@ -40,6 +42,7 @@ class RayExecutor:
         t0 = time.perf_counter()
         if not ray.is_initialized():
             kw: dict[str, Any] = dict(include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
+            handlers = _interrupt_handlers()
             try:
                 if address == "local":
                     ray.init(num_cpus=num_cpus, **kw)
@@ -48,6 +51,8 @@ class RayExecutor:
                     ray.init(address=address, **kw)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise ExecutorError(f"--ray: cannot connect to {address!r}: {_first_line(exc)}") from None
+            finally:
+                _restore(handlers)  # Ray's crash handler takes SIGTERM; the caller's own it again
             self._owned = True
         self.init_seconds = time.perf_counter() - t0
         """Seconds spent starting or joining Ray (0 when already connected)."""
@@ -91,6 +96,18 @@ class RayExecutor:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _interrupt_handlers() -> dict:
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore(handlers: dict) -> None:
+    for sig, handler in handlers.items():
+        if handler is not None:
+            signal.signal(sig, handler)
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
