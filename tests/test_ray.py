@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -93,9 +94,12 @@ def test_evaluation_through_ray_equals_local(cluster, paper3k):
 
 
 def test_physics_evaluation_through_ray_equals_local(cluster):
-    """The physics backend's factory travels with the chunk: the workers never imported physics."""
+    """The physics backend's factory travels with the chunk (the workers never imported physics),
+    and each world keeps its global index, so its sensor-noise stream is the local run's."""
+    import physics
+
     _, executor = cluster
-    config = EvalConfig(backend="physics", diagonal="no-corner-cut")
+    config = EvalConfig(backend="physics", diagonal="no-corner-cut", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
     from gridnav.world import WorldConfig
 
     world = WorldConfig(size=12, diagonal="no-corner-cut", min_start_goal_distance=5.0)
@@ -104,6 +108,9 @@ def test_physics_evaluation_through_ray_equals_local(cluster):
     assert there == here
     _same_episodes(eps_there, eps_here)
     assert [e.positions for e in eps_there] == [e.positions for e in eps_here]
+    noisy = [np.concatenate(e.sensors) for e in eps_here]
+    assert [np.concatenate(e.sensors).tolist() for e in eps_there] == [n.tolist() for n in noisy]
+    assert any(np.any(n != np.round(n)) for n in noisy)  # the noise is really there
 
 
 def test_dagger_through_ray_equals_local(cluster):
