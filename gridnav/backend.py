@@ -150,13 +150,18 @@ def backend_names() -> tuple[str, ...]:
     return tuple(_FACTORIES)
 
 
-def make_backend(name: str, world: GridWorld, config, seed: int = 0, index: int = 0) -> Backend:
-    """A new backend ``name`` holding ``world``, built by its registered factory."""
+def backend_factory(name: str) -> BackendFactory:
+    """The factory registered as ``name`` (ConfigError naming the registered ones otherwise)."""
     factory = _FACTORIES.get(name)
     if factory is None:
         raise ConfigError("backend", name, "a registered backend: " + ", ".join(_FACTORIES)
                           + " (physics registers itself on `import physics`)")
-    return factory(world, config, seed, index)
+    return factory
+
+
+def make_backend(name: str, world: GridWorld, config, seed: int = 0, index: int = 0) -> Backend:
+    """A new backend ``name`` holding ``world``, built by its registered factory."""
+    return backend_factory(name)(world, config, seed, index)
 
 
 def _grid_factory(world: GridWorld, config, seed: int, index: int) -> GridBackend:

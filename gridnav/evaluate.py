@@ -266,10 +266,10 @@ def _episodes_job(job) -> list[Episode]:
 
 
 def _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index) -> list[Episode]:
-    from .backend import _FACTORIES
+    from .backend import backend_factory
     from .parallel import chunk_bounds
 
-    factories = {config.backend: _FACTORIES[config.backend]} if config.backend in _FACTORIES else {}
+    factories = {config.backend: backend_factory(config.backend)}
     bounds = chunk_bounds(len(worlds), executor.parallelism, minimum=32)
     jobs = [(policy, list(worlds[lo:hi]), config, lockstep, seed, first_index + lo, factories) for lo, hi in bounds]
     episodes: list[Episode] = []
