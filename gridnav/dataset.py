@@ -14,7 +14,9 @@ from __future__ import annotations
 import json
 import multiprocessing
 import signal
+from collections import deque
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -27,6 +29,7 @@ from ._rng import fill_random, pcg64_seeded
 from .errors import ConfigError, DatasetError, WorldGenerationError
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .files import AtomicFile
+from .interrupts import check as check_interrupt
 from .sensors import goal_features, ray_counts
 from .validate import check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
@@ -180,12 +183,25 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
 
 
 _INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+CHUNK_CELLS = 4_000_000
+"""Work per chunk, in grid cells x runs (a run's work grows with its world's cells): about
+0.5 s of one core on a loaded 2-core machine, so interrupts and memory stay bounded whatever
+the world size. A chunk is also one Parquet row group."""
+IN_FLIGHT = 2
+"""Chunks submitted ahead per worker (results waiting to be written are bounded by it)."""
 
 
 def _worker_init():
-    # The parent owns interrupts: Ctrl-C reaches it and it terminates the pool (SIGTERM).
+    # The parent owns interrupts: Ctrl-C reaches it and it terminates the pool (SIGTERM). A
+    # worker whose parent dies (SIGKILL) is sent SIGTERM too (Linux), not left computing.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _INTERRUPTS)
 
 
@@ -194,22 +210,49 @@ def _chunk_job(job):
     return _chunk_frame(config, lo, hi)
 
 
-def _chunks(config: DatasetConfig, chunk_runs: int) -> list[tuple[int, int]]:
+def chunk_runs_for(config: DatasetConfig, chunk_runs: int = 20000) -> int:
+    """Runs per chunk: at most ``chunk_runs`` and :data:`CHUNK_CELLS` cells of work (at least 1);
+    with several workers, small enough that every worker gets about four chunks."""
+    n = max(1, min(chunk_runs, CHUNK_CELLS // (config.world.size * config.world.size)))
     if config.workers > 1:  # enough chunks to keep every worker busy
-        chunk_runs = min(chunk_runs, max(256, -(-config.runs // (4 * config.workers))))
-    return [(lo, min(lo + chunk_runs, config.runs)) for lo in range(0, config.runs, chunk_runs)]
+        n = min(n, max(256, -(-config.runs // (4 * config.workers))))
+    return n
+
+
+def _chunks(config: DatasetConfig, chunk_runs: int) -> Iterator[tuple[int, int]]:
+    """(lo, hi) run ranges of the chunks, lazily (nothing is built per run up front)."""
+    n = chunk_runs_for(config, chunk_runs)
+    return ((lo, min(lo + n, config.runs)) for lo in range(0, config.runs, n))
+
+
+def _pool_results(pool, fn, jobs: Iterator, ahead: int) -> Iterator:
+    """``(job, fn(job))`` in job order, at most ``ahead`` jobs submitted and not yet consumed.
+    Waits in short slices, so a signal delivered to another thread is still acted on at once."""
+    pending: deque = deque()
+    for job in islice(jobs, ahead):
+        pending.append((job, pool.apply_async(fn, (job,))))
+    while pending:
+        job, result = pending.popleft()
+        while not result.ready():
+            result.wait(0.1)
+        value = result.get()
+        for nxt in islice(jobs, 1):
+            pending.append((nxt, pool.apply_async(fn, (nxt,))))
+        yield job, value
 
 
 def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
                 progress: ProgressFn | None = None) -> Iterator[pd.DataFrame]:
-    """The dataset as consecutive frames of at most ``chunk_runs`` runs each, in run order, with
-    global timestamps; memory stays bounded by the chunk size whatever ``config.runs`` is."""
-    jobs = [(config, lo, hi) for lo, hi in _chunks(config, chunk_runs)]
+    """The dataset as consecutive frames (chunks of :func:`chunk_runs_for` runs), in run order,
+    with global timestamps. Chunks are made lazily, at most ``IN_FLIGHT x workers`` ahead of the
+    consumer, so memory stays bounded by the chunk size whatever ``config.runs`` is."""
+    jobs = ((config, lo, hi) for lo, hi in _chunks(config, chunk_runs))
     offset = 0
     done = 0
 
     def emit(frame, hi_lo):
         nonlocal offset, done
+        check_interrupt()  # an interrupt whose exception was swallowed still stops the run
         frame["timestamp"] = np.arange(offset, offset + len(frame), dtype=np.int64)
         offset += len(frame)
         done += hi_lo[1] - hi_lo[0]
@@ -217,21 +260,25 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
             progress(done, config.runs)
         return frame
 
-    if config.workers == 1 or len(jobs) == 1:
+    if config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs):
         for job in jobs:
             yield emit(_chunk_job(job), job[1:])
         return
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     # An interrupt that lands while the pool forks can be lost or orphan a worker: hold
-    # interrupts until every worker exists (they are delivered right after).
-    signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
+    # interrupts until every worker (and the pool's threads) exists; they are raised inside
+    # `with pool`, which terminates the workers.
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
     try:
-        pool = ctx.Pool(min(config.workers, len(jobs)), initializer=_worker_init)
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _INTERRUPTS)
+        workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
+        pool = ctx.Pool(workers, initializer=_worker_init)
+    except BaseException:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        raise
     with pool:
-        for job, frame in zip(jobs, pool.imap(_chunk_job, jobs)):
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        for job, frame in _pool_results(pool, _chunk_job, jobs, IN_FLIGHT * workers):
             yield emit(frame, job[1:])
 
 

@@ -48,7 +48,9 @@ class Policy(Protocol):
     name: str
 
     def reset(self, worlds: Sequence[GridWorld], diagonal: str) -> None:
-        """Called once before the episodes start; ``worlds[i]`` is episode i's world."""
+        """Called once before the episodes start; ``worlds[i]`` is episode i's world. A policy
+        whose moves depend on the episode's evaluation index (its own random stream) also takes
+        ``first``, the index of ``worlds[0]``: :func:`evaluate` runs its worlds in chunks."""
 
     def act(self, obs: dict[str, np.ndarray], episodes: np.ndarray) -> np.ndarray:
         """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
@@ -77,8 +79,8 @@ class RandomPolicy:
     def __init__(self, seed: int = 0):
         self.seed = seed
 
-    def reset(self, worlds, diagonal):
-        self._rngs = [np.random.default_rng([self.seed, i]) for i in range(len(worlds))]
+    def reset(self, worlds, diagonal, first: int = 0):
+        self._rngs = [np.random.default_rng([self.seed, first + i]) for i in range(len(worlds))]
 
     def act(self, obs, episodes):
         return np.array([self._rngs[e].integers(8) for e in episodes], dtype=np.int64)
@@ -216,14 +218,26 @@ def observe(backends, goals) -> dict[str, np.ndarray]:
     return obs
 
 
+def _reset(policy: Policy, worlds, rule: str, first: int) -> None:
+    """``policy.reset``, handing it ``first`` where it takes it (see :class:`Policy`)."""
+    if first:
+        import inspect
+
+        if "first" in inspect.signature(policy.reset).parameters:
+            policy.reset(worlds, rule, first=first)
+            return
+    policy.reset(worlds, rule)
+
+
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
                  lockstep: bool = True, progress: Callable[[int, int], None] | None = None,
-                 seed: int = 0) -> list[Episode]:
+                 seed: int = 0, first: int = 0) -> list[Episode]:
     """Drive ``policy`` from start toward goal in every world. ``lockstep`` steps all episodes
     together (one policy call per step); otherwise one episode at a time, one call per step
-    (the slow reference that must give the same episodes). ``seed`` and the world's index are
-    handed to the backend factory (physics derives its sensor noise from them)."""
-    policy.reset(worlds, config.expert_rule)
+    (the slow reference that must give the same episodes). ``seed`` and the world's index
+    (``first + i`` for ``worlds[i]``) are handed to the backend factory (physics derives its
+    sensor noise from them) and ``first`` to the policy (see :class:`Policy`)."""
+    _reset(policy, worlds, config.expert_rule, first)
     if lockstep:
         groups = [list(range(len(worlds)))]
     else:
@@ -231,7 +245,7 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     episodes: list[Episode | None] = [None] * len(worlds)
     done = 0
     for group in groups:
-        for i, ep in zip(group, _run_group(policy, worlds, group, config, seed)):
+        for i, ep in zip(group, _run_group(policy, worlds, group, config, seed, first)):
             episodes[i] = ep
         done += len(group)
         if progress is not None:
@@ -239,11 +253,11 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     return episodes  # type: ignore[return-value]
 
 
-def _run_group(policy, worlds, ids, config, seed=0):
+def _run_group(policy, worlds, ids, config, seed=0, first=0):
     eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
     for i in ids:
         ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
-        b = make_backend(worlds[i], config, seed, i)
+        b = make_backend(worlds[i], config, seed, first + i)
         b.reset(worlds[i].start)
         ep.cells.append(tuple(b.cell))
         ep.positions.append(tuple(b.position))
@@ -324,20 +338,36 @@ METRICS = {"success_rate": "success", "spl": "spl", "soft_spl": "soft_spl", "col
 def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) -> dict:
     """Metric means, 95% bootstrap intervals (resampling episodes) and the per-deviation-bucket
     success and SPL. Rates are fractions of episodes; SPL as in Anderson et al. 2018."""
-    t = episode_table(episodes)
-    n = len(episodes)
+    return summarize_table(episode_table(episodes), n_boot, seed)
+
+
+BOOT_BLOCK = 4_000_000
+"""Bootstrap draws held at once (resampled indices, int64: 32 MB)."""
+
+
+def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
+    """:func:`summarize` from an :func:`episode_table` (8 floats per episode): the bootstrap is
+    drawn in blocks of resamples, with the same draws as one (n_boot, n) array."""
+    n = len(t["success"])
     out: dict = {"episodes": n}
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n, size=(n_boot, n)) if n else np.zeros((n_boot, 0), int)
+    boots = {name: np.empty(n_boot) for name in METRICS}
+    if n:
+        rows = max(2, BOOT_BLOCK // n // 2 * 2)  # an even count of resamples per block
+        for lo in range(0, n_boot, rows):
+            idx = rng.integers(0, n, size=(min(rows, n_boot - lo), n))
+            for name, col in METRICS.items():
+                boots[name][lo:lo + len(idx)] = t[col][idx].mean(axis=1)
     for name, col in METRICS.items():
         v = t[col]
         out[name] = float(v.mean()) if n else math.nan
-        boots = v[idx].mean(axis=1) if n else np.array([math.nan])
-        out[name + "_ci"] = [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))]
+        b = boots[name] if n else np.array([math.nan])
+        out[name + "_ci"] = [float(np.percentile(b, 2.5)), float(np.percentile(b, 97.5))]
     buckets = {}
-    names = np.array([deviation_bucket(d) for d in t["deviation"]])
-    for b in DEVIATION_BUCKETS:
-        sel = names == b
+    dev = t["deviation"]
+    names = np.where(dev < 2, 0, np.where(dev < 4, 1, 2))  # as deviation_bucket
+    for k, b in enumerate(DEVIATION_BUCKETS):
+        sel = names == k
         buckets[b] = {"episodes": int(sel.sum()),
                       "success_rate": float(t["success"][sel].mean()) if sel.any() else math.nan,
                       "spl": float(t["spl"][sel].mean()) if sel.any() else math.nan}
@@ -345,10 +375,38 @@ def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) ->
     return out
 
 
+EVAL_CHUNK_CELLS = 400_000
+"""Worlds stepped together in :func:`evaluate`, in grid cells (1,000 worlds of 20 x 20)."""
+
+
+def eval_chunk(world_config: WorldConfig, worlds: int) -> int:
+    """Worlds per lockstep chunk: :data:`EVAL_CHUNK_CELLS` cells' worth (at least 1)."""
+    return max(1, min(worlds, EVAL_CHUNK_CELLS // (world_config.size * world_config.size)))
+
+
 def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: int = 1000, seed: int = 0,
-             config: EvalConfig = EvalConfig(), progress=None) -> tuple[dict, list[Episode]]:
-    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds."""
+             config: EvalConfig = EvalConfig(), progress=None,
+             keep_episodes: bool = True) -> tuple[dict, list[Episode]]:
+    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds (world
+    i from :func:`eval_rng`, so chunking cannot change them). Worlds are drawn and stepped in
+    lockstep chunks of :func:`eval_chunk` worlds; with ``keep_episodes`` False only each
+    episode's 8 summary values are kept (64 bytes a world) and the episode list is empty."""
+    from .interrupts import check as check_interrupt
+
     check_int("worlds", worlds, 1)
-    ws = eval_worlds(world_config, worlds, seed)
-    episodes = run_episodes(policy, ws, config, progress=progress, seed=seed)
-    return summarize(episodes, seed=seed), episodes
+    chunk = eval_chunk(world_config, worlds)
+    table: dict[str, list] = {}
+    kept: list[Episode] = []
+    for lo in range(0, worlds, chunk):
+        hi = min(lo + chunk, worlds)
+        ws = [generate_world(world_config, eval_rng(seed, i)) for i in range(lo, hi)]
+        step = None if progress is None else (lambda d, _n, lo=lo: progress(lo + d, worlds))
+        episodes = run_episodes(policy, ws, config, progress=step, seed=seed, first=lo)
+        for k, v in episode_table(episodes).items():
+            table.setdefault(k, []).append(v)
+        if keep_episodes:
+            kept += episodes
+        del ws, episodes
+        check_interrupt()
+    t = {k: np.concatenate(v) for k, v in table.items()}
+    return summarize_table(t, seed=seed), kept

@@ -3,14 +3,18 @@ and the one conversion of values to JSON."""
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import re
 import uuid
 from pathlib import Path
 
 import numpy as np
 
 from .errors import OutputPathError
+
+log = logging.getLogger(__name__)
 
 
 def check_out_path(path, suffix: str = "", flag: str = "out") -> Path:
@@ -27,9 +31,83 @@ def check_out_path(path, suffix: str = "", flag: str = "out") -> Path:
     return p
 
 
+_TEMP = re.compile(r"\.(?P<pid>[0-9]+)\.[0-9a-f]{8}\.part")
+
+
+def temp_name(path: Path, suffix: str = "") -> Path:
+    """The temporary beside ``path`` that this process writes: ``.{name}.{pid}.{8 hex}.part{suffix}``
+    (hidden, with the writer's process id, so that a killed writer's leftovers are recognisable)."""
+    return path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part{suffix}"
+
+
+def _writer_alive(pid: int, mtime: float) -> bool:
+    """Whether process ``pid`` may still be writing a temporary last modified at ``mtime``: it
+    exists, and (where /proc tells) it started before that time (else the id was reused, e.g.
+    after a reboot)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        if fields[0] in ("Z", "X"):  # exited, not yet reaped
+            return False
+        start_ticks = int(fields[19])
+        boot = next(float(ln.split()[1]) for ln in Path("/proc/stat").read_text().splitlines() if ln.startswith("btime"))
+        started = boot + start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return True
+    return started <= mtime + 2.0  # btime and ticks are coarse: allow 2 s
+
+
+def stale_temporaries(path) -> list[Path]:
+    """Temporaries beside ``path`` left by writers that no longer run (SIGKILL, power loss)."""
+    path = Path(path)
+    prefix = f".{path.name}"
+    out = []
+    try:
+        names = [e.name for e in os.scandir(path.parent)] if path.parent.is_dir() else []
+    except OSError:
+        return out
+    for name in names:
+        m = _TEMP.match(name, len(prefix)) if name.startswith(prefix) else None
+        if m is None:
+            continue
+        f = path.parent / name
+        try:
+            mtime = f.lstat().st_mtime
+        except OSError:
+            continue
+        if not _writer_alive(int(m["pid"]), mtime):
+            out.append(f)
+    return out
+
+
+def remove_stale_temporaries(path) -> list[Path]:
+    """Remove :func:`stale_temporaries` of ``path``, logging a warning for each (once: it is
+    gone afterwards); one that cannot be removed is reported and left. Returns those removed."""
+    removed = []
+    for f in stale_temporaries(path):
+        try:
+            f.unlink()
+        except OSError as exc:
+            log.warning("%s: partial file of a killed run, not removed (%s)", f, exc.strerror or exc)
+            continue
+        log.warning("removed %s, a partial file left by a killed run", f)
+        removed.append(f)
+    return removed
+
+
 class AtomicFile:
-    """A temporary file beside ``path``, renamed onto it on success and removed on any failure.
-    The temporary name ends in ``suffix`` (for writers that pick a container by extension)."""
+    """A temporary file beside ``path`` (see :func:`temp_name`), renamed onto it on success and
+    removed on any failure. The temporary name ends in ``suffix`` (for writers that pick a
+    container by extension). Entering it first removes the temporaries that killed writers
+    left beside ``path`` (:func:`remove_stale_temporaries`); an interrupt received while writing
+    (:mod:`gridnav.interrupts`) cancels the rename even if its exception was swallowed."""
 
     def __init__(self, path, suffix: str = ""):
         self.path = Path(path)
@@ -40,15 +118,21 @@ class AtomicFile:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except (FileExistsError, NotADirectoryError):
             raise OutputPathError(f"out: {str(self.path.parent)!r} is not a folder (a file is in the way)") from None
-        self.tmp = self.path.parent / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part{self.suffix}"
+        remove_stale_temporaries(self.path)
+        self.tmp = temp_name(self.path, self.suffix)
         self.tmp.touch(exist_ok=False)  # unlike mkstemp, honours the umask
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
+        from .interrupts import check
+
+        try:
+            if exc_type is None:
+                check()
+                os.replace(self.tmp, self.path)
+        finally:
+            if exc_type is not None or self.tmp.exists():
+                self.tmp.unlink(missing_ok=True)
         return False
 
 

@@ -10,9 +10,12 @@ command that needs them.
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import signal
 import sys
 
+from .. import interrupts
 from ..errors import ConfigError, GridnavError
 from . import data, demo, learning, rollouts, studies
 from .args import Parser, Progress, UsageError, dataset_config_from_args, load_policy  # noqa: F401 (public)
@@ -34,24 +37,64 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminate(signum, frame):  # let `kill` unwind like Ctrl-C, so partial files are removed
-    raise KeyboardInterrupt
+class _OneLine(logging.Handler):
+    """The library's warnings (e.g. a killed run's partial file removed) as one stderr line each."""
+
+    def emit(self, record):
+        print(f"gridnav: warning: {record.getMessage()}", file=sys.stderr)
 
 
-def main(argv=None) -> int:
-    signal.signal(signal.SIGTERM, _terminate)
+def _exit_now(signum, frame):  # after the command: its files are committed, nothing to undo
+    os._exit(130)
+
+
+def _os_error(exc: OSError) -> str:
+    """One line for a failed system call: what failed (disk full, read-only, ...) and on what."""
+    what = exc.strerror or (str(exc).splitlines() or [type(exc).__name__])[0]
+    name = exc.filename if exc.filename is not None else ""
+    return f"{what}: {name}".rstrip(": ")
+
+
+def _run(argv) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return getattr(COMMANDS[args.command], f"cmd_{args.command}")(args)
+        rc = getattr(COMMANDS[args.command], f"cmd_{args.command}")(args)
+        interrupts.check()  # an interrupt whose exception something swallowed
+        return rc
     except (GridnavError, ConfigError) as exc:
         print(f"gridnav: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # e.g. permission denied, disk full: one line, not a traceback
-        print(f"gridnav: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+    except MemoryError:
+        print("gridnav: error: out of memory (ask for less: see Limits in the README)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("gridnav: interrupted", file=sys.stderr)
-        return 130
+    except OSError as exc:  # e.g. permission denied, read-only, disk full: one line, not a traceback
+        print(f"gridnav: error: {_os_error(exc)}", file=sys.stderr)
+        return 2
+
+
+def main(argv=None) -> int:
+    """Run the command line ``argv`` (default: sys.argv). SIGINT and SIGTERM stop it with
+    status 130, leaving no partial output (see :mod:`gridnav.interrupts`); run as a program
+    (``argv`` None), an interrupt after the command ends exits 130 at once."""
+    previous = interrupts.install()
+    handler = _OneLine(logging.WARNING)
+    logger = logging.getLogger("gridnav")
+    logger.addHandler(handler)
+    try:
+        try:
+            return _run(argv)
+        except KeyboardInterrupt:  # also one raised while another error was being reported
+            print("gridnav: interrupted", file=sys.stderr)
+            return 130
+    finally:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, interrupts.SIGNALS)
+        logger.removeHandler(handler)
+        if argv is None:
+            for s in interrupts.SIGNALS:
+                signal.signal(s, _exit_now)
+        else:
+            interrupts.restore(previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 if __name__ == "__main__":

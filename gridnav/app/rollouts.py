@@ -40,7 +40,7 @@ def cmd_evaluate(args) -> int:
     policy = load_policy(args.policy, args.seed, args.features)
     progress = Progress("evaluate", "episode")
     try:
-        summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress)
+        summary, _ = evaluate(policy, world, args.worlds, args.seed, config, progress=progress, keep_episodes=False)
     finally:
         progress.close()
     label = f"{policy.name} ({args.backend})"
