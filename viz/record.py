@@ -39,8 +39,9 @@ from __future__ import annotations
 import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import chain, islice
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -257,23 +258,42 @@ def _eye(track: Track):
     return tuple(float(v) for v in pos), target
 
 
-def _write_one(path: Path, tracks: Sequence[Track], prefixes: Sequence[str], titles: Sequence[str],
+def _drain(items: list) -> Iterator:
+    """The items of ``items``, each removed from the list as it is handed out."""
+    while items:
+        yield items.pop(0)
+
+
+def _write_one(path: Path, tracks: Iterator[Track], first: int, prefix_of, title_of, count: int,
                config: RecordConfig, progress, done: list, total: int) -> None:
+    """Write the next ``count`` tracks of ``tracks`` (episodes ``first``...) to ``path``, one
+    at a time: only the first ``blueprint_tabs`` (for the blueprint) and the one being logged
+    are held."""
     import rerun as rr
+
+    from gridnav.interrupts import check as check_interrupt
 
     with AtomicFile(path, ".rrd") as tmp, _strict():
         rec = rr.RecordingStream(config.application_id, recording_id=str(uuid.uuid4()))
         try:
-            n_tabs = min(len(prefixes), config.blueprint_tabs)
-            bp = default_blueprint(prefixes[:n_tabs], titles[:n_tabs], [_eye(t) for t in tracks[:n_tabs]])
+            head = list(islice(tracks, min(count, config.blueprint_tabs)))
+            ids = range(first, first + len(head))
+            bp = default_blueprint([prefix_of(i) for i in ids], [title_of(i, t) for i, t in zip(ids, head)],
+                                   [_eye(t) for t in head])
             rec.save(tmp)
             rec.send_blueprint(bp, make_active=True, make_default=True)
-            rec.send_recording_name(titles[0] if len(titles) == 1 else f"{len(titles)} episodes")
-            for track, prefix in zip(tracks, prefixes):
-                log_track(rec, track, prefix)
+            rec.send_recording_name(title_of(first, head[0]) if count == 1 else f"{count} episodes")
+            logged = 0
+            rest = islice(tracks, count - len(head))
+            for i, track in enumerate(chain(_drain(head), rest), first):  # each track held only while logged
+                log_track(rec, track, prefix_of(i))
+                logged += 1
                 done[0] += 1
                 if progress is not None:
                     progress(done[0], total)
+                check_interrupt()
+            if logged != count:
+                raise ConfigError("tracks", first + logged, f"{first + count} episodes (as many as announced)")
             rec.flush()
         finally:
             rec.disconnect()  # closes the file (and writes its footer) before the rename
@@ -286,30 +306,36 @@ def episode_files(path, n: int) -> list[Path]:
     return [p.with_name(f"{p.stem}_{i:03d}{suffix}") for i in range(n)]
 
 
-def record_episodes(tracks: Sequence[Track], path, config: RecordConfig = RecordConfig(),
+def record_episodes(tracks: Iterable[Track], path, config: RecordConfig = RecordConfig(),
                     titles: Sequence[str] | None = None,
-                    progress: Callable[[int, int], None] | None = None) -> list[Path]:
+                    progress: Callable[[int, int], None] | None = None, total: int | None = None) -> list[Path]:
     """Write ``tracks`` (see :func:`viz.scene.build_track`) to ``path`` (layout ``tree``) or to
     one file each (layout ``files``); returns the files written. ``titles[i]`` names episode i
-    in the blueprint (default ``episode i (backend, outcome)``)."""
+    in the blueprint (default ``episode i (backend, outcome)``). ``tracks`` may be any iterable
+    (e.g. a generator that builds each episode's track on demand) when ``total`` says how many
+    it yields: tracks are then logged as they come and memory does not grow with their number."""
     path = check_out_path(path, ".rrd")
-    if not tracks:
-        raise ConfigError("tracks", len(tracks), "at least one episode")
+    if total is None:
+        tracks = list(tracks)
+        total = len(tracks)
+    if total < 1:
+        raise ConfigError("tracks", total, "at least one episode")
     if titles is None:
-        titles = [f"episode {i} ({t.backend}, {t.episode.outcome})" for i, t in enumerate(tracks)]
+        title_of = lambda i, t: f"episode {i} ({t.backend}, {t.episode.outcome})"  # noqa: E731
+    else:
+        title_of = lambda i, t: titles[i]  # noqa: E731
     done = [0]
-    total = len(tracks)
+    it = iter(tracks)
     if config.layout == "tree":
-        prefixes = [f"episodes/{i}" for i in range(len(tracks))]
-        _write_one(path, tracks, prefixes, titles, config, progress, done, total)
+        _write_one(path, it, 0, lambda i: f"episodes/{i}", title_of, total, config, progress, done, total)
         return [path]
-    files = episode_files(path, len(tracks))
+    files = episode_files(path, total)
     for f in files:
         check_out_path(f, ".rrd")
     written: list[Path] = []
     try:
-        for f, track, title in zip(files, tracks, titles):
-            _write_one(f, [track], [""], [title], config, progress, done, total)
+        for i, f in enumerate(files):
+            _write_one(f, it, i, lambda i: "", title_of, 1, config, progress, done, total)
             written.append(f)
     except BaseException:
         for f in written:

@@ -83,14 +83,45 @@ def _rollouts(args):
     return build_tracks(episodes, config), config, policy.name
 
 
+RECORD_CHUNK = 64
+"""Episodes stepped together (and tracks built at once) while recording."""
+
+
+def _track_stream(args, counts):
+    """(tracks, policy name): tracks of ``args.episodes`` fresh worlds, made lazily in lockstep
+    chunks (episode i in world i of :func:`gridnav.evaluate.eval_rng`, as if stepped all
+    together); ``counts`` tallies their outcomes as they are made."""
+    from viz.scene import build_tracks
+
+    from ..evaluate import EvalConfig, eval_chunk, eval_rng, run_episodes
+    from ..world import WorldConfig, generate_world
+
+    register_backends()
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
+    policy = load_policy(args.policy, args.seed)
+    chunk = min(RECORD_CHUNK, eval_chunk(wc, args.episodes))
+
+    def tracks():
+        for lo in range(0, args.episodes, chunk):
+            worlds = [generate_world(wc, eval_rng(args.seed, i)) for i in range(lo, min(lo + chunk, args.episodes))]
+            for t in build_tracks(run_episodes(policy, worlds, config, seed=args.seed, first=lo), config):
+                counts[t.episode.outcome] += 1
+                yield t
+
+    return tracks(), policy.name
+
+
 def _n_episodes(tracks) -> str:
-    return f"{len(tracks)} episode" + ("" if len(tracks) == 1 else "s")
+    n = tracks if isinstance(tracks, int) else len(tracks)
+    return f"{n} episode" + ("" if n == 1 else "s")
 
 
 def _outcomes(tracks) -> str:
     from collections import Counter
 
-    return ", ".join(f"{n} {k}" for k, n in Counter(t.episode.outcome for t in tracks).most_common())
+    counts = tracks if isinstance(tracks, Counter) else Counter(t.episode.outcome for t in tracks)
+    return ", ".join(f"{n} {k}" for k, n in counts.most_common())
 
 
 def parser_record(sub):
@@ -101,6 +132,8 @@ def parser_record(sub):
 
 
 def cmd_record(args) -> int:
+    from collections import Counter
+
     from viz.record import RecordConfig, record_episodes
 
     from ..evaluate import EvalConfig
@@ -110,14 +143,15 @@ def cmd_record(args) -> int:
     EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
     rconfig = RecordConfig(layout=args.layout)
     t0 = time.perf_counter()
-    tracks, _, name = _rollouts(args)
+    counts: Counter = Counter()
+    tracks, name = _track_stream(args, counts)
     progress = Progress("record", "episode")
     try:
-        files = record_episodes(tracks, args.out, rconfig, progress=progress)
+        files = record_episodes(tracks, args.out, rconfig, progress=progress, total=args.episodes)
     finally:
         progress.close()
     size = sum(f.stat().st_size for f in files)
-    print(f"{_n_episodes(tracks)} ({name}, {args.backend}): {_outcomes(tracks)}; "
+    print(f"{_n_episodes(args.episodes)} ({name}, {args.backend}): {_outcomes(counts)}; "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.2f} s")
     for f in files:
         print(f"-> {f}   (open with: rerun {f})")
