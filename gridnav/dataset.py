@@ -343,26 +343,30 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
     fmt = _format_for(path, format)
     _check_out(path)
     rows = 0
+    chunks = iter_chunks(config, chunk_runs, progress)
     with AtomicFile(path) as tmp:
-        if fmt == "parquet":
-            import pyarrow.parquet as pq
+        try:
+            if fmt == "parquet":
+                import pyarrow.parquet as pq
 
-            writer = None
-            try:
-                for frame in iter_chunks(config, chunk_runs, progress):
-                    table = _arrow_table(frame, _metadata(config))
-                    if writer is None:
-                        writer = pq.ParquetWriter(tmp, table.schema)
-                    writer.write_table(table)
-                    rows += len(frame)
-            finally:
-                if writer is not None:
-                    writer.close()
-        else:
-            with open(tmp, "w", newline="") as fh:
-                for i, frame in enumerate(iter_chunks(config, chunk_runs, progress)):
-                    frame.to_csv(fh, index=False, header=i == 0)
-                    rows += len(frame)
+                writer = None
+                try:
+                    for frame in chunks:
+                        table = _arrow_table(frame, _metadata(config))
+                        if writer is None:
+                            writer = pq.ParquetWriter(tmp, table.schema)
+                        writer.write_table(table)
+                        rows += len(frame)
+                finally:
+                    if writer is not None:
+                        writer.close()
+            else:
+                with open(tmp, "w", newline="") as fh:
+                    for i, frame in enumerate(chunks):
+                        frame.to_csv(fh, index=False, header=i == 0)
+                        rows += len(frame)
+        finally:
+            chunks.close()  # on any failure, the workers stop now (not when the traceback is freed)
     return path, rows
 
 

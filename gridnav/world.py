@@ -20,6 +20,12 @@ from .validate import check_choice, check_int, check_number
 PAIR_CANDIDATES = 16
 """Start/goal candidate pairs drawn per attempt (rejection sampling on one world)."""
 
+def max_walls(size: int, wall_max_len: int) -> int:
+    """The most walls a world may ask for: 4 x size^2 / wall_max_len, enough to cover the grid
+    four times over (it bounds the uniforms one attempt draws, and its work, by ~5 x size^2)."""
+    return 4 * size * size // max(wall_max_len, 1)
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """How random worlds are drawn. Validated on construction (ConfigError names the field)."""
@@ -51,6 +57,9 @@ class WorldConfig:
             raise ConfigError("wall_max_len", self.wall_max_len, f">= wall_min_len ({self.wall_min_len})")
         if self.wall_count > 0 and self.wall_max_len > self.size:
             raise ConfigError("wall_max_len", self.wall_max_len, f"<= size ({self.size}) so walls fit inside the grid")
+        if self.wall_count > max_walls(self.size, self.wall_max_len):
+            raise ConfigError("wall_count", self.wall_count, f"an integer in [0, {max_walls(self.size, self.wall_max_len)}]"
+                              " (4 x size^2 / wall_max_len: enough walls to cover the grid four times)")
         far = (self.size - 1) * math.sqrt(2.0)
         check_number("min_start_goal_distance", self.min_start_goal_distance, 0.0, far)
         check_choice("diagonal", self.diagonal, DIAGONAL_RULES)

@@ -44,7 +44,14 @@ class _OneLine(logging.Handler):
         print(f"gridnav: warning: {record.getMessage()}", file=sys.stderr)
 
 
-def _exit_now(signum, frame):  # after the command: its files are committed, nothing to undo
+def _exit_now(signum=None, frame=None):
+    """Exit with status 130 at once, skipping the interpreter's teardown (seconds on a loaded
+    machine, with numba, pandas and pyarrow loaded): used once files are committed or removed."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # a flush interrupted by this very signal, or a closed pipe
+            pass
     os._exit(130)
 
 
@@ -85,6 +92,8 @@ def main(argv=None) -> int:
             return _run(argv)
         except KeyboardInterrupt:  # also one raised while another error was being reported
             print("gridnav: interrupted", file=sys.stderr)
+            if argv is None:  # a program: partial files are gone (the `with` blocks unwound)
+                _exit_now()
             return 130
     finally:
         held = signal.pthread_sigmask(signal.SIG_BLOCK, interrupts.SIGNALS)

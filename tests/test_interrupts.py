@@ -1,0 +1,143 @@
+"""Interrupts at random moments: every interrupted command exits 130 within a second of the
+signal and leaves nothing at its output path but, at most, the complete file (when the signal
+came after the command committed it); never a temporary.
+
+Each trial is a real ``gridnav`` process in its own session (so that, as with Ctrl-C on a
+terminal, the signal reaches the whole process group: workers too), signalled a seeded random
+delay after its ``main`` started (known from /proc: main installs the SIGTERM handler)."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LATENCY = 1.0
+"""Seconds within which an interrupted command must have exited."""
+
+pytestmark = pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+
+
+def _catches_sigterm(pid: int) -> bool:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def _child_setup():  # Ctrl-C must reach Python even if our own parent ignores SIGINT
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _trial(argv, delay: float) -> dict:
+    """Run ``gridnav argv``; ``delay`` s after its main starts, SIGINT its process group."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", *map(str, argv)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, preexec_fn=_child_setup)
+    deadline = time.monotonic() + 120
+    while not _catches_sigterm(p.pid) and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    time.sleep(delay)
+    sent = p.poll() is None
+    t0 = time.monotonic()
+    if sent:
+        os.killpg(p.pid, signal.SIGINT)
+    try:
+        out, err = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, err = p.communicate()
+    latency = time.monotonic() - t0
+    group_left = _group_alive(p.pid, t0 + LATENCY)
+    if group_left:
+        os.killpg(p.pid, signal.SIGKILL)
+    return {"sent": sent, "latency": latency, "rc": p.returncode, "err": err, "argv": argv, "group_left": group_left}
+
+
+def _group_alive(pgid: int, until: float) -> bool:
+    """Whether a process of group ``pgid`` (a worker) still runs at time ``until``."""
+    while True:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return False
+        if time.monotonic() > until:
+            return True
+        time.sleep(0.01)
+
+
+def _run_all(cases, parallel: int = 3) -> list[dict]:
+    results: list = [None] * len(cases)
+    lock = threading.Lock()
+    todo = list(enumerate(cases))
+
+    def worker():
+        while True:
+            with lock:
+                if not todo:
+                    return
+                i, (argv, delay) = todo.pop(0)
+            results[i] = _trial(argv, delay)
+
+    threads = [threading.Thread(target=worker) for _ in range(parallel)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return results
+
+
+def _leftovers(folder: Path, allowed: set[str]) -> list[str]:
+    return sorted(n.name for n in folder.iterdir() if n.name not in allowed)
+
+
+def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
+    import pyarrow.parquet as pq
+
+    rng = random.Random(11)
+    cases, outs = [], []
+    for i in range(54):  # generate, 2 workers: long runs (always cut) and short ones (cut anywhere)
+        out = tmp_path / f"g{i}" / "d.parquet"
+        runs = 200000 if i % 2 else 6000
+        cases.append((["generate", "--runs", runs, "--workers", 2, "--out", out], rng.uniform(0.0, 1.2)))
+        outs.append((out, runs))
+    for i in range(4):
+        out = tmp_path / f"e{i}" / "m.json"
+        cases.append((["evaluate", "--policy", "random", "--worlds", 3000, "--json", out], rng.uniform(0.0, 1.0)))
+        outs.append((out, None))
+    for i in range(4):
+        out = tmp_path / f"r{i}" / "x.rrd"
+        cases.append((["record", "--episodes", 60 if i % 2 else 2, "--out", out], rng.uniform(0.0, 1.5)))
+        outs.append((out, None))
+    results = _run_all(cases)
+    cut = 0
+    for r, (out, runs) in zip(results, outs):
+        where = f"{' '.join(map(str, r['argv']))}: rc={r['rc']} {r['err'][-300:]}"
+        assert "Traceback" not in r["err"], where
+        folder = out.parent
+        if not r["sent"]:  # finished before the signal
+            assert r["rc"] == 0, where
+            continue
+        assert r["rc"] == 130, where
+        assert r["latency"] < LATENCY, f"{where}: exited {r['latency']:.2f} s after the signal"
+        assert not r["group_left"], f"{where}: a worker outlived the signal by {LATENCY} s"
+        assert not folder.exists() or _leftovers(folder, {out.name}) == [], where  # no temporaries
+        if out.exists():  # the signal came after the commit: the file is whole
+            if runs is not None:
+                assert pq.read_metadata(out).num_rows > runs * 10, where
+        else:
+            cut += 1
+            assert r["err"].splitlines()[-1] == "gridnav: interrupted", where
+    assert cut >= 50, f"only {cut} of {len(cases)} runs were interrupted before their output was written"
