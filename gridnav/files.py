@@ -120,12 +120,17 @@ class AtomicFile:
             raise OutputPathError(f"out: {str(self.path.parent)!r} is not a folder (a file is in the way)") from None
         remove_stale_temporaries(self.path)
         self.tmp = temp_name(self.path, self.suffix)
-        self.tmp.touch(exist_ok=False)  # unlike mkstemp, honours the umask
+        try:
+            self.tmp.touch(exist_ok=False)  # unlike mkstemp, honours the umask
+        except OSError as exc:  # read-only, permission denied, disk full: name the target
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
         from .interrupts import check
 
+        if isinstance(exc, OSError) and exc.filename in (None, str(self.tmp)):
+            exc.filename = str(self.path)  # report the file asked for, not our temporary
         try:
             if exc_type is None:
                 check()

@@ -294,7 +294,10 @@ def _write_one(path: Path, tracks: Iterator[Track], first: int, prefix_of, title
                 check_interrupt()
             if logged != count:
                 raise ConfigError("tracks", first + logged, f"{first + count} episodes (as many as announced)")
-            rec.flush()
+            try:
+                rec.flush()
+            except RuntimeError as exc:  # Rerun's file writer died: a write failed (disk full, ...)
+                raise OSError(None, f"the recording could not be written ({exc})", str(path)) from None
         finally:
             rec.disconnect()  # closes the file (and writes its footer) before the rename
 

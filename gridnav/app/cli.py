@@ -57,7 +57,12 @@ def _exit_now(signum=None, frame=None):
 
 def _os_error(exc: OSError) -> str:
     """One line for a failed system call: what failed (disk full, read-only, ...) and on what."""
-    what = exc.strerror or (str(exc).splitlines() or [type(exc).__name__])[0]
+    what = exc.strerror
+    if not what:  # e.g. pyarrow's "Error writing bytes to file. Detail: [errno 27] File too large"
+        import re
+
+        code = exc.errno or next((int(m) for m in re.findall(r"errno (\d+)", str(exc))), None)
+        what = os.strerror(code) if code else (str(exc).splitlines() or [type(exc).__name__])[0]
     name = exc.filename if exc.filename is not None else ""
     return f"{what}: {name}".rstrip(": ")
 
