@@ -223,6 +223,14 @@ def observe(backends, goals) -> dict[str, np.ndarray]:
     return obs
 
 
+def _reset(policy: Policy, worlds, rule: str, first_index: int) -> None:
+    """``policy.reset``, handing it ``first_index`` where it takes it (see :class:`Policy`)."""
+    if first_index and "first_index" in inspect.signature(policy.reset).parameters:
+        policy.reset(worlds, rule, first_index=first_index)
+    else:
+        policy.reset(worlds, rule)
+
+
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
                  lockstep: bool = True, progress: Callable[[int, int], None] | None = None,
                  seed: int = 0, executor=None, first_index: int = 0) -> list[Episode]:
@@ -230,14 +238,12 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     together (one policy call per step); otherwise one episode at a time, one call per step
     (the slow reference that must give the same episodes). ``seed`` and the world's index
     (``first_index`` + its position in ``worlds``) are handed to the backend factory (physics
-    derives its sensor noise from them). ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs
-    the worlds in chunks, each chunk in lockstep; the episodes are the same."""
+    derives its sensor noise from them) and ``first_index`` to the policy (see :class:`Policy`).
+    ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the worlds in chunks, each chunk in
+    lockstep; the episodes are the same."""
     if executor is not None:
         return _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index)
-    if first_index and "first_index" in inspect.signature(policy.reset).parameters:
-        policy.reset(worlds, config.expert_rule, first_index=first_index)
-    else:
-        policy.reset(worlds, config.expert_rule)
+    _reset(policy, worlds, config.expert_rule, first_index)
     if lockstep:
         groups = [list(range(len(worlds)))]
     else:
@@ -370,20 +376,36 @@ METRICS = {"success_rate": "success", "spl": "spl", "soft_spl": "soft_spl", "col
 def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) -> dict:
     """Metric means, 95% bootstrap intervals (resampling episodes) and the per-deviation-bucket
     success and SPL. Rates are fractions of episodes; SPL as in Anderson et al. 2018."""
-    t = episode_table(episodes)
-    n = len(episodes)
+    return summarize_table(episode_table(episodes), n_boot, seed)
+
+
+BOOT_BLOCK = 4_000_000
+"""Bootstrap draws held at once (resampled indices, int64: 32 MB)."""
+
+
+def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
+    """:func:`summarize` from an :func:`episode_table` (8 floats per episode): the bootstrap is
+    drawn in blocks of resamples, with the same draws as one (n_boot, n) array."""
+    n = len(t["success"])
     out: dict = {"episodes": n}
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n, size=(n_boot, n)) if n else np.zeros((n_boot, 0), int)
+    boots = {name: np.empty(n_boot) for name in METRICS}
+    if n:
+        rows = max(2, BOOT_BLOCK // n // 2 * 2)  # an even count of resamples per block
+        for lo in range(0, n_boot, rows):
+            idx = rng.integers(0, n, size=(min(rows, n_boot - lo), n))
+            for name, col in METRICS.items():
+                boots[name][lo:lo + len(idx)] = t[col][idx].mean(axis=1)
     for name, col in METRICS.items():
         v = t[col]
         out[name] = float(v.mean()) if n else math.nan
-        boots = v[idx].mean(axis=1) if n else np.array([math.nan])
-        out[name + "_ci"] = [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))]
+        b = boots[name] if n else np.array([math.nan])
+        out[name + "_ci"] = [float(np.percentile(b, 2.5)), float(np.percentile(b, 97.5))]
     buckets = {}
-    names = np.array([deviation_bucket(d) for d in t["deviation"]])
-    for b in DEVIATION_BUCKETS:
-        sel = names == b
+    dev = t["deviation"]
+    names = np.where(dev < 2, 0, np.where(dev < 4, 1, 2))  # as deviation_bucket
+    for k, b in enumerate(DEVIATION_BUCKETS):
+        sel = names == k
         buckets[b] = {"episodes": int(sel.sum()),
                       "success_rate": float(t["success"][sel].mean()) if sel.any() else math.nan,
                       "spl": float(t["spl"][sel].mean()) if sel.any() else math.nan}
@@ -391,11 +413,39 @@ def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) ->
     return out
 
 
+EVAL_CHUNK_CELLS = 400_000
+"""Worlds stepped together in :func:`evaluate`, in grid cells (1,000 worlds of 20 x 20)."""
+
+
+def eval_chunk(world_config: WorldConfig, worlds: int) -> int:
+    """Worlds per lockstep chunk: :data:`EVAL_CHUNK_CELLS` cells' worth (at least 1)."""
+    return max(1, min(worlds, EVAL_CHUNK_CELLS // (world_config.size * world_config.size)))
+
+
 def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: int = 1000, seed: int = 0,
-             config: EvalConfig = EvalConfig(), progress=None, executor=None) -> tuple[dict, list[Episode]]:
-    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds
-    (``executor``: chunks of worlds elsewhere, the same episodes; see :func:`run_episodes`)."""
+             config: EvalConfig = EvalConfig(), progress=None,
+             keep_episodes: bool = True, executor=None) -> tuple[dict, list[Episode]]:
+    """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds (world
+    i from :func:`eval_rng`, so chunking cannot change them). Worlds are drawn and stepped in
+    lockstep chunks of :func:`eval_chunk` worlds; with ``keep_episodes`` False only each
+    episode's 8 summary values are kept (64 bytes a world) and the episode list is empty.
+    ``executor``: each chunk's worlds run elsewhere in sub-chunks (see :func:`run_episodes`)."""
+    from .interrupts import check as check_interrupt
+
     check_int("worlds", worlds, 1)
-    ws = eval_worlds(world_config, worlds, seed)
-    episodes = run_episodes(policy, ws, config, progress=progress, seed=seed, executor=executor)
-    return summarize(episodes, seed=seed), episodes
+    chunk = eval_chunk(world_config, worlds)
+    table: dict[str, list] = {}
+    kept: list[Episode] = []
+    for lo in range(0, worlds, chunk):
+        hi = min(lo + chunk, worlds)
+        ws = [generate_world(world_config, eval_rng(seed, i)) for i in range(lo, hi)]
+        step = None if progress is None else (lambda d, _n, lo=lo: progress(lo + d, worlds))
+        episodes = run_episodes(policy, ws, config, progress=step, seed=seed, executor=executor, first_index=lo)
+        for k, v in episode_table(episodes).items():
+            table.setdefault(k, []).append(v)
+        if keep_episodes:
+            kept += episodes
+        del ws, episodes
+        check_interrupt()
+    t = {k: np.concatenate(v) for k, v in table.items()}
+    return summarize_table(t, seed=seed), kept
