@@ -129,8 +129,12 @@ class AtomicFile:
     def __exit__(self, exc_type, exc, tb):
         from .interrupts import check
 
+        renamed = None
         if isinstance(exc, OSError) and exc.filename in (None, str(self.tmp)):
-            exc.filename = str(self.path)  # report the file asked for, not our temporary
+            try:
+                exc.filename = str(self.path)  # report the file asked for, not our temporary
+            except AttributeError:  # a subclass with a read-only filename (PyAV's)
+                renamed = OSError(exc.errno, exc.strerror, str(self.path))
         try:
             if exc_type is None:
                 check()
@@ -138,6 +142,8 @@ class AtomicFile:
         finally:
             if exc_type is not None or self.tmp.exists():
                 self.tmp.unlink(missing_ok=True)
+        if renamed is not None:
+            raise renamed from exc
         return False
 
 
