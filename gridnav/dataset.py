@@ -38,6 +38,39 @@ COLUMNS = PAPER_COLUMNS + ["optimal_actions"]
 DTYPES = {"timestamp": "int64", "run_id": "int64", "position_x": "int16", "position_y": "int16",
           **{c: "int16" for c in SENSOR_COLUMNS}, "distance_to_goal": "float64",
           "goal_direction": "float64", "action": "int8", "optimal_actions": "uint8"}
+MAX_SIZE = 1000
+"""The largest grid side WorldConfig allows; bounds the cell columns of a file without metadata."""
+
+
+@dataclass(frozen=True)
+class ColumnRule:
+    """What a dataset file may hold in one column: its dtype after loading and its closed range
+    [lo, hi]. ``hi`` is a number or a bound that depends on the file's grid: ``size-1`` (a cell
+    index or a count of cells, ``size`` from the metadata, else MAX_SIZE), ``diagonal``
+    ((size-1)*sqrt(2), in cells), ``runs-1`` (a run index) or ``2pi`` (radians, open)."""
+
+    dtype: str
+    lo: float
+    hi: float | str
+
+    def bounds(self, size: int = MAX_SIZE, runs: int = 2**40) -> tuple[float, float, bool]:
+        """(lo, hi, hi_open) for a file of grid side ``size`` with ``runs`` runs."""
+        hi = {"size-1": size - 1, "diagonal": (size - 1) * 2**0.5, "runs-1": runs - 1,
+              "2pi": 2 * np.pi}.get(self.hi, self.hi) if isinstance(self.hi, str) else self.hi
+        return self.lo, hi, self.hi == "2pi"
+
+
+COLUMN_RULES: dict[str, ColumnRule] = {
+    "timestamp": ColumnRule("int64", 0, 2**62), "run_id": ColumnRule("int64", 0, "runs-1"),
+    "position_x": ColumnRule("int16", 0, "size-1"), "position_y": ColumnRule("int16", 0, "size-1"),
+    **{c: ColumnRule("int16", 0, "size-1") for c in SENSOR_COLUMNS},
+    "distance_to_goal": ColumnRule("float64", 0.0, "diagonal"), "goal_direction": ColumnRule("float64", 0.0, "2pi"),
+    "action": ColumnRule("int8", 0, 7), "optimal_actions": ColumnRule("uint8", 0, 255),
+}
+"""Column -> dtype and range, checked by :func:`load_dataset` on the raw values before any cast
+(also: sensor i reaches no further than the grid's edge from the position, the action's bit is
+set in optimal_actions, and the goal that distance and direction point to is inside the grid)."""
+assert {c: r.dtype for c, r in COLUMN_RULES.items()} == DTYPES
 FORMATS = ("parquet", "csv")
 METADATA_KEY = b"gridnav"
 ProgressFn = Callable[[int, int], None]
@@ -254,8 +287,13 @@ def _format_for(path: Path, fmt: str | None) -> str:
 
 
 def _check_out(path: Path) -> None:
-    if path.is_dir():
-        raise DatasetError(f"out: {str(path)!r} is a folder; give a file path")
+    from .errors import OutputPathError
+    from .files import check_out_path
+
+    try:
+        check_out_path(path)
+    except OutputPathError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 def _arrow_table(df: pd.DataFrame, meta: dict | None):
@@ -320,32 +358,20 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
 
 
 def load_dataset(path) -> pd.DataFrame:
-    """Read a dataset written by gridnav (Parquet or CSV); DatasetError if it is not one."""
+    """Read a dataset file (Parquet, or CSV by its ``.csv`` suffix). Every column's values are
+    checked against :data:`COLUMN_RULES` before any cast, and the Parquet metadata through
+    :class:`DatasetConfig`; DatasetError (naming the file, the row and the column, or the
+    metadata key) otherwise. A file with no rows is a valid, empty dataset."""
+    from .datafile import read_dataset
+
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"data: no such file {str(path)!r}")
     if path.is_dir():
         raise DatasetError(f"data: {str(path)!r} is a folder, not a dataset file")
-    meta = None
-    try:
-        if path.suffix.lower() == ".csv":
-            df = pd.read_csv(path)  # pandas >= 3 parses floats exactly (round trip)
-        else:
-            import pyarrow.parquet as pq
-
-            table = pq.read_table(path)
-            raw = (table.schema.metadata or {}).get(METADATA_KEY)
-            meta = json.loads(raw) if raw else None
-            df = table.to_pandas()
-    except Exception as exc:  # any reader failure means: not a dataset we can read
-        raise DatasetError(f"data: {str(path)!r} is not a readable gridnav dataset ({type(exc).__name__})") from None
-    missing = [c for c in PAPER_COLUMNS if c not in df.columns]
-    if missing:
-        raise DatasetError(f"data: {str(path)!r} is not a gridnav dataset (missing columns: {', '.join(missing)})")
-    df = df.astype({c: t for c, t in DTYPES.items() if c in df.columns})
-    if meta is not None:
-        df.attrs["gridnav"] = meta
-    return df
+    if not path.is_file():
+        raise DatasetError(f"data: {str(path)!r} is not a regular file")
+    return read_dataset(path)
 
 
 def dataset_config(df: pd.DataFrame) -> DatasetConfig | None:

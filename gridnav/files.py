@@ -13,17 +13,85 @@ import numpy as np
 from .errors import OutputPathError
 
 
-def check_out_path(path, suffix: str = "", flag: str = "out") -> Path:
-    """``path`` as a Path; OutputPathError (one line) if it is an existing folder or lies under a
-    file, checked before any work starts."""
-    p = Path(path)
+def _same(a: Path, b: Path) -> bool:
+    try:
+        if os.path.samefile(a, b):
+            return True
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def _inside(p: Path, folder: Path) -> bool:
+    try:
+        p.resolve().relative_to(folder.resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", inputs=()) -> Path:
+    """``path`` as a Path, if a command may write a file there; OutputPathError (one line)
+    otherwise, checked before any work starts. Refused: a name ending in ``/`` (a folder, not a
+    file name); anything that exists but is not a regular file (a folder, a FIFO, a device, a
+    socket) or is a symlink; a path under a file; a suffix other than ``suffix`` (one or several,
+    compared case-insensitively; "" accepts any); and the same file as one of ``inputs`` or a
+    path inside an input folder (a model folder), so an output never replaces an input."""
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if not text:
+        raise OutputPathError(f"{flag}: an empty path is not a file name")
+    if text.endswith(("/", os.sep)):
+        raise OutputPathError(f"{flag}: {text!r} ends in '/', so it names a folder; give a file path")
+    p = Path(text)
+    suffixes = (suffix,) if isinstance(suffix, str) else tuple(suffix)
+    if any(suffixes) and p.suffix.lower() not in {s.lower() for s in suffixes}:
+        raise OutputPathError(f"{flag}: {text!r} must end in {' or '.join(suffixes)} (the format written)")
+    if p.is_symlink():
+        raise OutputPathError(f"{flag}: {text!r} is a symlink; give the path of a regular file or a new one")
     if p.is_dir():
-        raise OutputPathError(f"{flag}: {str(p)!r} is a folder; give a file path" + (f" ending in {suffix}" if suffix else ""))
+        raise OutputPathError(f"{flag}: {text!r} is a folder; give a file path" + (f" ending in {suffixes[0]}" if suffixes[0] else ""))
+    if p.exists() and not p.is_file():
+        raise OutputPathError(f"{flag}: {text!r} is not a regular file (a FIFO, device or socket); refusing to write it")
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputPathError(f"{flag}: {str(parent)!r} is a file, so {text!r} cannot be created")
+            break
+    for inp in inputs:
+        if inp is None:
+            continue
+        inp = Path(inp)
+        if inp.is_dir() and _inside(p, inp):
+            raise OutputPathError(f"{flag}: {text!r} is inside {str(inp)!r}, an input of this command; refusing to write there")
+        if inp.exists() and _same(p, inp):
+            raise OutputPathError(f"{flag}: {text!r} is {str(inp)!r}, an input of this command; refusing to overwrite it")
+    return p
+
+
+def check_out_dir(path, flag: str = "out", inputs=(), replaced: bool = False) -> Path:
+    """``path`` as a Path, if a command may create or fill a folder there: OutputPathError if it
+    exists as anything but a folder (a symlink included), or is an input of the command or an
+    input folder (or lies inside one); with ``replaced`` (the folder is replaced as a whole, as
+    a model folder is) also when an input lies inside it."""
+    p = Path(path)
+    if p.is_symlink() or (p.exists() and not p.is_dir()):
+        raise OutputPathError(f"{flag}: {str(p)!r} exists and is not a folder")
     for parent in p.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise OutputPathError(f"{flag}: {str(parent)!r} is a file, so {str(p)!r} cannot be created")
             break
+    for inp in inputs:
+        if inp is None:
+            continue
+        inp = Path(inp)
+        if inp.exists() and (_same(p, inp) or (inp.is_dir() and _inside(p, inp))):
+            raise OutputPathError(f"{flag}: {str(p)!r} is or lies inside {str(inp)!r}, an input of this command")
+        if replaced and p.exists() and _inside(inp, p):
+            raise OutputPathError(f"{flag}: {str(p)!r} holds {str(inp)!r}, an input of this command; "
+                                  "replacing the folder would delete it")
     return p
 
 
