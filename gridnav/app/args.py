@@ -4,6 +4,7 @@ flags turned into library objects (a DatasetConfig, a Policy), and the terminal 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -20,31 +21,80 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def positive_int(text: str) -> int:
-    """An argparse type: an integer > 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return value
+SEED_MAX = 2**63 - 1
+"""Largest seed any command takes (a SeedSequence entropy; train's is 2**32 - 1, scikit-learn's)."""
 
 
-def integer(text: str) -> int:
-    """An argparse type: any integer (the library checks its range)."""
+def _parse_int(text: str) -> int:
     try:
-        return int(text)
+        return int(text.strip().replace("_", ""))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def _for(field: str) -> str:
+    return f" for {field}" if field else ""
+
+
+def int_in(lo: int, hi: int, field: str = ""):
+    """An argparse type: an integer in [lo, hi] (one line naming the range, and the library
+    ``field`` the flag sets, otherwise). ``hi`` is the stated maximum of a flag whose work or
+    memory grows with it."""
+    def parse(text: str) -> int:
+        value = _parse_int(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is out of range{_for(field)}; expected an integer in [{lo}, {hi}]")
+        return value
+
+    parse.__name__ = f"integer in [{lo}, {hi}]"
+    return parse
+
+
+def number_in(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False, field: str = ""):
+    """An argparse type: a finite number in the interval (ends open as asked)."""
+    where = ("(" if lo_open else "[") + f"{lo:g}, {hi:g}" + (")" if hi_open else "]")
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or (value <= lo if lo_open else value < lo) or (value >= hi if hi_open else value > hi):
+            raise argparse.ArgumentTypeError(f"{text} is out of range{_for(field)}; expected a finite number in {where}")
+        return value
+
+    parse.__name__ = f"number in {where}"
+    return parse
+
+
+RUNS_MAX = 10**8
+"""Most runs (worlds driven by the expert) a command generates."""
+WORLDS_MAX = 10**6
+"""Most evaluation worlds or recorded episodes."""
+WALLS_MAX = 1000
+"""Most walls per world."""
+WORKERS_MAX = 256
+"""Most worker processes or threads."""
+
+runs = int_in(1, RUNS_MAX, "runs")
+worlds = int_in(1, WORLDS_MAX, "worlds")
+walls = int_in(0, WALLS_MAX, "wall_count")
+size = int_in(2, 1000, "size")
+workers = int_in(1, WORKERS_MAX, "workers")
+probability = number_in(0.0, 1.0, field="obstacle_prob")
+seed = int_in(0, SEED_MAX, "seed")
+"""An argparse type: a seed, 0 <= seed <= 2**63 - 1."""
+
+positive_int = int_in(1, 2**31 - 1)
+"""An argparse type: an integer > 0 (prefer int_in with the flag's own maximum)."""
+
+integer = int_in(-(2**31), 2**31 - 1)
+"""An argparse type: an integer that fits 32 bits (prefer int_in with the flag's own range)."""
 
 
 def number(text: str) -> float:
-    """An argparse type: any float (the library checks its range)."""
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    """An argparse type: a finite float (prefer number_in with the flag's own range)."""
+    return number_in(-1e300, 1e300)(text)
 
 
 class Progress:
@@ -75,24 +125,37 @@ def register_backends() -> None:
 
 # ----------------------------------------------------------------------------- output paths
 
-def check_out_folder(path: Path, flag: str = "--out") -> None:
-    """Refuse an output folder path that exists as something else than a folder."""
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{flag}: {str(path)!r} exists and is not a folder")
+def _inputs(inputs) -> list[Path]:
+    """The input paths of a command that are files or folders (``expert``/``random`` are not)."""
+    return [Path(p) for p in inputs if p is not None and str(p) not in ("expert", "random")]
 
 
-def check_out_file(path: Path | None, flag: str) -> None:
-    """Refuse, before any work, an output file path that is a folder or lies under a file."""
+def check_out_folder(path: Path, flag: str = "--out", inputs=()) -> None:
+    """Refuse an output folder that exists as something else than a folder, is a symlink, or is
+    (or lies inside) an input of the command."""
+    from ..files import check_out_dir
+
+    check_out_dir(path, flag=flag, inputs=_inputs(inputs))
+
+
+def check_out_file(path: Path | None, flag: str, suffix: str | tuple[str, ...] = "", inputs=()) -> None:
+    """Refuse, before any work, an output file path that is not a regular file or a new path,
+    ends in ``/``, has another suffix than the format written, or is an input of the command
+    (see :func:`gridnav.files.check_out_path`)."""
     if path is not None:
         from ..files import check_out_path
 
-        check_out_path(path, flag=flag)
+        check_out_path(path, suffix=suffix, flag=flag, inputs=_inputs(inputs))
 
 
-def check_model_out(path: Path) -> None:
-    """Refuse a model folder path that is a file, or a non-empty folder holding no gridnav model."""
+def check_model_out(path: Path, inputs=()) -> None:
+    """Refuse a model folder path that is a file, or a non-empty folder holding no gridnav model,
+    or one that holds (or is, or lies inside) an input: saving replaces the whole folder."""
+    from ..files import check_out_dir
+
     if path.exists() and not path.is_dir():
         raise UsageError(f"--out: {str(path)!r} is a file; give a folder for the model")
+    check_out_dir(path, flag="--out", inputs=_inputs(inputs), replaced=True)
     if path.is_dir() and any(path.iterdir()) and not (path / "manifest.json").is_file():
         raise UsageError(f"--out: {str(path)!r} is not empty and holds no gridnav model; refusing to overwrite it")
 
@@ -139,6 +202,86 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
         check_feature_set(features)
         model.check_feature_set(features)
     return ModelPolicy(model)
+
+
+PARAM_LIMITS: dict[str, tuple[int, int]] = {
+    "n_estimators": (1, 5000), "max_iter": (1, 100_000), "max_epochs": (1, 10_000), "n_neighbors": (1, 10_000),
+    "batch_size": (1, 10**6), "patience": (1, 10_000), "max_depth": (1, 1000), "max_leaves": (0, 2**16),
+    "max_bin": (2, 2**16), "num_parallel_tree": (1, 100), "n_jobs": (1, WORKERS_MAX), "num_threads": (1, WORKERS_MAX),
+    "cache_size": (1, 100_000), "leaf_size": (1, 10**6),
+}
+"""Stated maxima of the model parameters whose work or memory grows with them (--param)."""
+
+
+def model_params(model: str, items) -> dict:
+    """``--param key=value`` overrides for ``model``, each value checked: unknown keys refused,
+    work-growing ones held to :data:`PARAM_LIMITS`, and the whole set validated by the model's
+    own validation (scikit-learn's parameter constraints, the MLP's checks, XGBoost on a
+    16-row fit). UsageError, one line, otherwise."""
+    from ..errors import ConfigError
+    from ..models import check_model_name, final_estimator, make_model
+
+    check_model_name(model)
+    params = parse_params(items)
+    for key, value in params.items():
+        if key == "hidden_layers":
+            if (not isinstance(value, list) or not 1 <= len(value) <= 16
+                    or not all(isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= 4096 for w in value)):
+                raise UsageError(f"--param: hidden_layers={value!r}; expected a list of 1..16 widths in [1, 4096]")
+        elif key in PARAM_LIMITS and value is not None:
+            lo, hi = PARAM_LIMITS[key]
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise UsageError(f"--param: {key}={value!r}; expected an integer in [{lo}, {hi}]")
+    kw = {k: tuple(v) if k == "hidden_layers" else v for k, v in params.items()}
+    try:
+        est = final_estimator(make_model(model, **kw))
+    except ConfigError as exc:
+        raise UsageError(f"--param: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"--param: {_first_line(exc)}") from None
+    if not params:
+        return params
+    try:
+        if hasattr(est, "_check_params"):
+            est._check_params()
+        elif model == "xgb":
+            import numpy as np
+
+            X = np.arange(32, dtype=np.float64).reshape(16, 2)
+            est.set_params(n_estimators=1, n_jobs=1).fit(X, np.arange(16) % 2)
+        else:
+            est._validate_params()
+    except Exception as exc:  # the model's own validation: scikit-learn raises InvalidParameterError
+        raise UsageError(f"--param: {_first_line(exc)}") from None
+    return params
+
+
+def trainable_split(df, config, data) -> tuple:
+    """The (train, test) rows of ``config``'s split of ``df``, if a model can be trained and
+    scored on them: at least 2 rows on each side and 2 moves among the training rows (and, for
+    a stratified split, 2 rows of each move); UsageError naming the file otherwise."""
+    import numpy as np
+
+    from ..experiments.training import TRAIN_COLUMNS, check_columns, split_indices
+
+    check_columns(df, TRAIN_COLUMNS, f"to train and score (feature set {config.features!r})")
+    need = (f"--data: {str(data)!r} has {len(df)} rows; training needs at least 2 rows per split "
+            "and 2 distinct actions among the training rows")
+    actions = np.asarray(df["action"])
+    if len(df) < 4 or (config.stratify and np.bincount(actions, minlength=8)[np.unique(actions)].min() < 2):
+        raise UsageError(need + (" (2 rows per action when stratified)" if config.stratify else ""))
+    try:
+        tr, te = split_indices(df, config.split, config.test_size, config.seed, config.stratify)
+    except ValueError as exc:  # scikit-learn: a split too small for test_size
+        raise UsageError(f"{need} ({_first_line(exc)})") from None
+    if len(tr) < 2 or len(te) < 2 or len(np.unique(actions[tr])) < 2:
+        raise UsageError(need)
+    return tr, te
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:300] if text else type(exc).__name__
 
 
 def parse_params(items) -> dict:

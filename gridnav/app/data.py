@@ -5,23 +5,26 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .args import Progress, UsageError, dataset_config_from_args, default_distance, integer, number, positive_int
+from .args import (
+    Progress, UsageError, check_out_file, dataset_config_from_args, default_distance, int_in, number_in, probability,
+    runs, seed, size, walls, workers,
+)
 from .reports import describe_dataset
 
 
 def parser_generate(sub):
     p = sub.add_parser("generate", help="generate a labelled expert dataset")
     p.add_argument("--preset", help="paper-3k, paper-10k or paper-10k-3walls (flags override it)")
-    p.add_argument("--runs", type=positive_int)
-    p.add_argument("--size", type=integer)
-    p.add_argument("--obstacle-prob", type=number)
-    p.add_argument("--walls", type=integer)
-    p.add_argument("--wall-min-len", type=integer)
-    p.add_argument("--wall-max-len", type=integer)
-    p.add_argument("--min-distance", type=number)
+    p.add_argument("--runs", type=runs, help="1..10**8")
+    p.add_argument("--size", type=size, help="grid side in cells, 2..1000")
+    p.add_argument("--obstacle-prob", type=probability)
+    p.add_argument("--walls", type=walls, help="0..1000")
+    p.add_argument("--wall-min-len", type=int_in(1, 1000, "wall_min_len"))
+    p.add_argument("--wall-max-len", type=int_in(1, 1000, "wall_max_len"))
+    p.add_argument("--min-distance", type=number_in(0.0, 1413.0, field="min_start_goal_distance"))
     p.add_argument("--diagonal", choices=None, help="free (default) or no-corner-cut")
-    p.add_argument("--seed", type=integer)
-    p.add_argument("--workers", type=integer)
+    p.add_argument("--seed", type=seed)
+    p.add_argument("--workers", type=workers, help="1..256")
     p.add_argument("--format", help="parquet (default) or csv")
     p.add_argument("--out", required=True, type=Path, help="output file (parent folders are created)")
 
@@ -30,6 +33,8 @@ def cmd_generate(args) -> int:
     from ..dataset import write_dataset
 
     config = dataset_config_from_args(args)
+    formats = {"parquet": ".parquet", "csv": ".csv"}
+    check_out_file(args.out, "--out", formats.get(args.format, (".parquet", ".csv")))
     progress = Progress("generate")
     t0 = time.perf_counter()
     try:
@@ -44,10 +49,10 @@ def cmd_generate(args) -> int:
 
 def parser_world(sub):
     p = sub.add_parser("world", help="print one random world with its expert path")
-    p.add_argument("--seed", type=integer, default=0)
-    p.add_argument("--walls", type=integer, default=0)
-    p.add_argument("--size", type=integer, default=20)
-    p.add_argument("--obstacle-prob", type=number, default=0.1)
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--walls", type=walls, default=0)
+    p.add_argument("--size", type=size, default=20)
+    p.add_argument("--obstacle-prob", type=probability, default=0.1)
     p.add_argument("--diagonal", default="free")
 
 

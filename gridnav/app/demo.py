@@ -8,18 +8,18 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from .args import check_out_folder, dataset_config_from_args, integer, positive_int, register_backends
+from .args import check_out_folder, dataset_config_from_args, int_in, register_backends, runs, worlds
 from .reports import demo_results, describe_dataset, results_tables
 
 
 def parser_demo(sub):
     p = sub.add_parser("demo", help="the main job: data, models, closed loop on grid and physics, fidelity, .rrd, mp4")
     p.add_argument("--preset", default="paper-3k", help="training data (default paper-3k)")
-    p.add_argument("--runs", type=positive_int, help="use only this many of the preset's runs")
+    p.add_argument("--runs", type=runs, help="use only this many of the preset's runs")
     p.add_argument("--models", default="rf,mlp", help="comma-separated models to train (default rf,mlp)")
-    p.add_argument("--worlds", type=positive_int, default=300, help="evaluation worlds per backend")
-    p.add_argument("--episodes", type=positive_int, default=3, help="episodes in the recording and the video")
-    p.add_argument("--seed", type=integer, default=0)
+    p.add_argument("--worlds", type=worlds, default=300, help="evaluation worlds per backend")
+    p.add_argument("--episodes", type=int_in(1, 1000), default=3, help="episodes in the recording and the video")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
     p.add_argument("--out", type=Path, default=Path("runs/demo"))
 
 

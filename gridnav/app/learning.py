@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    UsageError, check_model_out, check_out_file, check_out_folder, integer, number, parse_params, positive_int,
-    register_backends,
+    UsageError, check_model_out, check_out_file, check_out_folder, int_in, number_in, model_params, register_backends, trainable_split,
+    runs, walls, workers, worlds,
 )
 from .reports import dagger_report, plot_dagger
 
@@ -20,11 +20,11 @@ def parser_train(sub):
     p.add_argument("--model", required=True, help="rf, xgb, logreg, svm, nb, knn or mlp")
     p.add_argument("--features", default="dist+dir", help="dist, dist+dir (default) or dist+dir-sincos")
     p.add_argument("--split", default="row", help="row (the paper's protocol, default) or world (by run_id)")
-    p.add_argument("--seed", type=integer, default=42, help="split and model seed (default 42, the paper's)")
-    p.add_argument("--test-size", type=number, default=0.2)
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=42, help="split and model seed (default 42, the paper's)")
+    p.add_argument("--test-size", type=number_in(0.0, 1.0, True, True), default=0.2)
     p.add_argument("--stratify", action="store_true", help="row split stratified by action (the paper's text)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="model parameter, e.g. hidden_layers=[64,32]")
-    p.add_argument("--jobs", type=positive_int, help="threads for the models that use them (default 1; see gridnav.models.make_model)")
+    p.add_argument("--jobs", type=workers, help="threads for the models that use them (default 1; see gridnav.models.make_model)")
     p.add_argument("--out", required=True, type=Path, help="model folder (manifest.json + weights)")
     p.add_argument("--json", type=Path, help="write the scores as JSON here")
 
@@ -38,16 +38,14 @@ def cmd_train(args) -> int:
     from ..models import save_model
 
     config = TrainConfig(model=args.model, features=args.features, split=args.split, seed=args.seed,
-                         test_size=args.test_size, stratify=args.stratify, params=parse_params(args.param))
-    check_model_out(args.out)
-    check_out_file(args.json, "--json")
-    from ..models import make_model
-
-    make_model(config.model, **{k: tuple(v) if k == "hidden_layers" else v for k, v in config.params.items()})
+                         test_size=args.test_size, stratify=args.stratify, params=model_params(args.model, args.param))
+    check_model_out(args.out, inputs=[args.data])
+    check_out_file(args.json, "--json", ".json", inputs=[args.data, args.out])
     df = load_dataset(args.data)
+    split = trainable_split(df, config, args.data)
     print(f"training {config.model} on {len(df):,} rows of {args.data} ({config.features}, {config.split} split, "
           f"seed {config.seed})", file=sys.stderr)
-    result = train_and_score(df, config, n_jobs=args.jobs)
+    result = train_and_score(df, config, n_jobs=args.jobs, split=split)
     summary = result.summary()
     cfg = dataset_config(df)
     train_config = {**config.to_dict(), "data": str(args.data), "n_train": result.n_train, "n_test": result.n_test,
@@ -82,7 +80,7 @@ def cmd_score(args) -> int:
     from ..files import write_text_atomic
     from ..models import load_model, predict_model
 
-    check_out_file(args.json, "--json")
+    check_out_file(args.json, "--json", ".json", inputs=[args.model, args.data])
     if args.features is not None:
         check_feature_set(args.features)
     model = load_model(args.model)
@@ -106,16 +104,16 @@ def parser_dagger(sub):
     p = sub.add_parser("dagger", help="DAgger against behaviour cloning and full-coverage expert data")
     p.add_argument("--model", default="rf", help="rf, xgb, logreg, svm, nb, knn or mlp")
     p.add_argument("--features", default="dist+dir")
-    p.add_argument("--iterations", type=integer, default=5)
-    p.add_argument("--runs", type=positive_int, default=3000, help="training worlds")
-    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--iterations", type=int_in(0, 100), default=5)
+    p.add_argument("--runs", type=runs, default=3000, help="training worlds")
+    p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--backend", default="grid", help="grid (default) or physics (labels use no-corner-cut)")
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
-    p.add_argument("--eval-worlds", type=positive_int, default=500)
-    p.add_argument("--beta", type=number, default=0.5, help="expert share of the mixture in iteration 1")
-    p.add_argument("--decay", type=number, default=0.5, help="beta's factor per iteration")
+    p.add_argument("--eval-worlds", type=worlds, default=500)
+    p.add_argument("--beta", type=number_in(0.0, 1.0), default=0.5, help="expert share of the mixture in iteration 1")
+    p.add_argument("--decay", type=number_in(0.0, 1.0), default=0.5, help="beta's factor per iteration")
     p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
-    p.add_argument("--seed", type=integer, default=0)
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
     p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
 
 

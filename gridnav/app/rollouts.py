@@ -6,20 +6,22 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .args import Progress, check_out_file, integer, load_policy, number, positive_int, register_backends
+from .args import (
+    Progress, check_out_file, int_in, load_policy, number_in, register_backends, seed, walls, worlds,
+)
 from .reports import evaluation_report, results_tables
 
 
 def parser_evaluate(sub):
     p = sub.add_parser("evaluate", help="closed-loop success, SPL and collisions of a policy in new worlds")
     p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
-    p.add_argument("--worlds", type=positive_int, default=1000)
+    p.add_argument("--worlds", type=worlds, default=1000, help="1..10**6")
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
-    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
     p.add_argument("--features", help="with a model: the feature set it must have been trained on")
-    p.add_argument("--seed", type=integer, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", type=Path, help="markdown report")
     p.add_argument("--json", type=Path, help="metrics as JSON")
 
@@ -32,8 +34,8 @@ def cmd_evaluate(args) -> int:
     from ..files import write_text_atomic
     from ..world import WorldConfig
 
-    check_out_file(args.out, "--out")
-    check_out_file(args.json, "--json")
+    check_out_file(args.out, "--out", ".md", inputs=[args.policy])
+    check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
     register_backends()
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
@@ -55,13 +57,18 @@ def cmd_evaluate(args) -> int:
 
 
 
-def _rollout_flags(p, episodes: int):
+def _rollout_flags(p, episodes: int, most: int = 10**5):
     p.add_argument("--policy", default="expert", help="expert (default), random, or a model directory")
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
-    p.add_argument("--episodes", type=positive_int, default=episodes)
-    p.add_argument("--seed", type=integer, default=0, help="evaluation worlds' seed (and the random policy's)")
-    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--episodes", type=int_in(1, most), default=episodes, help=f"1..{most}")
+    p.add_argument("--seed", type=seed, default=0, help="evaluation worlds' seed (and the random policy's)")
+    p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+
+
+def _policy_input(args) -> list:
+    """The policy flag as an input path of the command (a model folder), or nothing."""
+    return [] if args.policy in ("expert", "random") else [args.policy]
 
 
 def _rollouts(args):
@@ -106,7 +113,7 @@ def cmd_record(args) -> int:
     from ..evaluate import EvalConfig
     from ..files import check_out_path
 
-    check_out_path(args.out, ".rrd")
+    check_out_path(args.out, ".rrd", "--out", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
     rconfig = RecordConfig(layout=args.layout)
     t0 = time.perf_counter()
@@ -126,12 +133,12 @@ def cmd_record(args) -> int:
 
 def parser_video(sub):
     p = sub.add_parser("video", help="render episodes to an H.264 mp4 (top-down and/or 3D)")
-    _rollout_flags(p, 2)
+    _rollout_flags(p, 2, 1000)
     p.add_argument("--view", default="both", help="topdown, 3d or both (default, side by side)")
-    p.add_argument("--fps", type=number, default=10.0)
-    p.add_argument("--width", type=integer, help="frame width (even; default 960 for both, else 640)")
-    p.add_argument("--height", type=integer, default=480, help="frame height (even; default 480)")
-    p.add_argument("--frames-per-step", type=integer, default=1, help="frames per move (more: smoother motion)")
+    p.add_argument("--fps", type=number_in(0.0, 240.0, lo_open=True), default=10.0)
+    p.add_argument("--width", type=int_in(64, 8192), help="frame width (even; default 960 for both, else 640)")
+    p.add_argument("--height", type=int_in(64, 8192), default=480, help="frame height (even; default 480)")
+    p.add_argument("--frames-per-step", type=int_in(1, 120), default=1, help="frames per move (more: smoother motion)")
     p.add_argument("--rays", default="own", help="own (the backend's, default), grid, physics or both")
     p.add_argument("--out", required=True, type=Path, help="the .mp4 file (parent folders are created)")
 
@@ -142,7 +149,7 @@ def cmd_video(args) -> int:
     from ..evaluate import EvalConfig
     from ..files import check_out_path
 
-    check_out_path(args.out, ".mp4")
+    check_out_path(args.out, ".mp4", "--out", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)
     width = args.width if args.width is not None else (960 if args.view == "both" else 640)
     vconfig = VideoConfig(view=args.view, width=width, height=args.height, fps=args.fps,

@@ -8,7 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, UsageError, check_out_file, check_out_folder, dataset_config_from_args, integer, number, positive_int,
+    Progress, UsageError, check_out_file, check_out_folder, dataset_config_from_args, int_in, number_in, runs, seed,
+    workers,
 )
 
 
@@ -22,16 +23,16 @@ def parser_fidelity(sub):
     src.add_argument("--preset", help="paper-3k, paper-10k or paper-10k-3walls (generated in memory)")
     src.add_argument("--data", type=Path, help="a Parquet dataset written by `gridnav generate`")
     src.add_argument("--map", type=Path, help="an ASCII map file (# blocked, . free, S start, G goal; north up)")
-    p.add_argument("--runs", type=positive_int, help="with --preset: only this many runs")
-    p.add_argument("--seed", type=integer, help="with --preset: the dataset seed; it also seeds sampling and noise")
-    p.add_argument("--agent-radius", type=number, help="cells (default 0.3)")
-    p.add_argument("--speed", type=number, help="cells per simulated second (default 3)")
-    p.add_argument("--dt", type=number, help="control period, simulated seconds (default 0.1)")
-    p.add_argument("--substeps", type=integer, help="pymunk steps per control period (default 2)")
-    p.add_argument("--sensor-range", type=number, help="cells (default unlimited)")
-    p.add_argument("--ray-radius", type=number, help="sensor ray thickness, cells (default 0)")
-    p.add_argument("--noise", type=number, help="sensor noise std, cells (default 0)")
-    p.add_argument("--samples-per-move", type=integer, default=1, help="trajectory points per arrived move (default 1)")
+    p.add_argument("--runs", type=runs, help="with --preset: only this many runs")
+    p.add_argument("--seed", type=seed, help="with --preset: the dataset seed; it also seeds sampling and noise")
+    p.add_argument("--agent-radius", type=number_in(0.0, 0.5, True, True), help="cells (default 0.3)")
+    p.add_argument("--speed", type=number_in(0.0, 100.0, lo_open=True), help="cells per simulated second (default 3)")
+    p.add_argument("--dt", type=number_in(0.0, 10.0, lo_open=True), help="control period, simulated seconds (default 0.1)")
+    p.add_argument("--substeps", type=int_in(1, 1000), help="pymunk steps per control period (default 2)")
+    p.add_argument("--sensor-range", type=number_in(0.0, 10000.0, lo_open=True), help="cells (default unlimited)")
+    p.add_argument("--ray-radius", type=number_in(0.0, 0.5, hi_open=True), help="sensor ray thickness, cells (default 0)")
+    p.add_argument("--noise", type=number_in(0.0, 1000.0), help="sensor noise std, cells (default 0)")
+    p.add_argument("--samples-per-move", type=int_in(1, 1000), default=1, help="trajectory points per arrived move (default 1)")
     p.add_argument("--out", required=True, type=Path, help="report folder (created)")
     p.add_argument("--json", type=Path, help="also write the summary JSON here")
 
@@ -44,8 +45,8 @@ def cmd_fidelity(args) -> int:
     from ..dataset import load_dataset
     from ..world import GridWorld
 
-    check_out_folder(args.out)
-    check_out_file(args.json, "--json")
+    check_out_folder(args.out, inputs=[args.data, args.map])
+    check_out_file(args.json, "--json", ".json", inputs=[args.data, args.map])
     for flag, path in (("--out", args.out), ("--json", args.json.parent if args.json else None)):
         while path is not None and not path.exists() and path != path.parent:
             path = path.parent
@@ -99,9 +100,9 @@ def parser_reproduce(sub):
     p.add_argument("--split", help="row (the paper's protocol, default), world (the honest table) or both; "
                                    "a later run merges into the same report")
     p.add_argument("--models", help="comma-separated subset of rf,xgb,logreg,svm,nb,knn,mlp (table3)")
-    p.add_argument("--seed", type=integer, default=42)
-    p.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
-    p.add_argument("--runs", type=positive_int, help="shrink every dataset to this many runs (a smoke test)")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=42)
+    p.add_argument("--workers", type=workers, help="worker processes (default: all cores)")
+    p.add_argument("--runs", type=runs, help="shrink every dataset to this many runs (a smoke test)")
     p.add_argument("--overfit-check", action="store_true",
                    help="table4: also train three nets 100 epochs without early stopping (~9 CPU minutes more)")
 
@@ -152,7 +153,7 @@ def cmd_eda(args) -> int:
     from ..dataset import load_dataset
     from ..experiments.eda import eda_report
 
-    check_out_folder(args.out)
+    check_out_folder(args.out, inputs=[args.data])
     df = load_dataset(args.data)
     res = eda_report(df, args.out, label=str(args.data))
     q = res["numbers"]["conflicts"]["quartile"]
