@@ -286,7 +286,7 @@ def _format_for(path: Path, fmt: str | None) -> str:
     return check_choice("format", fmt, FORMATS)
 
 
-def _check_out(path: Path) -> None:
+def _check_out(path) -> None:
     from .errors import OutputPathError
     from .files import check_out_path
 
@@ -310,9 +310,9 @@ def _arrow_table(df: pd.DataFrame, meta: dict | None):
 def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
     """Write ``df`` to ``path`` atomically: Parquet (default, metadata in the file) or CSV (the
     paper's column names plus optimal_actions; no metadata). Returns the path."""
+    _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)
-    _check_out(path)
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise DatasetError(f"dataset: missing columns {', '.join(missing)}")
@@ -330,9 +330,9 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
                   progress: ProgressFn | None = None, chunk_runs: int = 20000) -> tuple[Path, int]:
     """Generate ``config`` straight to ``path`` chunk by chunk (bounded memory, atomic: an
     interrupted write leaves nothing at ``path``). Returns (path, rows)."""
+    _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)
-    _check_out(path)
     rows = 0
     with AtomicFile(path) as tmp:
         if fmt == "parquet":

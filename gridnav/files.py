@@ -46,14 +46,14 @@ def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", 
         raise OutputPathError(f"{flag}: {text!r} ends in '/', so it names a folder; give a file path")
     p = Path(text)
     suffixes = (suffix,) if isinstance(suffix, str) else tuple(suffix)
-    if any(suffixes) and p.suffix.lower() not in {s.lower() for s in suffixes}:
-        raise OutputPathError(f"{flag}: {text!r} must end in {' or '.join(suffixes)} (the format written)")
     if p.is_symlink():
         raise OutputPathError(f"{flag}: {text!r} is a symlink; give the path of a regular file or a new one")
     if p.is_dir():
         raise OutputPathError(f"{flag}: {text!r} is a folder; give a file path" + (f" ending in {suffixes[0]}" if suffixes[0] else ""))
     if p.exists() and not p.is_file():
         raise OutputPathError(f"{flag}: {text!r} is not a regular file (a FIFO, device or socket); refusing to write it")
+    if any(suffixes) and p.suffix.lower() not in {s.lower() for s in suffixes}:
+        raise OutputPathError(f"{flag}: {text!r} must end in {' or '.join(suffixes)} (the format written)")
     for parent in p.parents:
         if parent.exists():
             if not parent.is_dir():
@@ -63,7 +63,7 @@ def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", 
         if inp is None:
             continue
         inp = Path(inp)
-        if inp.is_dir() and _inside(p, inp):
+        if (inp.is_dir() or not inp.exists()) and _inside(p, inp):
             raise OutputPathError(f"{flag}: {text!r} is inside {str(inp)!r}, an input of this command; refusing to write there")
         if inp.exists() and _same(p, inp):
             raise OutputPathError(f"{flag}: {text!r} is {str(inp)!r}, an input of this command; refusing to overwrite it")

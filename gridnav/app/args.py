@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -124,6 +125,14 @@ def register_backends() -> None:
 
 
 # ----------------------------------------------------------------------------- output paths
+
+def out_file(text: str) -> Path:
+    """An argparse type: an output file name (a name ending in ``/`` is a folder, refused here,
+    before Path drops the slash)."""
+    if not text or text.endswith(("/", os.sep)):
+        raise argparse.ArgumentTypeError(f"{text!r} ends in '/', so it names a folder; give a file path")
+    return Path(text)
+
 
 def _inputs(inputs) -> list[Path]:
     """The input paths of a command that are files or folders (``expert``/``random`` are not)."""

@@ -6,8 +6,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, UsageError, check_out_file, dataset_config_from_args, default_distance, int_in, number_in, probability,
-    runs, seed, size, walls, workers,
+    Progress, UsageError, check_out_file, dataset_config_from_args, default_distance, int_in, number_in, out_file,
+    probability, runs, seed, size, walls, workers,
 )
 from .reports import describe_dataset
 
@@ -26,7 +26,7 @@ def parser_generate(sub):
     p.add_argument("--seed", type=seed)
     p.add_argument("--workers", type=workers, help="1..256")
     p.add_argument("--format", help="parquet (default) or csv")
-    p.add_argument("--out", required=True, type=Path, help="output file (parent folders are created)")
+    p.add_argument("--out", required=True, type=out_file, help="output file (parent folders are created)")
 
 
 def cmd_generate(args) -> int:

@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    UsageError, check_model_out, check_out_file, check_out_folder, int_in, number_in, model_params, register_backends, trainable_split,
-    runs, walls, workers, worlds,
+    UsageError, check_model_out, check_out_file, check_out_folder, int_in, model_params, number_in, out_file,
+    register_backends, runs, trainable_split, walls, workers, worlds,
 )
 from .reports import dagger_report, plot_dagger
 
@@ -26,7 +26,7 @@ def parser_train(sub):
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="model parameter, e.g. hidden_layers=[64,32]")
     p.add_argument("--jobs", type=workers, help="threads for the models that use them (default 1; see gridnav.models.make_model)")
     p.add_argument("--out", required=True, type=Path, help="model folder (manifest.json + weights)")
-    p.add_argument("--json", type=Path, help="write the scores as JSON here")
+    p.add_argument("--json", type=out_file, help="write the scores as JSON here")
 
 
 def cmd_train(args) -> int:
@@ -66,7 +66,7 @@ def parser_score(sub):
     p.add_argument("--model", required=True, type=Path, help="a model folder from `gridnav train`")
     p.add_argument("--data", required=True, type=Path)
     p.add_argument("--features", help="the feature set you expect the model to use (checked)")
-    p.add_argument("--json", type=Path)
+    p.add_argument("--json", type=out_file)
 
 
 def cmd_score(args) -> int:

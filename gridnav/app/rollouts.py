@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, check_out_file, int_in, load_policy, number_in, register_backends, seed, walls, worlds,
+    Progress, check_out_file, int_in, load_policy, number_in, out_file, register_backends, seed, walls, worlds,
 )
 from .reports import evaluation_report, results_tables
 
@@ -22,8 +22,8 @@ def parser_evaluate(sub):
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
     p.add_argument("--features", help="with a model: the feature set it must have been trained on")
     p.add_argument("--seed", type=seed, default=0)
-    p.add_argument("--out", type=Path, help="markdown report")
-    p.add_argument("--json", type=Path, help="metrics as JSON")
+    p.add_argument("--out", type=out_file, help="markdown report")
+    p.add_argument("--json", type=out_file, help="metrics as JSON")
 
 
 
@@ -104,7 +104,7 @@ def parser_record(sub):
     p = sub.add_parser("record", help="log episodes with their sensor rays to a Rerun .rrd")
     _rollout_flags(p, 5)
     p.add_argument("--layout", default="tree", help="tree (default: one file, episodes/{i}/...) or files (one each)")
-    p.add_argument("--out", required=True, type=Path, help="the .rrd file (parent folders are created)")
+    p.add_argument("--out", required=True, type=out_file, help="the .rrd file (parent folders are created)")
 
 
 def cmd_record(args) -> int:
@@ -140,7 +140,7 @@ def parser_video(sub):
     p.add_argument("--height", type=int_in(64, 8192), default=480, help="frame height (even; default 480)")
     p.add_argument("--frames-per-step", type=int_in(1, 120), default=1, help="frames per move (more: smoother motion)")
     p.add_argument("--rays", default="own", help="own (the backend's, default), grid, physics or both")
-    p.add_argument("--out", required=True, type=Path, help="the .mp4 file (parent folders are created)")
+    p.add_argument("--out", required=True, type=out_file, help="the .mp4 file (parent folders are created)")
 
 
 def cmd_video(args) -> int:

@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, UsageError, check_out_file, check_out_folder, dataset_config_from_args, int_in, number_in, runs, seed,
-    workers,
+    Progress, UsageError, check_out_file, check_out_folder, dataset_config_from_args, int_in, number_in, out_file,
+    runs, seed, workers,
 )
 
 
@@ -34,7 +34,7 @@ def parser_fidelity(sub):
     p.add_argument("--noise", type=number_in(0.0, 1000.0), help="sensor noise std, cells (default 0)")
     p.add_argument("--samples-per-move", type=int_in(1, 1000), default=1, help="trajectory points per arrived move (default 1)")
     p.add_argument("--out", required=True, type=Path, help="report folder (created)")
-    p.add_argument("--json", type=Path, help="also write the summary JSON here")
+    p.add_argument("--json", type=out_file, help="also write the summary JSON here")
 
 
 def cmd_fidelity(args) -> int:
@@ -155,6 +155,9 @@ def cmd_eda(args) -> int:
 
     check_out_folder(args.out, inputs=[args.data])
     df = load_dataset(args.data)
+    if len(df) < 20 or "action" in df and df["action"].nunique() < 3:
+        raise UsageError(f"--data: {str(args.data)!r} has {len(df)} rows; the analysis needs at least 20 rows "
+                         "and 3 distinct actions (it fits an LDA on a held-out split)")
     res = eda_report(df, args.out, label=str(args.data))
     q = res["numbers"]["conflicts"]["quartile"]
     print(f"{len(df):,} rows: conflicting binned patterns {q['sensors']['conflicting_share']:.1%} without goal "

@@ -481,5 +481,5 @@ def load_model(path) -> LoadedModel:
         raise ModelFileError(f"model: {str(path)!r} holds a {type(est).__name__}, not a gridnav model") from None
     if name != manifest["model_name"]:
         raise ModelFileError(f"model: {str(path)!r} holds a {name} model, but its manifest says {manifest['model_name']}")
-    _check_shapes(est, manifest, path)
+    _check_shapes(est, manifest, path / MANIFEST)
     return LoadedModel(est, manifest, path)
