@@ -72,12 +72,14 @@ def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", 
 
 def check_out_dir(path, flag: str = "out", inputs=(), replaced: bool = False) -> Path:
     """``path`` as a Path, if a command may create or fill a folder there: OutputPathError if it
-    exists as anything but a folder (a symlink included), or is an input of the command or an
+    exists as anything but a folder (a symlink to a folder is filled, never replaced), or is an input of the command or an
     input folder (or lies inside one); with ``replaced`` (the folder is replaced as a whole, as
     a model folder is) also when an input lies inside it."""
     p = Path(path)
-    if p.is_symlink() or (p.exists() and not p.is_dir()):
+    if p.exists() and not p.is_dir():
         raise OutputPathError(f"{flag}: {str(p)!r} exists and is not a folder")
+    if p.is_symlink() and (replaced or not p.exists()):  # a link to a folder is fine to fill, not to replace
+        raise OutputPathError(f"{flag}: {str(p)!r} is a symlink; give a folder or a new path")
     for parent in p.parents:
         if parent.exists():
             if not parent.is_dir():

@@ -487,3 +487,30 @@ def test_column_rules_cover_every_column():
         info = np.iinfo(rule.dtype) if np.dtype(rule.dtype).kind in "iu" else None
         if info is not None:  # the range fits the dtype: a checked value can never wrap
             assert info.min <= lo and hi <= info.max, name
+
+
+def test_readme_states_the_column_rules():
+    """The README's table is COLUMN_RULES (dtype and range per column), so the docs cannot drift."""
+    text = (Path(__file__).parent.parent / "README.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 3 and cells[1] in DTYPES.values():
+            for name in cells[0].replace("sensor_0..sensor_7", ",".join(f"sensor_{i}" for i in range(8))).split(","):
+                rows[name.strip()] = (cells[1], cells[2])
+    words = {"size-1": "size - 1", "runs-1": "runs - 1", "diagonal": "(size - 1) * sqrt(2)", "2pi": "2*pi"}
+    assert set(rows) == set(COLUMN_RULES)
+    for name, rule in COLUMN_RULES.items():
+        hi = words.get(rule.hi, rule.hi) if isinstance(rule.hi, str) else ("2^62" if rule.hi == 2**62 else str(rule.hi))
+        close = ")" if rule.hi == "2pi" else "]"
+        assert rows[name] == (rule.dtype, f"[{rule.lo:g}, {hi}{close}"), name
+
+
+def test_special_input_files_are_refused_without_reading(tmp_path, capsys):
+    os.mkfifo(tmp_path / "map.txt")
+    refused(capsys, ["fidelity", "--map", tmp_path / "map.txt", "--out", tmp_path / "f"], "--map", [],
+            [tmp_path / "f"])
+    (tmp_path / "m").mkdir()
+    with open(tmp_path / "m" / MANIFEST, "wb") as fh:
+        fh.truncate(2**24 + 1)  # sparse: a huge manifest is refused before it is read
+    refused(capsys, ["score", "--model", tmp_path / "m", "--data", tmp_path / "m"], "larger than", [])

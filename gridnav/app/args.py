@@ -18,6 +18,12 @@ class UsageError(GridnavError):
 
 
 class Parser(argparse.ArgumentParser):
+    def add_argument(self, *args, **kwargs):  # a number flag's help states its range
+        name = getattr(kwargs.get("type"), "__name__", "")
+        if name.startswith(("integer in", "number in")):
+            kwargs["help"] = (kwargs["help"] + "; " if kwargs.get("help") else "") + name
+        return super().add_argument(*args, **kwargs)
+
     def error(self, message):  # one line, exit 2 (argparse prints usage first by default)
         raise UsageError(message)
 

@@ -15,7 +15,7 @@ from .reports import evaluation_report, results_tables
 def parser_evaluate(sub):
     p = sub.add_parser("evaluate", help="closed-loop success, SPL and collisions of a policy in new worlds")
     p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
-    p.add_argument("--worlds", type=worlds, default=1000, help="1..10**6")
+    p.add_argument("--worlds", type=worlds, default=1000)
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
     p.add_argument("--walls", type=walls, default=0)
@@ -60,7 +60,7 @@ def cmd_evaluate(args) -> int:
 def _rollout_flags(p, episodes: int, most: int = 10**5):
     p.add_argument("--policy", default="expert", help="expert (default), random, or a model directory")
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
-    p.add_argument("--episodes", type=int_in(1, most), default=episodes, help=f"1..{most}")
+    p.add_argument("--episodes", type=int_in(1, most), default=episodes)
     p.add_argument("--seed", type=seed, default=0, help="evaluation worlds' seed (and the random policy's)")
     p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")

@@ -59,6 +59,8 @@ def cmd_fidelity(args) -> int:
     fcfg = fidelity.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
                                   seed=args.seed if args.seed is not None else 0)
     if args.map is not None:
+        if not args.map.is_file() or args.map.stat().st_size > 10**7:
+            raise UsageError(f"--map: {str(args.map)!r} is not a regular file of at most 10 MB")
         try:
             text = args.map.read_text()
         except (OSError, UnicodeDecodeError) as exc:

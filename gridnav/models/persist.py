@@ -30,6 +30,8 @@ from .registry import MODEL_NAMES, check_model_name, final_estimator, model_name
 MANIFEST = "manifest.json"
 FORMAT = "gridnav-model"
 FORMAT_VERSION = 1
+MANIFEST_MAX_BYTES = 2**24
+"""Largest manifest read (a saved one is a few kB)."""
 PICKLE_SUFFIXES = (".pkl", ".pickle", ".joblib", ".pt", ".pth", ".sav")
 
 SKOPS_TRUSTED: tuple[str, ...] = (
@@ -234,6 +236,8 @@ class LoadedModel:
 
 def _read_manifest(folder: Path) -> dict:
     path = folder / MANIFEST
+    if path.stat().st_size > MANIFEST_MAX_BYTES:
+        raise ModelFileError(f"model: {str(path)!r} is larger than {MANIFEST_MAX_BYTES} bytes; not a gridnav manifest")
     try:
         manifest = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
