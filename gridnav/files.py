@@ -72,9 +72,9 @@ def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", 
 
 def check_out_dir(path, flag: str = "out", inputs=(), replaced: bool = False) -> Path:
     """``path`` as a Path, if a command may create or fill a folder there: OutputPathError if it
-    exists as anything but a folder (a symlink to a folder is filled, never replaced), or is an input of the command or an
-    input folder (or lies inside one); with ``replaced`` (the folder is replaced as a whole, as
-    a model folder is) also when an input lies inside it."""
+    exists as anything but a folder (a symlink to a folder may be filled, never replaced), or
+    is an input of the command or an input folder (or lies inside one); with ``replaced`` (the
+    folder is replaced as a whole, as a model folder is) also when an input lies inside it."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{flag}: {str(p)!r} exists and is not a folder")
