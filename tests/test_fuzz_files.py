@@ -24,7 +24,8 @@ from gridnav.dataset import (
 from gridnav.errors import GridnavError
 from gridnav.features import feature_matrix
 from gridnav.models import load_model, make_model, save_model
-from gridnav.models.persist import MANIFEST, _canonical, check_manifest
+from gridnav.models.manifest import check_manifest
+from gridnav.models.persist import MANIFEST, _canonical
 from gridnav.world import WorldConfig
 
 CONFIG = DatasetConfig(runs=12, world=WorldConfig(size=10, min_start_goal_distance=4.0), seed=11)
