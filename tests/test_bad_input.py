@@ -462,7 +462,9 @@ def test_param_overrides_are_checked_by_the_model(env, tmp_path, capsys, case):
 
 
 def test_every_number_flag_states_its_range():
-    """Every add_argument with a numeric type in every command goes through int_in/number_in."""
+    """Every add_argument with a numeric type in every command goes through int_in/number_in
+    with the flag's own range (not the generic 32-bit ``integer``/``positive_int``/``number``)."""
+    from gridnav.app import args as cli_args
     from gridnav.app.cli import build_parser
 
     parser = build_parser()
@@ -474,6 +476,7 @@ def test_every_number_flag_states_its_range():
             if t is None or t is str or isinstance(t, type) or t.__name__ == "out_file":
                 continue
             seen += 1
+            assert t not in (cli_args.integer, cli_args.positive_int, cli_args.number), (name, action.dest)
             assert "[" in t.__name__ or "(" in t.__name__, (name, action.dest, t.__name__)
             with pytest.raises(Exception):
                 t("1e400")
