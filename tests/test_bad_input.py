@@ -447,7 +447,8 @@ PARAM_CASES = {  # id -> (model, --param, words)
     "logreg-C-negative": ("logreg", "C=-1", ["'C'"]),
     "mlp-huge-layer": ("mlp", "hidden_layers=[100000]", ["hidden_layers"]),
     "mlp-learning-rate-text": ("mlp", "learning_rate=fast", ["learning_rate"]),
-    "xgb-learning-rate-text": ("xgb", "learning_rate=fast", ["--param"]),
+    "xgb-learning-rate-text": ("xgb", "learning_rate=fast", ["learning_rate='fast'"]),
+    "xgb-subsample-2": ("xgb", "subsample=2", ["subsample"]),
     "knn-neighbours-0": ("knn", "n_neighbors=0", ["n_neighbors"]),
     "not-key-value": ("nb", "novalue", ["key=value"]),
 }
@@ -517,3 +518,15 @@ def test_special_input_files_are_refused_without_reading(tmp_path, capsys):
     with open(tmp_path / "m" / MANIFEST, "wb") as fh:
         fh.truncate(2**24 + 1)  # sparse: a huge manifest is refused before it is read
     refused(capsys, ["score", "--model", tmp_path / "m", "--data", tmp_path / "m"], "larger than", [])
+
+
+@pytest.mark.parametrize("model, items, want", [
+    ("rf", ["n_estimators=5", "max_depth=3"], {"n_estimators": 5, "max_depth": 3}),
+    ("mlp", ["hidden_layers=[8, 4]", "learning_rate=0.01"], {"hidden_layers": [8, 4], "learning_rate": 0.01}),
+    ("xgb", ["n_estimators=20", "subsample=0.5"], {"n_estimators": 20, "subsample": 0.5}),
+    ("svm", ["C=2.5"], {"C": 2.5}),
+])
+def test_valid_param_overrides_pass_the_same_checks(model, items, want):
+    from gridnav.app.args import model_params
+
+    assert model_params(model, items) == want

@@ -263,11 +263,12 @@ def model_params(model: str, items) -> dict:
             import numpy as np
 
             X = np.arange(32, dtype=np.float64).reshape(16, 2)
-            est.set_params(n_estimators=1, n_jobs=1).fit(X, np.arange(16) % 2)
+            est.set_params(n_estimators=1, n_jobs=1).fit(X, np.arange(16) % 3)
         else:
             est._validate_params()
     except Exception as exc:  # the model's own validation: scikit-learn raises InvalidParameterError
-        raise UsageError(f"--param: {_first_line(exc)}") from None
+        given = ", ".join(f"{k}={v!r}" for k, v in params.items())
+        raise UsageError(f"--param: {model} refuses {given}: {_first_line(exc)}") from None
     return params
 
 
