@@ -415,6 +415,7 @@ NUMBER_CASES = {  # id -> (argv, words)
     "fidelity-radius-0.7": (["fidelity", "--preset", "paper-3k", "--agent-radius", 0.7], ["--agent-radius"]),
     "fidelity-substeps-1e9": (["fidelity", "--preset", "paper-3k", "--substeps", 10**9], ["--substeps"]),
     "fidelity-noise-inf": (["fidelity", "--preset", "paper-3k", "--noise", "inf"], ["--noise"]),
+    "fidelity-samples-negative": (["fidelity", "--preset", "paper-3k", "--samples-per-move", -1], ["samples_per_move"]),
     "reproduce-workers-1e6": (["reproduce", "table3", "--workers", 10**6], ["--workers"]),
     "reproduce-runs-0": (["reproduce", "table3", "--runs", 0], ["--runs"]),
     "train-test-size-1.5": (["train", "--test-size", 1.5], ["--test-size"]),
