@@ -44,6 +44,8 @@ def env(tmp_path_factory):
     X, y = feature_matrix(df, "dist+dir"), np.asarray(df["action"])
     save_model(make_model("nb").fit(X, y), root / "nb", "dist+dir")
     save_model(make_model("mlp", max_epochs=2).fit(X, y), root / "mlp", "dist+dir")
+    shutil.copytree(root / "nb", root / "nb+data")  # a model folder that also holds a dataset
+    shutil.copy(root / "d.csv", root / "nb+data" / "d.csv")
     return root
 
 
@@ -319,8 +321,8 @@ def _alias_cases(env, tmp):
     return {
         "train-json-is-the-data": (["train", "--data", env / "d.parquet", "--model", "nb", "--out", tmp / "m",
                                     "--json", env / "d.parquet"], "--json", [tmp / "m"]),
-        "train-out-holds-the-data": (["train", "--data", env / "nb" / "../d.csv", "--model", "nb", "--out", env],
-                                     "--out", []),
+        "train-out-holds-the-data": (["train", "--data", env / "nb+data" / "d.csv", "--model", "nb", "--out",
+                                      env / "nb+data"], ["--out", "replacing the folder would delete it"], []),
         "train-out-is-the-data": (["train", "--data", env / "d.csv", "--model", "nb", "--out", env / "d.csv"],
                                   "--out", []),
         "evaluate-json-is-the-manifest": (["evaluate", "--policy", nb, "--worlds", 2, "--json", nb / MANIFEST],
