@@ -42,16 +42,19 @@ def _short(value) -> str:
 
 # ----------------------------------------------------------------------------- metadata
 
+_REQUIRED = {"config": ("runs", "world", "seed", "workers")}
+"""Config keys every gridnav file has written (a field added later may be missing from an older
+file and takes its default); every WorldConfig key is required."""
+
+
 def _check_keys(d, cls, key: str, where: _Where) -> None:
     if not isinstance(d, dict):
         raise where.fail(f"metadata key {key!r} is {_short(d)}, not an object")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - names)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(d) - set(names), key=str)
     if unknown:
         raise where.fail(f"metadata key {key + '.' + str(unknown[0])!r} is unknown")
-    required = [f.name for f in dataclasses.fields(cls)
-                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
-    for name in required:
+    for name in _REQUIRED.get(key, names):
         if name not in d:
             raise where.fail(f"metadata key {key + '.' + name!r} is missing")
 
@@ -90,7 +93,7 @@ def check_metadata(raw: bytes, where: _Where) -> dict:
         raise where.fail(f"metadata key 'seed' is {_short(meta['seed'])}, but config.seed is {parsed.seed}")
     if not isinstance(meta["gridnav_version"], str) or not 0 < len(meta["gridnav_version"]) <= 64:
         raise where.fail(f"metadata key 'gridnav_version' is {_short(meta['gridnav_version'])}, not a version string")
-    return meta
+    return {**meta, "config": parsed.to_dict()}
 
 
 # ----------------------------------------------------------------------------- columns

@@ -39,7 +39,9 @@ def files(tmp_path_factory):
     df = generate_dataset(CONFIG)
     save_dataset(df, root / "d.parquet")
     save_dataset(df, root / "d.csv")
-    save_model(make_model("nb").fit(feature_matrix(df, "dist+dir"), np.asarray(df["action"])), root / "nb", "dist+dir")
+    X, y = feature_matrix(df, "dist+dir"), np.asarray(df["action"])
+    save_model(make_model("nb").fit(X, y), root / "nb", "dist+dir")
+    save_model(make_model("mlp", max_epochs=2).fit(X, y), root / "mlp", "dist+dir")
     return root
 
 
@@ -187,12 +189,13 @@ def test_metadata_edited(files, pick, value, delete, new_key):
 
 
 @FUZZ
-@given(pick=st.integers(0, 10**6), value=json_values, delete=st.booleans(), resign=st.booleans())
-def test_manifests_edited(files, pick, value, delete, resign):
-    folder = files / "nb-edit"
+@given(name=st.sampled_from(["nb", "mlp"]), pick=st.integers(0, 10**6), value=json_values, delete=st.booleans(),
+       resign=st.booleans())
+def test_manifests_edited(files, name, pick, value, delete, resign):
+    folder = files / f"{name}-edit"
     if folder.exists():
         shutil.rmtree(folder)
-    shutil.copytree(files / "nb", folder)
+    shutil.copytree(files / name, folder)
     m = json.loads((folder / MANIFEST).read_text())
     m.pop("manifest_sha256")
     paths = list(_paths(m))

@@ -39,7 +39,7 @@ def check_manifest(manifest: dict, path) -> None:
     m = manifest
     if not _is_int(m["format_version"]):
         raise bad("format_version", f"is {m['format_version']!r}, not an integer")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise bad("kind", f"is {kind!r}, not one of {', '.join(KINDS)}")
     if m["model_name"] not in MODEL_NAMES:
         raise bad("model_name", f"is {m['model_name']!r}, not one of {', '.join(MODEL_NAMES)}")
@@ -98,6 +98,9 @@ def _check_mlp_fields(m: dict, bad) -> None:
         v = fitted[key]
         if not isinstance(v, types) or (isinstance(v, bool) and types is not bool):
             raise bad("estimator_fitted", f"{key} is {v!r}, of the wrong type")
+        if (isinstance(v, int) and not isinstance(v, bool) and not 0 <= v <= 2**62) or \
+                (isinstance(v, float) and not np.isfinite(v)) or (isinstance(v, str) and len(v) > 32):
+            raise bad("estimator_fitted", f"{key} is {v!r}, out of range")
     if fitted["n_layers"] != len(params["hidden_layers"]) + 1:
         raise bad("estimator_fitted", f"n_layers is {fitted['n_layers']}, but hidden_layers has "
                                       f"{len(params['hidden_layers'])} layers (+1 output)")
