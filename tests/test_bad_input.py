@@ -236,6 +236,16 @@ def test_header_only_and_one_row_files_load_but_train_and_eda_refuse(env, tmp_pa
             [tmp_path / "e"])
 
 
+def test_header_only_files_to_score_and_fidelity(env, tmp_path, capsys):
+    table = pq.read_table(env / "d.parquet")
+    pq.write_table(table.slice(0, 0), tmp_path / "empty.parquet")
+    assert len(load_dataset(tmp_path / "empty.parquet")) == 0
+    refused(capsys, ["score", "--model", env / "nb", "--data", tmp_path / "empty.parquet"], "no rows",
+            [env, tmp_path])
+    refused(capsys, ["fidelity", "--data", tmp_path / "empty.parquet", "--out", tmp_path / "f"], "no rows",
+            [env, tmp_path / "empty.parquet"], [tmp_path / "f"])
+
+
 def test_score_refuses_bad_data_before_predicting(env, tmp_path, capsys):
     bad = _csv_edit(env, tmp_path, 0, "action", "300")
     refused(capsys, ["score", "--model", env / "nb", "--data", bad, "--json", tmp_path / "s.json"], "'action'",

@@ -88,6 +88,8 @@ def cmd_score(args) -> int:
         model.check_feature_set(args.features)
     df = load_dataset(args.data)
     check_columns(df, TRAIN_COLUMNS, "to score a model")
+    if len(df) == 0:
+        raise UsageError(f"--data: {str(args.data)!r} has no rows; scoring needs at least 1")
     pred = predict_model(model, feature_matrix(df, model.feature_set))
     s = score_predictions(np.asarray(df["action"]), pred, np.asarray(df["optimal_actions"]))
     print(f"{model.model_name} ({model.feature_set}) on {len(df):,} rows of {args.data}: accuracy "

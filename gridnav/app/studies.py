@@ -68,6 +68,8 @@ def cmd_fidelity(args) -> int:
         source, label = GridWorld.from_ascii(text), f"map {args.map}"
     elif args.data is not None:
         source, label = load_dataset(args.data), f"dataset {args.data}"
+        if len(source) == 0:
+            raise UsageError(f"--data: {str(args.data)!r} has no rows; the report needs at least one run")
     else:
         config = dataset_config_from_args(args)
         source, label = config, f"preset {args.preset} ({config.runs} runs, seed {config.seed})"
