@@ -7,8 +7,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, add_ray_flag, check_out_file, executor_from_args, integer, load_policy, number, positive_int,
-    register_backends,
+    Progress, add_ray_flag, check_out_file, executor_from_args, int_in, load_policy, number_in, out_file,
+    register_backends, seed, walls, worlds,
 )
 from .reports import evaluation_report, results_tables
 
@@ -16,15 +16,15 @@ from .reports import evaluation_report, results_tables
 def parser_evaluate(sub):
     p = sub.add_parser("evaluate", help="closed-loop success, SPL and collisions of a policy in new worlds")
     p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
-    p.add_argument("--worlds", type=positive_int, default=1000)
+    p.add_argument("--worlds", type=worlds, default=1000)
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
-    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
     p.add_argument("--features", help="with a model: the feature set it must have been trained on")
-    p.add_argument("--seed", type=integer, default=0)
-    p.add_argument("--out", type=Path, help="markdown report")
-    p.add_argument("--json", type=Path, help="metrics as JSON")
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--out", type=out_file, help="markdown report")
+    p.add_argument("--json", type=out_file, help="metrics as JSON")
     add_ray_flag(p)
 
 
@@ -36,8 +36,8 @@ def cmd_evaluate(args) -> int:
     from ..files import write_text_atomic
     from ..world import WorldConfig
 
-    check_out_file(args.out, "--out")
-    check_out_file(args.json, "--json")
+    check_out_file(args.out, "--out", ".md", inputs=[args.policy])
+    check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
     register_backends()
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
@@ -61,13 +61,18 @@ def cmd_evaluate(args) -> int:
 
 
 
-def _rollout_flags(p, episodes: int):
+def _rollout_flags(p, episodes: int, most: int = 10**5):
     p.add_argument("--policy", default="expert", help="expert (default), random, or a model directory")
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
-    p.add_argument("--episodes", type=positive_int, default=episodes)
-    p.add_argument("--seed", type=integer, default=0, help="evaluation worlds' seed (and the random policy's)")
-    p.add_argument("--walls", type=integer, default=0)
+    p.add_argument("--episodes", type=int_in(1, most), default=episodes)
+    p.add_argument("--seed", type=seed, default=0, help="evaluation worlds' seed (and the random policy's)")
+    p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+
+
+def _policy_input(args) -> list:
+    """The policy flag as an input path of the command (a model folder), or nothing."""
+    return [] if args.policy in ("expert", "random") else [args.policy]
 
 
 def _rollouts(args):
@@ -134,7 +139,7 @@ def parser_record(sub):
     p = sub.add_parser("record", help="log episodes with their sensor rays to a Rerun .rrd")
     _rollout_flags(p, 5)
     p.add_argument("--layout", default="tree", help="tree (default: one file, episodes/{i}/...) or files (one each)")
-    p.add_argument("--out", required=True, type=Path, help="the .rrd file (parent folders are created)")
+    p.add_argument("--out", required=True, type=out_file, help="the .rrd file (parent folders are created)")
 
 
 def cmd_record(args) -> int:
@@ -145,7 +150,7 @@ def cmd_record(args) -> int:
     from ..evaluate import EvalConfig
     from ..files import check_out_path
 
-    check_out_path(args.out, ".rrd")
+    check_out_path(args.out, ".rrd", "--out", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
     rconfig = RecordConfig(layout=args.layout)
     t0 = time.perf_counter()
@@ -166,14 +171,14 @@ def cmd_record(args) -> int:
 
 def parser_video(sub):
     p = sub.add_parser("video", help="render episodes to an H.264 mp4 (top-down and/or 3D)")
-    _rollout_flags(p, 2)
+    _rollout_flags(p, 2, 1000)
     p.add_argument("--view", default="both", help="topdown, 3d or both (default, side by side)")
-    p.add_argument("--fps", type=number, default=10.0)
-    p.add_argument("--width", type=integer, help="frame width (even; default 960 for both, else 640)")
-    p.add_argument("--height", type=integer, default=480, help="frame height (even; default 480)")
-    p.add_argument("--frames-per-step", type=integer, default=1, help="frames per move (more: smoother motion)")
+    p.add_argument("--fps", type=number_in(0.0, 240.0, lo_open=True), default=10.0)
+    p.add_argument("--width", type=int_in(64, 8192), help="frame width (even; default 960 for both, else 640)")
+    p.add_argument("--height", type=int_in(64, 8192), default=480, help="frame height (even; default 480)")
+    p.add_argument("--frames-per-step", type=int_in(1, 120), default=1, help="frames per move (more: smoother motion)")
     p.add_argument("--rays", default="own", help="own (the backend's, default), grid, physics or both")
-    p.add_argument("--out", required=True, type=Path, help="the .mp4 file (parent folders are created)")
+    p.add_argument("--out", required=True, type=out_file, help="the .mp4 file (parent folders are created)")
 
 
 def cmd_video(args) -> int:
@@ -182,7 +187,7 @@ def cmd_video(args) -> int:
     from ..evaluate import EvalConfig
     from ..files import check_out_path
 
-    check_out_path(args.out, ".mp4")
+    check_out_path(args.out, ".mp4", "--out", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)
     width = args.width if args.width is not None else (960 if args.view == "both" else 640)
     vconfig = VideoConfig(view=args.view, width=width, height=args.height, fps=args.fps,

@@ -8,26 +8,33 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args, executor_from_args,
-    integer, number, positive_int,
+    Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
+    executor_from_args, int_in, number_in, out_file, runs, seed, workers,
 )
 
 
-_PHYSICS_FLAGS = {  # argparse dest -> (physics.PhysicsConfig field, parser, help without the default)
-    "agent_radius": ("agent_radius", "number", "agent radius, cells"),
-    "mass": ("mass", "number", "agent mass (its moment is a uniform disc's)"),
-    "friction": ("friction", "number", "Coulomb friction against obstacles (pymunk multiplies it by theirs, 1)"),
-    "speed": ("max_speed", "number", "top speed, cells per simulated second; at most slop*substeps/dt (one pymunk "
-                                      "step's travel bounds an impact's overlap)"),
-    "max_accel": ("max_accel", "number", "largest acceleration of the controller, cells/s^2"),
-    "dt": ("dt", "number", "control period, simulated seconds"),
-    "substeps": ("substeps", "integer", "pymunk steps per control period"),
-    "settle_tolerance": ("settle_tolerance", "number", "a move arrives within this distance of the target centre, cells"),
-    "sensor_range": ("sensor_range", "number", "longest sensor reading, cells (None: unlimited)"),
-    "ray_radius": ("ray_radius", "number", "sensor ray thickness, cells"),
-    "noise": ("sensor_noise_std", "number", "sensor noise std, cells"),
-    "speed_noise": ("speed_noise_std", "number", "actuation noise: relative speed std"),
-    "heading_noise": ("heading_noise_std", "number", "actuation noise: heading std, radians"),
+_PHYSICS_FLAGS = {  # argparse dest -> (physics.PhysicsConfig field, parser with the flag's range, help without the default)
+    "agent_radius": ("agent_radius", number_in(0.0, 0.5, True, True, "agent_radius"), "agent radius, cells"),
+    "mass": ("mass", number_in(0.0, 1e6, lo_open=True, field="mass"), "agent mass (its moment is a uniform disc's)"),
+    "friction": ("friction", number_in(0.0, 100.0, field="friction"),
+                 "Coulomb friction against obstacles (pymunk multiplies it by theirs, 1)"),
+    "speed": ("max_speed", number_in(0.0, 100.0, lo_open=True, field="max_speed"),
+              "top speed, cells per simulated second; at most slop*substeps/dt (one pymunk step's travel bounds "
+              "an impact's overlap)"),
+    "max_accel": ("max_accel", number_in(0.0, 1e6, lo_open=True, field="max_accel"),
+                  "largest acceleration of the controller, cells/s^2"),
+    "dt": ("dt", number_in(0.0, 10.0, lo_open=True, field="dt"), "control period, simulated seconds"),
+    "substeps": ("substeps", int_in(1, 1000, "substeps"), "pymunk steps per control period"),
+    "settle_tolerance": ("settle_tolerance", number_in(0.0, 0.5, lo_open=True, field="settle_tolerance"),
+                         "a move arrives within this distance of the target centre, cells"),
+    "sensor_range": ("sensor_range", number_in(0.0, 10000.0, lo_open=True, field="sensor_range"),
+                     "longest sensor reading, cells (None: unlimited)"),
+    "ray_radius": ("ray_radius", number_in(0.0, 0.5, hi_open=True, field="ray_radius"), "sensor ray thickness, cells"),
+    "noise": ("sensor_noise_std", number_in(0.0, 1000.0, field="sensor_noise_std"), "sensor noise std, cells"),
+    "speed_noise": ("speed_noise_std", number_in(0.0, 10.0, field="speed_noise_std"),
+                    "actuation noise: relative speed std"),
+    "heading_noise": ("heading_noise_std", number_in(0.0, 10.0, field="heading_noise_std"),
+                      "actuation noise: heading std, radians"),
 }
 
 
@@ -52,22 +59,22 @@ def parser_fidelity(sub):
     src.add_argument("--preset", help="paper-3k, paper-10k or paper-10k-3walls (generated in memory)")
     src.add_argument("--data", type=Path, help="a Parquet dataset written by `gridnav generate`")
     src.add_argument("--map", type=Path, help="an ASCII map file (# blocked, . free, S start, G goal; north up)")
-    p.add_argument("--runs", type=positive_int, help="with --preset: only this many runs")
-    p.add_argument("--seed", type=integer, help="with --preset: the dataset seed; it also seeds sampling and noise")
+    p.add_argument("--runs", type=runs, help="with --preset: only this many runs")
+    p.add_argument("--seed", type=seed, help="with --preset: the dataset seed; it also seeds sampling and noise")
     for dest, (fname, kind, text) in _PHYSICS_FLAGS.items():
-        action = p.add_argument("--" + dest.replace("_", "-"), type=number if kind == "number" else integer,
-                                help=text + " (default %(physics_default)s)")
+        action = p.add_argument("--" + dest.replace("_", "-"), type=kind, help=text + " (default %(physics_default)s)")
         action.physics_default = _PhysicsDefault(fname)
-    p.add_argument("--closed-loop-worlds", type=integer, default=200,
+    p.add_argument("--closed-loop-worlds", type=int_in(0, 100_000, "closed_loop_worlds"), default=200,
                    help="closed loop of grid-trained policies on grid / physics / physics+noise: evaluation worlds "
                         "per setting (default 200; 0 skips it); physics+noise takes --noise, --speed-noise and "
                         "--heading-noise when given, else sensor 0.05 cells, speed 0.1, heading 0.05 rad")
-    p.add_argument("--closed-loop-runs", type=positive_int, default=1000,
+    p.add_argument("--closed-loop-runs", type=runs, default=1000,
                    help="runs of the no-corner-cut training dataset of the closed loop (default 1000)")
     p.add_argument("--closed-loop-models", default="rf,mlp", help="models of the closed loop (default rf,mlp)")
-    p.add_argument("--samples-per-move", type=integer, default=1, help="trajectory points per arrived move (default 1)")
+    p.add_argument("--samples-per-move", type=int_in(0, 1000, "samples_per_move"), default=1,
+                   help="trajectory points per arrived move (default 1)")
     p.add_argument("--out", required=True, type=Path, help="report folder (created)")
-    p.add_argument("--json", type=Path, help="also write the summary JSON here")
+    p.add_argument("--json", type=out_file, help="also write the summary JSON here")
 
 
 def cmd_fidelity(args) -> int:
@@ -78,8 +85,8 @@ def cmd_fidelity(args) -> int:
     from ..dataset import load_dataset
     from ..world import GridWorld
 
-    check_out_folder(args.out)
-    check_out_file(args.json, "--json")
+    check_out_folder(args.out, inputs=[args.data, args.map])
+    check_out_file(args.json, "--json", ".json", inputs=[args.data, args.map])
     for flag, path in (("--out", args.out), ("--json", args.json.parent if args.json else None)):
         while path is not None and not path.exists() and path != path.parent:
             path = path.parent
@@ -101,6 +108,8 @@ def cmd_fidelity(args) -> int:
     fcfg = fidelity.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
                                   seed=args.seed if args.seed is not None else 0, closed_loop=loop)
     if args.map is not None:
+        if not args.map.is_file() or args.map.stat().st_size > 10**7:
+            raise UsageError(f"--map: {str(args.map)!r} is not a regular file of at most 10 MB")
         try:
             text = args.map.read_text()
         except (OSError, UnicodeDecodeError) as exc:
@@ -108,6 +117,8 @@ def cmd_fidelity(args) -> int:
         source, label = GridWorld.from_ascii(text), f"map {args.map}"
     elif args.data is not None:
         source, label = load_dataset(args.data), f"dataset {args.data}"
+        if len(source) == 0:
+            raise UsageError(f"--data: {str(args.data)!r} has no rows; the report needs at least one run")
     else:
         config = dataset_config_from_args(args)
         source, label = config, f"preset {args.preset} ({config.runs} runs, seed {config.seed})"
@@ -144,9 +155,9 @@ def parser_reproduce(sub):
     p.add_argument("--split", help="row (the paper's protocol, default), world (the honest table) or both; "
                                    "a later run merges into the same report")
     p.add_argument("--models", help="comma-separated subset of rf,xgb,logreg,svm,nb,knn,mlp (table3)")
-    p.add_argument("--seed", type=integer, default=42)
-    p.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
-    p.add_argument("--runs", type=positive_int, help="shrink every dataset to this many runs (a smoke test)")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=42)
+    p.add_argument("--workers", type=workers, help="worker processes (default: all cores)")
+    p.add_argument("--runs", type=runs, help="shrink every dataset to this many runs (a smoke test)")
     p.add_argument("--overfit-check", action="store_true",
                    help="table4: also train three nets 100 epochs without early stopping (~9 CPU minutes more)")
     add_ray_flag(p)
@@ -198,8 +209,11 @@ def cmd_eda(args) -> int:
     from ..dataset import load_dataset
     from ..experiments.eda import eda_report
 
-    check_out_folder(args.out)
+    check_out_folder(args.out, inputs=[args.data])
     df = load_dataset(args.data)
+    if len(df) < 20 or "action" in df and df["action"].nunique() < 3:
+        raise UsageError(f"--data: {str(args.data)!r} has {len(df)} rows; the analysis needs at least 20 rows "
+                         "and 3 distinct actions (it fits an LDA on a held-out split)")
     res = eda_report(df, args.out, label=str(args.data))
     q = res["numbers"]["conflicts"]["quartile"]
     print(f"{len(df):,} rows: conflicting binned patterns {q['sensors']['conflicting_share']:.1%} without goal "

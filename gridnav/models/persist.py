@@ -23,13 +23,16 @@ import numpy as np
 
 from .. import __version__
 from ..errors import FeatureSetMismatchError, ModelFileError
-from ..features import FEATURE_SETS, check_feature_set, feature_matrix
+from ..features import check_feature_set, feature_matrix
 from ..files import jsonable
-from .registry import MODEL_NAMES, check_model_name, final_estimator, model_name_of
+from .manifest import check_manifest, check_shapes
+from .registry import check_model_name, final_estimator, model_name_of
 
 MANIFEST = "manifest.json"
 FORMAT = "gridnav-model"
 FORMAT_VERSION = 1
+MANIFEST_MAX_BYTES = 2**24
+"""Largest manifest read (a saved one is a few kB)."""
 PICKLE_SUFFIXES = (".pkl", ".pickle", ".joblib", ".pt", ".pth", ".sav")
 
 SKOPS_TRUSTED: tuple[str, ...] = (
@@ -234,6 +237,8 @@ class LoadedModel:
 
 def _read_manifest(folder: Path) -> dict:
     path = folder / MANIFEST
+    if path.stat().st_size > MANIFEST_MAX_BYTES:
+        raise ModelFileError(f"model: {str(path)!r} is larger than {MANIFEST_MAX_BYTES} bytes; not a gridnav manifest")
     try:
         manifest = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -246,11 +251,7 @@ def _read_manifest(folder: Path) -> dict:
     recorded = manifest.pop("manifest_sha256", None)
     if recorded != hashlib.sha256(_canonical(manifest)).hexdigest():
         raise ModelFileError(f"model: {str(path)!r} does not match its recorded sha256 (the manifest was modified)")
-    for key in ("kind", "model_name", "feature_set", "feature_names", "n_features", "files"):
-        if key not in manifest:
-            raise ModelFileError(f"model: {str(path)!r} lacks the field {key!r}")
-    if manifest["model_name"] not in MODEL_NAMES or manifest["feature_set"] not in FEATURE_SETS:
-        raise ModelFileError(f"model: {str(path)!r} names an unknown model or feature set")
+    check_manifest(manifest, path)
     return manifest
 
 
@@ -261,7 +262,7 @@ def _verify_files(folder: Path, manifest: dict) -> None:
             raise ModelFileError(f"model: {str(p)!r} listed in the manifest is missing")
         if _looks_like_pickle(p):
             _refuse_pickle(p)
-        if _sha256(p) != info.get("sha256"):
+        if _sha256(p) != info["sha256"]:
             raise ModelFileError(f"model: {str(p)!r} does not match its recorded sha256 (the file was modified or corrupted)")
 
 
@@ -304,8 +305,22 @@ def _load_mlp(path: Path, manifest: dict):
         params["hidden_layers"] = tuple(params["hidden_layers"])
         est = TorchMLPClassifier(**params)
         n = int(fitted["n_layers"])
+        want = {f"layers.{i}.{p}" for i in range(n) for p in ("weight", "bias")}
+        if fitted["scaled"]:
+            want |= {"scaler.mean", "scaler.scale", "scaler.var"}
+        if set(t) != want:
+            raise ValueError(f"the tensors are not {', '.join(sorted(want))}")
         est.coefs_ = [t[f"layers.{i}.weight"] for i in range(n)]
         est.intercepts_ = [t[f"layers.{i}.bias"] for i in range(n)]
+        widths = [int(manifest["n_features"]), *params["hidden_layers"], len(manifest["classes"])]
+        for i, (w, b) in enumerate(zip(est.coefs_, est.intercepts_)):
+            if w.shape != (widths[i], widths[i + 1]) or b.shape != (widths[i + 1],):
+                raise ValueError(f"layer {i} has shape {w.shape} + {b.shape}, expected "
+                                 f"({widths[i]}, {widths[i + 1]}) + ({widths[i + 1]},)")
+            if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+                raise ValueError(f"layer {i} holds NaN or infinite weights")
+        if fitted["scaled"] and any(t[k].shape != (widths[0],) for k in ("scaler.mean", "scaler.scale", "scaler.var")):
+            raise ValueError(f"the scaler's arrays are not of length {widths[0]}")
     except Exception as exc:
         raise ModelFileError(f"model: {str(path)!r} is not a readable gridnav MLP ({type(exc).__name__}: {exc})") from None
     est.classes_ = np.asarray(manifest["classes"])
@@ -357,6 +372,11 @@ def load_model(path) -> LoadedModel:
         est = _load_mlp(path / "model.safetensors", manifest)
     else:
         raise ModelFileError(f"model: {str(path)!r} has unknown kind {kind!r}")
-    if model_name_of(est) != manifest["model_name"]:
-        raise ModelFileError(f"model: {str(path)!r} holds a {model_name_of(est)} model, but its manifest says {manifest['model_name']}")
+    try:
+        name = model_name_of(est)
+    except Exception:
+        raise ModelFileError(f"model: {str(path)!r} holds a {type(est).__name__}, not a gridnav model") from None
+    if name != manifest["model_name"]:
+        raise ModelFileError(f"model: {str(path)!r} holds a {name} model, but its manifest says {manifest['model_name']}")
+    check_shapes(est, manifest, path / MANIFEST)
     return LoadedModel(est, manifest, path)
