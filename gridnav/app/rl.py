@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .args import Progress, UsageError, check_out_folder, integer, positive_int
+from .args import Progress, UsageError, check_out_folder, int_in, seed, walls
 
 CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
 
@@ -23,9 +23,9 @@ def parser_rl(sub):
     p = sub.add_parser("rl", help="train PPO / DQN (SAC: continuous env) on a gridnav env, save policy + curve")
     p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves) or sac (a Box action env)")
     p.add_argument("--env", default=GRID_ENV_ID, help=f"Gymnasium ID (default {GRID_ENV_ID})")
-    p.add_argument("--steps", type=positive_int, help="training env steps (default: the algorithm's, see gridnav.rl.config)")
-    p.add_argument("--seed", type=integer, default=0, help="network, algorithm and training-env seed (default 0)")
-    p.add_argument("--walls", type=integer, default=0, help="walls per world (default 0)")
+    p.add_argument("--steps", type=int_in(1, 10**9, "steps"), help="training env steps (default: the algorithm's, see gridnav.rl.config)")
+    p.add_argument("--seed", type=seed, default=0, help="network, algorithm and training-env seed (default 0)")
+    p.add_argument("--walls", type=walls, default=0, help="walls per world (default 0)")
     p.add_argument("--out", required=True, type=Path, help="folder for policy.json + policy.safetensors + curve.*")
 
 
