@@ -78,7 +78,7 @@ def _group_alive(pgid: int, until: float) -> bool:
         time.sleep(0.01)
 
 
-def _run_all(cases, parallel: int = 3) -> list[dict]:
+def _run_all(cases, parallel: int = 2) -> list[dict]:
     results: list = [None] * len(cases)
     lock = threading.Lock()
     todo = list(enumerate(cases))
