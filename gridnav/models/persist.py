@@ -15,8 +15,6 @@ import hashlib
 import json
 import os
 import platform
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +22,7 @@ import numpy as np
 from .. import __version__
 from ..errors import FeatureSetMismatchError, ModelFileError
 from ..features import check_feature_set, feature_matrix
-from ..files import jsonable
+from ..files import atomic_folder, jsonable
 from .manifest import check_manifest, check_shapes
 from .registry import check_model_name, final_estimator, model_name_of
 
@@ -137,9 +135,7 @@ def save_model(model, directory, feature_set: str, train_config: dict | None = N
         raise ModelFileError(f"out: {str(directory)!r} is a file; give a folder for the model")
     if directory.is_dir() and any(directory.iterdir()) and not (directory / MANIFEST).is_file():
         raise ModelFileError(f"out: {str(directory)!r} is not empty and holds no gridnav model; refusing to overwrite it")
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", suffix=".part", dir=directory.parent))
-    try:
+    with atomic_folder(directory) as tmp:
         kind, extra = _write_weights(model, name, tmp)
         files = {p.name: {"sha256": _sha256(p), "bytes": p.stat().st_size}
                  for p in sorted(tmp.iterdir()) if p.is_file()}
@@ -153,16 +149,6 @@ def save_model(model, directory, feature_set: str, train_config: dict | None = N
         }
         manifest["manifest_sha256"] = hashlib.sha256(_canonical(manifest)).hexdigest()
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-        if directory.exists():
-            old = directory.with_name(f".{directory.name}.old-{os.getpid()}")
-            os.replace(directory, old)
-            os.replace(tmp, directory)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, directory)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return directory
 
 
