@@ -120,24 +120,58 @@ def dataset_config_from_args(args):
     return replace(base, world=world, **kw)
 
 
+POLICY_KINDS = ("expert", "random", "mapping", "bug2")
+"""The policies ``--policy`` names (besides a model or DAgger folder)."""
+
+
+def final_model_dir(path: Path) -> Path:
+    """A model folder itself, or the last ``iteration_N`` of a DAgger output folder."""
+    if (path / "manifest.json").is_file():
+        return path
+    its = sorted((p for p in path.glob("iteration_*") if (p / "manifest.json").is_file()),
+                 key=lambda p: int(p.name.rpartition("_")[2]) if p.name.rpartition("_")[2].isdigit() else -1)
+    if not its:
+        raise UsageError(f"--policy: {str(path)!r} holds no model (manifest.json) and no DAgger iteration_N/")
+    return its[-1]
+
+
 def load_policy(spec: str, seed: int = 0, features: str | None = None):
-    """``expert``, ``random`` or a saved model directory -> a Policy; with ``features``, the
-    model must have been trained on that feature set."""
+    """``expert``, ``random``, ``mapping``, ``bug2``, a saved model directory or a DAgger output
+    folder (its final iteration) -> a Policy; with ``features``, the model must have been
+    trained on that feature set. A GRU folder gives a :class:`gridnav.models.gru.GRUPolicy`, a
+    model on the ``egomap`` features a :class:`gridnav.mapfeatures.MapFeaturePolicy`."""
     from ..evaluate import ExpertPolicy, ModelPolicy, RandomPolicy
 
     if spec == "expert":
         return ExpertPolicy()
     if spec == "random":
         return RandomPolicy(seed)
+    if spec in ("mapping", "bug2"):
+        from ..policies import Bug2Policy, MappingPolicy
+
+        return MappingPolicy() if spec == "mapping" else Bug2Policy()
     if not Path(spec).is_dir():
-        raise UsageError(f"--policy: {spec!r} is not expert, random, or a model directory")
+        raise UsageError(f"--policy: {spec!r} is not {', '.join(POLICY_KINDS)}, or a model or DAgger folder")
+    folder = final_model_dir(Path(spec))
+    from ..models.gru import is_gru_folder
+
+    if is_gru_folder(folder):
+        from ..models.gru import GRUPolicy, load_gru
+
+        if features is not None and features != "gru":
+            raise UsageError(f"--features: {features!r}, but {str(folder)!r} is a GRU (its own step features)")
+        return GRUPolicy(load_gru(folder))
     from ..features import check_feature_set
     from ..models import load_model
 
-    model = load_model(spec)
+    model = load_model(folder)
     if features is not None:
         check_feature_set(features)
         model.check_feature_set(features)
+    from ..mapfeatures import EGOMAP, MapFeaturePolicy
+
+    if model.feature_set == EGOMAP:
+        return MapFeaturePolicy(model)
     return ModelPolicy(model)
 
 

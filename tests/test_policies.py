@@ -1,0 +1,201 @@
+"""The classical policies under the robot's own observations: bug2 and mapping escape a U-shaped
+trap that a memoryless Random Forest cannot, plan only on what their rays have shown, and run
+in lockstep and one episode at a time alike; the belief map follows the grid's ray rule."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gridnav.dagger import fit
+from gridnav.dataset import DatasetConfig, generate_dataset
+from gridnav.evaluate import EvalConfig, ModelPolicy, evaluate, eval_worlds, observe, run_episodes
+from gridnav.backend import GridBackend
+from gridnav.models import make_model
+from gridnav.policies import BeliefMaps, Bug2Policy, MappingPolicy, egocentric_crops, goal_cells, line_cells
+from gridnav.policies.beliefs import BLOCKED, FREE, UNKNOWN
+from gridnav.world import GridWorld, WorldConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+U_TRAP = """
+....................
+.........G..........
+....................
+....................
+...###########......
+...#.........#......
+...#.........#......
+...#.........#......
+...#....S....#......
+...#.........#......
+....................
+....................
+"""
+
+WALLED_OFF = """
+.........
+..G......
+.........
+#########
+.........
+....S....
+"""
+
+
+@pytest.fixture(scope="module")
+def paper_rf():
+    """The paper's memoryless policy: a Random Forest on dist+dir, behaviour-cloned on 3-wall worlds."""
+    df = generate_dataset(DatasetConfig(runs=120, seed=1, world=WorldConfig(wall_count=3)))
+    return fit(lambda: make_model("rf", random_state=0, n_estimators=10), "dist+dir", df)
+
+
+def run_one(policy, world, **kw):
+    return run_episodes(policy, [world], EvalConfig(**kw))[0]
+
+
+def test_u_trap_defeats_the_memoryless_policy_and_not_the_planners(paper_rf):
+    w = GridWorld.from_ascii(U_TRAP)
+    rf = run_one(ModelPolicy(paper_rf, "dist+dir"), w)
+    assert rf.outcome != "success"
+    for policy, most in ((MappingPolicy(), 40), (Bug2Policy(), 40)):
+        ep = run_one(policy, w)
+        assert ep.outcome == "success", (policy.name, ep.outcome, w.render(ep.cells))
+        assert ep.steps <= most  # optimum 16 moves; the cup costs a detour, not a wander
+    # bug2 leaves the cup round its east side: the hit point is under the top wall, on the m-line
+    ep = run_one(Bug2Policy(), w)
+    assert (8, 6) in ep.cells and max(x for x, _ in ep.cells) == 14
+
+
+def drive(policy, world, steps):
+    """Step one episode by hand (run_episodes needs a reachable goal); returns the cells."""
+    policy.reset([world], "free")
+    b = GridBackend(world)
+    b.reset(world.start)
+    cells = [b.cell]
+    for _ in range(steps):
+        b.step(int(policy.act(observe([b], [world.goal]), np.array([0]))[0]))
+        cells.append(b.cell)
+    return cells
+
+
+def test_bug2_declares_failure_on_an_unreachable_goal():
+    w = GridWorld.from_ascii(WALLED_OFF)  # the goal lies behind a wall spanning the world
+    pol = Bug2Policy()
+    cells = drive(pol, w, 60)
+    assert pol._bugs[0].failed  # it traced the whole boundary back to a state it had been in
+    assert all(y <= 1 for _, y in cells)
+
+
+def test_mapping_keeps_replanning_when_the_goal_is_walled_off():
+    w = GridWorld.from_ascii(WALLED_OFF)
+    pol = MappingPolicy()
+    cells = drive(pol, w, 40)
+    assert all(y <= 1 for _, y in cells)  # never through the wall
+    assert len(set(cells)) >= 9  # it explores the row, looking for a way round
+
+
+def test_mapping_uses_only_what_its_rays_showed():
+    w = GridWorld.from_ascii(U_TRAP)
+    pol = MappingPolicy()
+    pol.reset([w], "free")
+    b = GridBackend(w)
+    b.reset(w.start)
+    obs = observe([b], [w.goal])
+    pol.act(obs, np.array([0]))
+    st = pol.maps.state(0)
+    # from S (8, 3): north 3 free then the top wall at (8, 7); east 4 free then (13, 3)
+    assert [st[y, 8] for y in range(3, 8)] == [FREE, FREE, FREE, FREE, BLOCKED]
+    assert st[3, 13] == BLOCKED and st[3, 12] == FREE
+    assert st[7, 10] == UNKNOWN  # a wall cell no ray has reached
+    # the blocked ends of N, NE, E, W and NW; SE, S and SW run to the world's edge
+    assert sorted(zip(*np.nonzero(pol.maps.occupancy(0)))) == [(3, 3), (3, 13), (7, 4), (7, 8), (7, 12)]
+
+
+def test_goal_cell_from_distance_and_bearing():
+    rng = np.random.default_rng(3)
+    x, y, gx, gy = (rng.integers(0, 50, 200) for _ in range(4))
+    from gridnav.sensors import goal_features
+
+    d, b = goal_features(x, y, gx, gy)
+    got = goal_cells({"cell_x": x, "cell_y": y, "distance_to_goal": d, "goal_direction": b})
+    assert np.array_equal(got, np.column_stack([gx, gy]))
+
+
+def test_belief_rounds_float_readings_like_the_grid():
+    maps = BeliefMaps(1, 6)
+    obs = {f"sensor_{i}": np.array([0.0]) for i in range(8)}
+    obs["sensor_2"] = np.array([2.4])  # east: 2 free cells, then blocked
+    obs["sensor_0"] = np.array([1.6])  # north: 2 free cells, then blocked
+    obs.update(cell_x=np.array([1]), cell_y=np.array([1]))
+    maps.update(obs, np.array([0]))
+    st = maps.state(0)
+    assert [st[1, x] for x in range(1, 5)] == [FREE, FREE, FREE, BLOCKED]
+    assert [st[y, 1] for y in range(1, 5)] == [FREE, FREE, FREE, BLOCKED]
+    # seen free once more than blocked: free again (noise cannot wall a cell seen free)
+    obs["sensor_2"] = np.array([3.0])
+    maps.update(obs, np.array([0]))
+    assert maps.state(0)[1, 4] == FREE
+
+
+def test_egocentric_crop_is_north_up_and_pads_outside_as_blocked():
+    maps = BeliefMaps(1, 4)
+    maps.free[0, 0, 0] = 1
+    maps.blocked[0, 1, 0] = 1  # the cell north of (0, 0)
+    crop = egocentric_crops(maps, [0], [0], [0], 1)[0]
+    assert crop.shape == (2, 3, 3)
+    assert crop[0, 1, 1] == 1 and crop[1, 0, 1] == 1  # centre free; north (row 0) blocked
+    assert crop[1, 2, 1] == 1 and crop[1, 1, 0] == 1  # south and west lie outside: blocked
+    assert crop[:, 1, 2].sum() == 0  # east: unknown
+
+
+def test_line_cells_are_8_connected_and_end_at_the_goal():
+    cells = line_cells((2, 1), (9, 5))
+    assert cells[0] == (2, 1) and cells[-1] == (9, 5)
+    assert all(max(abs(a[0] - b[0]), abs(a[1] - b[1])) == 1 for a, b in zip(cells, cells[1:]))
+
+
+@pytest.mark.parametrize("make", [MappingPolicy, Bug2Policy])
+def test_lockstep_equals_one_at_a_time(make):
+    worlds = eval_worlds(WorldConfig(wall_count=3), 25, 4)
+    a = run_episodes(make(), worlds, EvalConfig(), lockstep=True)
+    b = run_episodes(make(), worlds, EvalConfig(), lockstep=False)
+    assert [e.cells for e in a] == [e.cells for e in b]
+
+
+def test_planners_on_3_wall_worlds_beat_the_paper_policy(paper_rf):
+    """A fixed small setting (200 worlds, seed 11): mapping succeeds on >= 0.98, bug2 >= 0.85,
+    the memoryless forest trained above on far less."""
+    wc = WorldConfig(wall_count=3)
+    mapping, _ = evaluate(MappingPolicy(), wc, 200, 11)
+    bug2, _ = evaluate(Bug2Policy(), wc, 200, 11)
+    rf, _ = evaluate(ModelPolicy(paper_rf, "dist+dir"), wc, 200, 11)
+    assert mapping["success_rate"] >= 0.98
+    assert bug2["success_rate"] >= 0.85
+    assert mapping["success_rate"] >= rf["success_rate"] + 0.1
+
+
+def test_planners_drive_in_physics():
+    pytest.importorskip("pymunk")
+    import physics  # noqa: F401  (registers the backend)
+
+    wc = WorldConfig(wall_count=3, diagonal="no-corner-cut")
+    s, eps = evaluate(MappingPolicy(), wc, 20, 2, EvalConfig(backend="physics"))
+    assert s["success_rate"] >= 0.9
+    s, _ = evaluate(Bug2Policy(), wc, 20, 2, EvalConfig(backend="physics"))
+    assert s["success_rate"] >= 0.6
+
+
+def test_cli_evaluates_bug2_and_mapping(tmp_path):
+    import json
+
+    from gridnav.app.cli import main
+
+    for name in ("bug2", "mapping"):
+        out = tmp_path / f"{name}.json"
+        assert main(["evaluate", "--policy", name, "--worlds", "30", "--walls", "3", "--json", str(out)]) == 0
+        rec = json.loads(out.read_text())
+        assert rec["episodes"] == 30 and rec["success_rate"] >= 0.8
