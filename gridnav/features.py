@@ -17,6 +17,9 @@ FEATURE_SETS: dict[str, list[str]] = {
     "dist": SENSORS + ["distance_to_goal"],
     "dist+dir": SENSORS + ["distance_to_goal", "goal_direction"],
     "dist+dir-sincos": SENSORS + ["distance_to_goal", "goal_direction_sin", "goal_direction_cos"],
+    # the robot's own 11 x 11 egocentric map (gridnav.mapfeatures): needs the map_* columns it computes
+    "egomap": SENSORS + ["distance_to_goal", "goal_direction_sin", "goal_direction_cos"]
+    + [f"map_{c}_{k}" for c in ("free", "blocked") for k in range(121)],
 }
 """Feature set name -> the columns of its matrix, in order."""
 

@@ -104,10 +104,16 @@ def cmd_score(args) -> int:
 
 def parser_dagger(sub):
     p = sub.add_parser("dagger", help="DAgger against behaviour cloning and full-coverage expert data")
-    p.add_argument("--model", default="rf", help="rf, xgb, logreg, svm, nb, knn or mlp")
-    p.add_argument("--features", default="dist+dir")
+    p.add_argument("--model", default="rf", help="rf, xgb, logreg, svm, nb, knn, mlp, or gru (a recurrent memory policy)")
+    p.add_argument("--features", default="dist+dir", help="dist+dir (default), dist, dist+dir-sincos, or egomap "
+                   "(the robot's own 11x11 map, for a memory-as-a-map model); ignored by gru")
+    p.add_argument("--expert", default="astar", help="label source: astar (the full-map A* expert, default) or "
+                   "mapping (A* on the robot's own map: sees only what the robot saw)")
+    p.add_argument("--epochs", type=positive_int, help="gru: epochs of behaviour cloning (default 12)")
+    p.add_argument("--refit-epochs", type=positive_int, default=4,
+                   help="gru: epochs per DAgger iteration, warm-started from the last model (default 4)")
     p.add_argument("--iterations", type=integer, default=5)
-    p.add_argument("--runs", type=positive_int, default=3000, help="training worlds")
+    p.add_argument("--runs", type=positive_int, help="training worlds (default 3000; gru and egomap 1000)")
     p.add_argument("--walls", type=integer, default=0)
     p.add_argument("--backend", default="grid", help="grid (default) or physics (labels use no-corner-cut)")
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
@@ -132,6 +138,14 @@ def cmd_dagger(args) -> int:
     from ..world import WorldConfig
 
     check_out_folder(args.out)
+    from ..policies.imitation import make_expert
+
+    make_expert(args.expert)
+    memory = args.model == "gru" or args.features == "egomap" or args.expert != "astar"
+    if args.runs is None:
+        args.runs = 1000 if memory else 3000
+    if memory:
+        return _memory_dagger(args)
     check_model_name(args.model)
     check_feature_set(args.features)
     register_backends()
@@ -171,3 +185,68 @@ def cmd_dagger(args) -> int:
     print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
     return 0
 
+
+
+def _dagger_config(args):
+    from ..dagger import DaggerConfig
+    from ..dataset import DatasetConfig
+    from ..evaluate import EvalConfig
+    from ..world import WorldConfig
+
+    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
+                          seed=args.seed)
+    return DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
+                        eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
+
+
+def _memory_dagger(args) -> int:
+    """``dagger`` for memory policies (gru, egomap) or with the mapping expert
+    (:func:`gridnav.policies.imitation.memory_dagger`): iteration_0 is behaviour cloning."""
+    import json
+
+    from ..features import check_feature_set
+    from ..files import write_text_atomic
+    from ..models import check_model_name, make_model, save_model
+    from ..policies.imitation import ClassifierLearner, GRULearner, memory_dagger
+
+    if args.full_coverage:
+        raise UsageError("--full-coverage: only for a classifier on dist/dist+dir features with --expert astar")
+    register_backends()
+    config = _dagger_config(args)
+    if args.model == "gru":
+        from ..models.gru import GRUConfig, save_gru
+
+        gru = GRUConfig(seed=args.seed, **({"epochs": args.epochs} if args.epochs else {}))
+        learner = GRULearner(gru, refit_epochs=args.refit_epochs)
+        features = "gru"
+    else:
+        check_model_name(args.model)
+        check_feature_set(args.features)
+        learner = ClassifierLearner(lambda: make_model(args.model, random_state=args.seed), args.features)
+        features = args.features
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    meta = {"dataset": config.train.to_dict(), "expert": args.expert}
+
+    def done(it):
+        out = args.out / f"iteration_{it.iteration}"
+        tc = {"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "expert": args.expert}, **meta}
+        if args.model == "gru":
+            save_gru(it.model, out, tc)
+        else:
+            save_model(it.model, out, features, train_config=tc)
+        rows.append({"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "seconds": time.perf_counter() - t0,
+                     **it.summary})
+        print(f"iteration {it.iteration}  beta {it.beta:.3f}  rows {it.rows:>8}  success {it.summary['success_rate']:.3f}"
+              f"  SPL {it.summary['spl']:.3f}  collisions {it.summary['collision_rate']:.3f}"
+              f"  4+ {it.summary['by_deviation']['4+']['success_rate']:.3f}  ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    memory_dagger(learner, config, args.expert, on_iteration=done)
+    result = {"model": args.model, "features": features, "expert": args.expert, "backend": args.backend,
+              "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": None}
+    write_text_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
+    plot_dagger(rows, None, args.out / "success.png")
+    write_text_atomic(args.out / "report.md", dagger_report(rows, None, args.model, features, args.backend))
+    print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
+    return 0

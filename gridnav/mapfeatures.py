@@ -1,0 +1,58 @@
+"""The ``egomap`` feature set: memory as a map. The robot's own belief map (what its rays have
+revealed so far, :class:`gridnav.policies.beliefs.BeliefMaps`), cropped to 11 x 11 cells around
+it, north up, as two channels (known free, known blocked; neither = unknown; outside the arena =
+blocked), beside the 8 readings, distance_to_goal and the sin/cos of goal_direction.
+
+Because the map is built from the episode's history, the features exist only along an episode:
+:class:`MapTracker` keeps one belief map per episode and turns observation rows into feature
+rows; :class:`MapFeaturePolicy` drives any classifier fitted on them (a saved model whose feature
+set is ``egomap``), in lockstep, one map per episode.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .features import FEATURE_SETS, feature_matrix
+from .policies.beliefs import BeliefMaps, egocentric_crops
+
+EGOMAP = "egomap"
+RADIUS = 5
+"""Crop half-side, cells (11 x 11)."""
+MAP_COLUMNS = [c for c in FEATURE_SETS[EGOMAP] if c.startswith("map_")]
+assert len(MAP_COLUMNS) == 2 * (2 * RADIUS + 1) ** 2
+
+
+class MapTracker:
+    """Belief maps of a batch of episodes -> ``egomap`` feature rows."""
+
+    def __init__(self, episodes: int, size: int):
+        self.maps = BeliefMaps(episodes, size)
+
+    def columns(self, obs, episodes) -> dict:
+        """The observation columns plus the map_* columns, after folding the rows into their maps."""
+        self.maps.update(obs, episodes)
+        crops = egocentric_crops(self.maps, episodes, obs["cell_x"], obs["cell_y"], RADIUS)
+        flat = crops.reshape(len(crops), -1)
+        out = dict(obs)
+        out.update({c: flat[:, k] for k, c in enumerate(MAP_COLUMNS)})
+        return out
+
+    def features(self, obs, episodes) -> np.ndarray:
+        return feature_matrix(self.columns(obs, episodes), EGOMAP)
+
+
+class MapFeaturePolicy:
+    """A classifier on the robot's own egocentric map (feature set ``egomap``)."""
+
+    def __init__(self, model, name: str | None = None):
+        self.model = model
+        self.name = name or f"{getattr(model, 'model_name', 'model')}+egomap"
+
+    def reset(self, worlds, diagonal):
+        self.tracker = MapTracker(len(worlds), worlds[0].size if len(worlds) else 1)
+
+    def act(self, obs, episodes):
+        from .models import predict_model
+
+        return np.asarray(predict_model(self.model, self.tracker.features(obs, episodes)), dtype=np.int64)
