@@ -43,10 +43,13 @@ class MapTracker:
 
 
 class MapFeaturePolicy:
-    """A classifier on the robot's own egocentric map (feature set ``egomap``)."""
+    """A classifier on the robot's own egocentric map (feature set ``egomap``).
 
-    def __init__(self, model, name: str | None = None):
-        self.model = model
+    ``mask_blocked``: the most probable move among those the rays show free (invalid-action
+    masking, as :class:`gridnav.models.gru.GRUPolicy`); off: the classifier's ``predict``."""
+
+    def __init__(self, model, name: str | None = None, mask_blocked: bool = True):
+        self.model, self.mask_blocked = model, mask_blocked
         self.name = name or f"{getattr(model, 'model_name', 'model')}+egomap"
 
     def reset(self, worlds, diagonal):
@@ -55,4 +58,12 @@ class MapFeaturePolicy:
     def act(self, obs, episodes):
         from .models import predict_model
 
-        return np.asarray(predict_model(self.model, self.tracker.features(obs, episodes)), dtype=np.int64)
+        X = self.tracker.features(obs, episodes)
+        classes = getattr(self.model, "classes_", None)
+        if not self.mask_blocked or classes is None or not hasattr(self.model, "predict_proba"):
+            return np.asarray(predict_model(self.model, X), dtype=np.int64)
+        proba = np.full((len(X), 8), -1.0)
+        proba[:, np.asarray(classes, dtype=np.int64)] = self.model.predict_proba(X)
+        free = X[:, :8] >= 0.5
+        proba = np.where(free | ~free.any(axis=1, keepdims=True), proba, -2.0)
+        return np.argmax(proba, axis=1).astype(np.int64)

@@ -199,3 +199,29 @@ def test_cli_evaluates_bug2_and_mapping(tmp_path):
         assert main(["evaluate", "--policy", name, "--worlds", "30", "--walls", "3", "--json", str(out)]) == 0
         rec = json.loads(out.read_text())
         assert rec["episodes"] == 30 and rec["success_rate"] >= 0.8
+
+
+def test_map_feature_model_dagger_saves_and_reloads_as_a_map_policy(tmp_path):
+    import json
+
+    from gridnav.app.args import load_policy
+    from gridnav.app.cli import main
+    from gridnav.mapfeatures import MapFeaturePolicy
+
+    out = tmp_path / "m"
+    assert main(["dagger", "--model", "rf", "--features", "egomap", "--expert", "mapping", "--runs", "15",
+                 "--iterations", "1", "--walls", "3", "--eval-worlds", "10", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    policy = load_policy(str(out))
+    assert isinstance(policy, MapFeaturePolicy) and m["features"] == "egomap"
+    worlds = eval_worlds(WorldConfig(wall_count=3), 10, 1)
+    a = run_episodes(policy, worlds, EvalConfig(), lockstep=True)
+    b = run_episodes(load_policy(str(out / "iteration_1")), worlds, EvalConfig(), lockstep=False)
+    assert [e.actions for e in a] == [e.actions for e in b]  # the folder's final model, one map per episode
+
+
+def test_example_runs_headless_in_seconds():
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / "memory_and_maps.py"), "--runs", "15", "--worlds", "15"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "mapping in a U-shaped trap: success" in r.stdout and "gru DAgger" in r.stdout

@@ -178,16 +178,21 @@ class MemoryIteration:
 
 
 def memory_dagger(learner, config, expert: str = "astar",
-                  on_iteration: Callable[[MemoryIteration], None] | None = None) -> list[MemoryIteration]:
+                  on_iteration: Callable[[MemoryIteration], None] | None = None,
+                  worlds=None, eval_on=None) -> list[MemoryIteration]:
     """Behaviour cloning then ``config.iterations`` DAgger iterations (a
     :class:`gridnav.dagger.DaggerConfig`: its training worlds, beta schedule, evaluation) for a
-    ``GRULearner`` or ``ClassifierLearner``, labels from ``expert`` (``astar`` or ``mapping``)."""
+    ``GRULearner`` or ``ClassifierLearner``, labels from ``expert`` (``astar`` or ``mapping``).
+    ``worlds`` replaces the config's training worlds and ``eval_on`` its evaluation worlds by
+    given lists of worlds (hand-made families, as in the tests)."""
     from ..dataset import rebuild_world
+    from ..evaluate import summarize
 
     make_expert(expert)
     train = config.train
-    worlds = [rebuild_world(train, r) for r in range(train.runs)]
-    size = train.world.size
+    if worlds is None:
+        worlds = [rebuild_world(train, r) for r in range(train.runs)]
+    size = worlds[0].size
     collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
                          loop_window=0, step_cap_factor=config.eval.step_cap_factor, physics=config.eval.physics)
     logs: list[EpisodeLog] = []
@@ -198,7 +203,11 @@ def memory_dagger(learner, config, expert: str = "astar",
         run_episodes(rec, worlds, collect, seed=config.seed)
         logs.extend(rec.logs)
         model = learner.fit(logs, size)
-        summary, _ = evaluate(learner.policy(model), train.world, config.eval_worlds, config.seed, config.eval)
+        if eval_on is None:
+            summary, _ = evaluate(learner.policy(model), train.world, config.eval_worlds, config.seed, config.eval)
+        else:
+            summary = summarize(run_episodes(learner.policy(model), eval_on, config.eval, seed=config.seed),
+                                seed=config.seed)
         it = MemoryIteration(i, beta, sum(len(log.labels) for log in logs), summary, model)
         out.append(it)
         if on_iteration is not None:
