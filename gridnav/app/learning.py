@@ -113,7 +113,7 @@ def parser_dagger(sub):
     p.add_argument("--refit-epochs", type=positive_int, default=4,
                    help="gru: epochs per DAgger iteration, warm-started from the last model (default 4)")
     p.add_argument("--iterations", type=integer, default=5)
-    p.add_argument("--runs", type=positive_int, help="training worlds (default 3000; gru and egomap 1000)")
+    p.add_argument("--runs", type=positive_int, help="training worlds (default 3000; gru 2000, other memory learners 1000)")
     p.add_argument("--walls", type=integer, default=0)
     p.add_argument("--backend", default="grid", help="grid (default) or physics (labels use no-corner-cut)")
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
@@ -141,9 +141,11 @@ def cmd_dagger(args) -> int:
     from ..policies.imitation import make_expert
 
     make_expert(args.expert)
-    memory = args.model == "gru" or args.features == "egomap" or args.expert != "astar"
+    from ..models.registry import SEQUENCE_MODEL_NAMES
+
+    memory = args.model in SEQUENCE_MODEL_NAMES or args.features == "egomap" or args.expert != "astar"
     if args.runs is None:
-        args.runs = 1000 if memory else 3000
+        args.runs = (2000 if args.model == "gru" else 1000) if memory else 3000
     if memory:
         return _memory_dagger(args)
     check_model_name(args.model)

@@ -32,6 +32,10 @@ from .svc import blas_predict_applies, svc_predict_blas
 MODEL_NAMES: tuple[str, ...] = ("rf", "xgb", "logreg", "svm", "nb", "knn", "mlp")
 """CLI names of the seven classifiers, in the paper's order of description."""
 
+SEQUENCE_MODEL_NAMES: tuple[str, ...] = ("gru",)
+"""Models over an episode's observation history, outside the classifier interface above (one row
+in, one move out): ``gru`` is :mod:`gridnav.models.gru` (trained by ``gridnav dagger --model gru``)."""
+
 PAPER_NAMES: dict[str, str] = {
     "rf": "Random Forest", "xgb": "XGBoost", "logreg": "Logistic Regression",
     "svm": "Support Vector Machine", "nb": "Naive Bayes", "knn": "K-Nearest Neighbors",
