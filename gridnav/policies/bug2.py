@@ -1,15 +1,19 @@
 """``bug2`` (Lumelsky and Stepanov 1987) on the grid, with the rays as contact sensing.
 
-The m-line is the straight start-goal segment. In
-*motion to goal* the robot steps to the next m-line cell. When that move is not legal (the
-ray in its direction reads 0, or under no-corner-cut a corner is blocked) the cell is a *hit
-point* and the robot *follows the boundary*: Moore-neighbour tracing, i.e. from the direction
-of the last blocked neighbour it turns clockwise to the first legal move (the obstacle stays on
-its left), so it circles the obstacle's boundary. It *leaves* the boundary on reaching an m-line
-cell closer to the goal than the hit point (further along the m-line) from which the next m-line
-move is legal. Coming back to the hit point in the same tracing state (cell and blocked
-direction: Jacob's stopping criterion) declares failure (the goal is unreachable from there);
-a failed robot takes the move closest in bearing to the goal among its free neighbours.
+The m-line is the straight start-goal segment; a cell's ``side`` is its signed distance from
+it and its ``progress`` the projection along it (cells). In *motion to goal* the robot takes
+the m-line move: of the neighbours closer to the goal, the one nearest the line. When that move
+is not legal (the ray in its direction reads 0, or under no-corner-cut a corner is blocked) the
+cell is a *hit point* and the robot *follows the boundary*: Moore-neighbour tracing, i.e. from
+the direction of the last blocked neighbour it turns to the first legal move, so it circles the
+obstacle's boundary. The side is chosen at the hit point: the turn whose first move heads closer
+to the goal's bearing (``choose_side``; Bug2 proper fixes one side, which measured 0.857 instead
+of 0.894 on 300 3-wall worlds). It *leaves* the boundary at an m-line cell (within half a cell of
+the line, or the line was crossed by the last move) with more progress than the hit point, from
+which the m-line move is legal. A repeated tracing state (cell and blocked direction: Jacob's
+stopping criterion) means a whole circuit without a leave point: failure (the goal is
+unreachable); a failed robot takes the move closest in bearing to the goal among its free
+neighbours.
 
 Only the robot's observations are used: its 8 readings (is each neighbour free?), its cell and
 its goal features (the goal cell from the first observation); never the world's occupancy.
