@@ -7,8 +7,8 @@ is not legal (the ray in its direction reads 0, or under no-corner-cut a corner 
 cell is a *hit point* and the robot *follows the boundary*: Moore-neighbour tracing, i.e. from
 the direction of the last blocked neighbour it turns to the first legal move, so it circles the
 obstacle's boundary. The side is chosen at the hit point: the turn whose first move heads closer
-to the goal's bearing (``choose_side``; Bug2 proper fixes one side, which measured 0.857 instead
-of 0.894 on 300 3-wall worlds). It *leaves* the boundary at an m-line cell (within half a cell of
+to the goal's bearing (``choose_side``; Bug2 proper fixes one side: 0.836 success instead
+of 0.894 on 1,000 fresh 3-wall grid worlds, seed 0). It *leaves* the boundary at an m-line cell (within half a cell of
 the line, or the line was crossed by the last move) with more progress than the hit point, from
 which the m-line move is legal. A repeated tracing state (cell and blocked direction: Jacob's
 stopping criterion) means a whole circuit without a leave point: failure (the goal is
