@@ -46,13 +46,16 @@ class MapFeaturePolicy:
     """A classifier on the robot's own egocentric map (feature set ``egomap``).
 
     ``mask_blocked``: the most probable move among those the rays show free (invalid-action
-    masking, as :class:`gridnav.models.gru.GRUPolicy`); off: the classifier's ``predict``."""
+    masking under the episode's diagonal rule, as :class:`gridnav.models.gru.GRUPolicy`); off: the classifier's ``predict``."""
 
     def __init__(self, model, name: str | None = None, mask_blocked: bool = True):
         self.model, self.mask_blocked = model, mask_blocked
         self.name = name or f"{getattr(model, 'model_name', 'model')}+egomap"
 
     def reset(self, worlds, diagonal):
+        from .directions import rule_code
+
+        self._rule = rule_code(diagonal)
         self.tracker = MapTracker(len(worlds), worlds[0].size if len(worlds) else 1)
 
     def act(self, obs, episodes):
@@ -62,8 +65,8 @@ class MapFeaturePolicy:
         classes = getattr(self.model, "classes_", None)
         if not self.mask_blocked or classes is None or not hasattr(self.model, "predict_proba"):
             return np.asarray(predict_model(self.model, X), dtype=np.int64)
+        from .models.gru import mask_illegal
+
         proba = np.full((len(X), 8), -1.0)
         proba[:, np.asarray(classes, dtype=np.int64)] = self.model.predict_proba(X)
-        free = X[:, :8] >= 0.5
-        proba = np.where(free | ~free.any(axis=1, keepdims=True), proba, -2.0)
-        return np.argmax(proba, axis=1).astype(np.int64)
+        return np.argmax(mask_illegal(proba, obs, self._rule), axis=1).astype(np.int64)

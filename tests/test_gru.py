@@ -102,6 +102,12 @@ def test_masked_policy_never_drives_into_a_cell_its_rays_show_blocked(model):
             assert sensors[a] >= 1 or not (np.asarray(sensors) >= 1).any()
 
 
+def test_masked_policy_never_cuts_a_corner_under_no_corner_cut(model):
+    worlds = eval_worlds(WorldConfig(wall_count=3, obstacle_prob=0.3, diagonal="no-corner-cut"), 30, 8)
+    eps = run_episodes(GRUPolicy(model), worlds, EvalConfig(diagonal="no-corner-cut", on_collision="stay", loop_window=0))
+    assert not any("collision" in e.statuses for e in eps)
+
+
 def cup(rng, size=14):
     """A U-shaped cup open to the south, the start inside it, the goal north of its top wall."""
     from gridnav.world import GridWorld

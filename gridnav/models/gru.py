@@ -204,16 +204,32 @@ def fit_gru(sequences, labels, config: GRUConfig = GRUConfig(), progress=None, i
     return model
 
 
+def mask_illegal(scores: np.ndarray, obs, rule: int) -> np.ndarray:
+    """``scores`` (N, 8) with the moves the rows' rays show illegal under ``rule`` set to -inf
+    (rows where every move is illegal are left as they are)."""
+    from ..policies.beliefs import readings
+    from ..policies.mapping import free_neighbour_mask
+
+    masks = free_neighbour_mask(readings(obs), rule)
+    ok = ((masks[:, None] >> np.arange(8)[None, :]) & 1) == 1
+    return np.where(ok | ~ok.any(axis=1, keepdims=True), scores, -np.inf)
+
+
 class GRUPolicy:
     """A GRU driving every episode of a batch; episode i keeps its own hidden state, first cell
     and previous move, so lockstep and one-at-a-time evaluation give the same moves."""
 
     def __init__(self, model: GRUModel, name: str = "gru", mask_blocked: bool = True):
-        """``mask_blocked``: choose the most likely move among those the rays show free (a move
-        into a neighbour that reads 0 is never taken; invalid-action masking), else the argmax."""
+        """``mask_blocked``: choose the most likely move among those the rays show legal under the
+        episode's diagonal rule (:func:`gridnav.policies.mapping.free_neighbour_mask`: a move into
+        a neighbour that reads 0, or past a blocked corner under no-corner-cut, is never taken;
+        invalid-action masking), else the argmax."""
         self.model, self.name, self.mask_blocked = model, name, mask_blocked
 
     def reset(self, worlds, diagonal):
+        from ..directions import rule_code
+
+        self._rule = rule_code(diagonal)
         n = len(worlds)
         self._h = np.zeros((n, self.model.config.hidden), dtype=np.float32)
         self._prev = np.full(n, -1, dtype=np.int64)
@@ -233,8 +249,7 @@ class GRUPolicy:
         logits, h = self.model.step(self.features(obs, episodes), self._h[episodes])
         self._h[episodes] = h
         if self.mask_blocked:
-            free = np.column_stack([np.asarray(obs[f"sensor_{i}"], dtype=np.float64) for i in range(8)]) >= 0.5
-            logits = np.where(free | ~free.any(axis=1, keepdims=True), logits, -np.inf)
+            logits = mask_illegal(logits, obs, self._rule)
         moves = np.argmax(logits, axis=1).astype(np.int64)
         self._prev[episodes] = moves
         return moves
