@@ -1,8 +1,23 @@
-"""Labelled datasets: the A* expert's rollouts as a table, presets, and files.
+"""Labelled datasets: the expert's rollouts as a table, presets, and files.
 
-One row per step of each run's A* path (the goal cell excluded), with the paper's Table 1
-columns plus ``optimal_actions``, the bitmask of every optimal move at that cell (the recorded
-``action``, A*'s choice, is always one of them).
+One row per step of each run's expert path (the goal cell excluded), with the paper's Table 1
+columns plus ``optimal_actions``, the bitmask of every optimal move at that cell from the goal's
+distance field (the same for every expert; the recorded ``action``, the expert's choice, is
+always one of them). The expert (:data:`EXPERTS`) decides which optimal path a run follows:
+
+- ``paper``: the paper's A* (:mod:`gridnav.paper_expert`): one forward search per run from the
+  start; the rows are that path's cells and the labels its moves. The presets' expert, so they
+  give the paper's labels.
+- ``bearing``: from the start, always the optimal move closest to the goal bearing
+  (:func:`gridnav.directions.closest_to_bearing`, the evaluation expert's rule). Its label is a
+  function of the cell and the goal alone, never of where the run started. The default
+  elsewhere: what a policy sees (the goal bearing) decides every tie, and a learned policy is
+  scored in closed loop against the same rule.
+- ``astar-goal``: gridnav's reverse A* (:func:`gridnav.expert.search_kernel`), every dataset's
+  expert before gridnav 0.2 (files without an ``expert`` field were made with it). Kept so those
+  datasets can be rebuilt, not recommended: its tie-break depends on where the start is (on an
+  empty 20x20 grid with a fixed goal the move at a cell changes with the start at 51.5% of
+  cells), which no feature can see.
 
 Run ``r`` of a dataset with seed ``s`` draws from
 ``Generator(PCG64(SeedSequence(s).spawn(runs)[r]))``, so the table is the same for any number
@@ -25,9 +40,11 @@ from numba import njit
 from . import __version__
 from ._rng import fill_random, pcg64_seeded
 from .errors import ConfigError, DatasetError, WorldGenerationError
+from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
+from .paper_expert import paper_scratch, paper_search
 from .files import AtomicFile
-from .sensors import goal_features, ray_counts
+from .sensors import bearing, goal_features, ray_counts
 from .validate import check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
 
@@ -40,6 +57,10 @@ DTYPES = {"timestamp": "int64", "run_id": "int64", "position_x": "int16", "posit
           "goal_direction": "float64", "action": "int8", "optimal_actions": "uint8"}
 FORMATS = ("parquet", "csv")
 METADATA_KEY = b"gridnav"
+EXPERTS: tuple[str, ...] = ("paper", "bearing", "astar-goal")
+"""Which optimal path a run's rows follow (module docstring); index = the kernel's code."""
+LEGACY_EXPERT = "astar-goal"
+"""The expert of a dataset whose metadata names none (written before the field existed)."""
 ProgressFn = Callable[[int, int], None]
 
 
@@ -55,8 +76,11 @@ class DatasetConfig:
     """Root of every run's random stream (0 <= seed < 2**63)."""
     workers: int = 1
     """Worker processes; the output does not depend on it."""
+    expert: str = "bearing"
+    """Which optimal path each run follows and labels (:data:`EXPERTS`, module docstring)."""
 
     def __post_init__(self):
+        check_choice("expert", self.expert, EXPERTS)
         check_int("runs", self.runs, 1, 2**40)
         check_int("seed", self.seed, 0, 2**63 - 1)
         check_int("workers", self.workers, 1, 256)
@@ -64,19 +88,24 @@ class DatasetConfig:
             raise ConfigError("world", self.world, "a WorldConfig")
 
     def to_dict(self) -> dict:
-        return {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers}
+        return {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers,
+                "expert": self.expert}
 
     @classmethod
     def from_dict(cls, d: dict) -> "DatasetConfig":
-        return cls(runs=d["runs"], world=WorldConfig.from_dict(d["world"]), seed=d["seed"], workers=d.get("workers", 1))
+        """The config of ``to_dict``; without ``expert`` (files before the field) the legacy
+        expert, :data:`LEGACY_EXPERT`, which made them."""
+        return cls(runs=d["runs"], world=WorldConfig.from_dict(d["world"]), seed=d["seed"],
+                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT))
 
 
 PRESETS: dict[str, DatasetConfig] = {
-    "paper-3k": DatasetConfig(runs=3000),
-    "paper-10k": DatasetConfig(runs=10000),
-    "paper-10k-3walls": DatasetConfig(runs=10000, world=WorldConfig(wall_count=3)),
+    "paper-3k": DatasetConfig(runs=3000, expert="paper"),
+    "paper-10k": DatasetConfig(runs=10000, expert="paper"),
+    "paper-10k-3walls": DatasetConfig(runs=10000, world=WorldConfig(wall_count=3), expert="paper"),
 }
-"""The paper's Table 2 datasets (goal direction is a training-time choice, not a file)."""
+"""The paper's Table 2 datasets, labelled by the paper's expert (goal direction is a
+training-time choice, not a file)."""
 
 
 def preset(name: str) -> DatasetConfig:
@@ -97,9 +126,11 @@ def rebuild_world(config: DatasetConfig, run_id: int):
 
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                 block_size, g, parent, closed, kf, kg, ks, knode, heap, px, py,
+                 block_size, expert, btab, g, parent, closed, kf, kg, ks, knode, heap, px, py,
                  o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
-    """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`).
+    """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`)
+    with expert ``expert`` (index into :data:`EXPERTS`; ``btab[dy + size - 1, dx + size - 1]``
+    is :func:`gridnav.sensors.bearing` of (dx, dy), for the bearing expert).
     Returns (next run, rows written): stops early when the buffers are full, or at a run whose
     world cannot be generated (fail[0] = run, fail[1:3] = attempts failing the distance /
     connectivity constraint)."""
@@ -108,6 +139,7 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
     sg = np.empty(4, dtype=np.int64)
     block = np.empty(block_size)
     sens = np.empty((1, 8), dtype=np.int64)
+    cell_g, cell_e, ent, hkey, hidx = paper_scratch(size, size)
     rows = 0
     for r in range(lo, hi):
         st = pcg64_seeded(seed, r)
@@ -129,7 +161,26 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             fail[1] = far
             fail[2] = link
             return r, rows
-        n = trace_path(parent, sg[1] * size + sg[0], size, px, py)
+        gx = sg[2]
+        gy = sg[3]
+        if expert == 0:  # the paper's forward A*
+            n = paper_search(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, px, py)
+        elif expert == 1:  # the bearing-closest optimal move, from the start on
+            x = sg[0]
+            y = sg[1]
+            n = 1
+            px[0] = x
+            py[0] = y
+            while x != gx or y != gy:
+                i = closest_to_bearing_one(optimal_mask_at(occ, g, closed, x, y, rule),
+                                           btab[gy - y + size - 1, gx - x + size - 1])
+                x += _DX[i]
+                y += _DY[i]
+                px[n] = x
+                py[n] = y
+                n += 1
+        else:
+            n = trace_path(parent, sg[1] * size + sg[0], size, px, py)
         if rows + n - 1 > cap:
             return r, rows
         for k in range(n - 1):
@@ -144,10 +195,17 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             for i in range(8):
                 if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
                     o_act[rows] = i
-            o_gx[rows] = sg[2]
-            o_gy[rows] = sg[3]
+            o_gx[rows] = gx
+            o_gy[rows] = gy
             rows += 1
     return hi, rows
+
+
+def _bearing_table(size: int) -> np.ndarray:
+    """``bearing(dx, dy)`` at ``[dy + size - 1, dx + size - 1]`` for |dx|, |dy| < size: the
+    goal_direction column's own values, so the bearing expert sees exactly what the rows hold."""
+    d = np.arange(-(size - 1), size, dtype=np.float64)
+    return np.ascontiguousarray(bearing(d[None, :], d[:, None]))
 
 
 def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
@@ -155,6 +213,7 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     w = config.world
     args = kernel_args(w)
     ws = Workspace(w.size * w.size)
+    btab = _bearing_table(w.size)
     parts = []
     r = lo
     while r < hi:
@@ -164,7 +223,7 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
                    mask=np.empty(cap, np.int64), gx=np.empty(cap, np.int64), gy=np.empty(cap, np.int64))
         fail = np.full(3, -1, dtype=np.int64)
         nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size,
-                                  *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
+                                  EXPERTS.index(config.expert), btab, *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
         if fail[0] >= 0:
             raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
         parts.append({k: v[:rows] for k, v in buf.items()})

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .validate import check_choice
 
@@ -59,18 +60,46 @@ TIE_TOL = 1e-12
 """Two moves whose angular errors differ by less than this are tied (radians)."""
 
 
+@njit(cache=True)
+def closest_to_bearing_one(mask, bearing):
+    """The goal-closest tie-break for one cell (numba-callable; :func:`closest_to_bearing` runs
+    it on every row, so there is one implementation): of the moves in bitmask ``mask`` (bits
+    0..7), the one whose heading is closest to ``bearing`` (radians clockwise from north); ties
+    within :data:`TIE_TOL` go to the lowest index; an empty mask, or a bearing that is not
+    finite, gives 0."""
+    if mask & 0xFF == 0 or not np.isfinite(bearing):
+        return 0
+    best = np.inf
+    for i in range(8):
+        if (mask >> i) & 1:
+            gap = abs((HEADING[i] - bearing + math.pi) % (2 * math.pi) - math.pi)
+            if gap < best:
+                best = gap
+    for i in range(8):
+        if (mask >> i) & 1:
+            gap = abs((HEADING[i] - bearing + math.pi) % (2 * math.pi) - math.pi)
+            if gap <= best + TIE_TOL:
+                return i
+    return 0
+
+
+@njit(cache=True)
+def _closest_many(masks, bearings, out):
+    for k in range(masks.shape[0]):
+        out[k] = closest_to_bearing_one(masks[k], bearings[k])
+
+
 def closest_to_bearing(masks, bearings) -> np.ndarray:
     """For each row, the move in bitmask ``masks`` whose heading is closest to ``bearings``
     (radians clockwise from north); ties within :data:`TIE_TOL` go to the lowest index; an empty
     mask gives 0. The one goal-closest tie-break of gridnav: the evaluation expert, the
-    ``bearing`` relabelling and DAgger all call it. Scalars in, a 0-d array out."""
+    ``bearing`` dataset expert, the ``bearing`` relabelling and DAgger all call it (row by row,
+    :func:`closest_to_bearing_one`). Scalars in, a 0-d array out."""
     masks = np.asarray(masks, dtype=np.int64)
     b = np.asarray(bearings, dtype=np.float64)
     shape = np.broadcast_shapes(masks.shape, b.shape)
-    masks, b = np.broadcast_to(masks, shape).ravel(), np.broadcast_to(b, shape).ravel()
-    gap = np.abs((HEADING[None, :] - b[:, None] + math.pi) % (2 * math.pi) - math.pi)
-    bits = ((masks[:, None] >> np.arange(8)[None, :]) & 1) == 1
-    gap = np.where(bits, gap, np.inf)
-    best = gap.min(axis=1, keepdims=True)
-    out = np.argmax(gap <= best + TIE_TOL, axis=1)
-    return np.where(masks & 0xFF, out, 0).reshape(shape)
+    masks = np.ascontiguousarray(np.broadcast_to(masks, shape).ravel())
+    b = np.ascontiguousarray(np.broadcast_to(b, shape).ravel())
+    out = np.empty(masks.shape[0], dtype=np.int64)
+    _closest_many(masks, b, out)
+    return out.reshape(shape)
