@@ -116,7 +116,7 @@ def dataset_config_from_args(args):
     if "size" in world_kw and "min_start_goal_distance" not in world_kw:
         world_kw["min_start_goal_distance"] = default_distance(world_kw["size"], base.world.min_start_goal_distance)
     world = replace(base.world, **world_kw) if world_kw else base.world
-    kw = {f: getattr(args, f) for f in ("runs", "seed", "workers") if getattr(args, f, None) is not None}
+    kw = {f: getattr(args, f) for f in ("runs", "seed", "workers", "expert") if getattr(args, f, None) is not None}
     return replace(base, world=world, **kw)
 
 

@@ -20,6 +20,9 @@ def parser_generate(sub):
     p.add_argument("--wall-max-len", type=integer)
     p.add_argument("--min-distance", type=number)
     p.add_argument("--diagonal", choices=None, help="free (default) or no-corner-cut")
+    p.add_argument("--expert", help="which optimal path labels each run: paper (the paper's A*, the presets' "
+                                    "default), bearing (the optimal move nearest the goal bearing; the default "
+                                    "without a preset) or astar-goal (gridnav's reverse A*, datasets before 0.2)")
     p.add_argument("--seed", type=integer)
     p.add_argument("--workers", type=integer)
     p.add_argument("--format", help="parquet (default) or csv")
@@ -75,7 +78,13 @@ def parser_info(sub):
 
 
 def cmd_info(args) -> int:
-    from ..dataset import load_dataset
+    from ..dataset import dataset_config, load_dataset
 
-    print(describe_dataset(load_dataset(args.file)))
+    df = load_dataset(args.file)
+    print(describe_dataset(df))
+    config = dataset_config(df)
+    if config is not None:
+        recorded = "expert" in df.attrs["gridnav"]["config"]
+        print(f"expert {config.expert}" + ("" if recorded else "  (not recorded: written before the field, "
+                                                              "so the expert of that time)"))
     return 0

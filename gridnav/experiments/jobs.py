@@ -44,6 +44,7 @@ def cached_dataset(preset_name: str, data_dir="data", runs: int | None = None):
         except DatasetError:
             cached = None
         if cached is not None and cached.to_dict() | {"workers": 1} == config.to_dict() | {"workers": 1}:
+            # the expert is part of the config: a file of another expert is regenerated
             return df, path
     df = generate_dataset(config)
     save_dataset(df, path)
@@ -86,22 +87,37 @@ def _split(path: str, split: str, seed: int):
 
 
 def _run_job(job: dict) -> dict:
-    """One fit and score; ``job`` is a plain dict so it crosses process boundaries."""
-    from .training import TrainConfig, train_and_score
+    """One fit and score; ``job`` is a plain dict so it crosses process boundaries. Its keys:
+    model, features, split, seed, data, optionally params, scale, labels ("goal-closest":
+    relabelled by goal bearing), split_seed, and protocol ("paper": the mlp is the paper's
+    scikit-learn MLP, :func:`gridnav.experiments.training.paper_mlp`, with ``params``
+    hidden_layers and max_iter)."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    from .training import TrainConfig, paper_mlp, train_and_score
 
     table = _load(job["data"])
+    params = job.get("params", {})
+    model = None
+    if job.get("protocol") == "paper" and job["model"] == "mlp":
+        model = paper_mlp(params.get("hidden_layers", (100, 50)), job["seed"], params.get("max_iter", 500))
+        params = {}
     config = TrainConfig(model=job["model"], features=job["features"], split=job["split"], seed=job["seed"],
-                         params=job.get("params", {}), scale=job.get("scale"))
+                         params=params, scale=job.get("scale"))
     labels = job.get("labels")
     if labels == "goal-closest":
         from .training import goal_closest_labels
 
         table = table.copy()
         table["action"] = goal_closest_labels(table).astype(table["action"].dtype)
-    result = train_and_score(table, config, n_jobs=job.get("n_jobs", 1),
-                             split=_split(job["data"], job["split"], job.get("split_seed", job["seed"])))
+    with warnings.catch_warnings():  # the paper's MLP may stop at max_iter: that is its protocol
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        result = train_and_score(table, config, n_jobs=job.get("n_jobs", 1), model=model,
+                                 split=_split(job["data"], job["split"], job.get("split_seed", job["seed"])))
     out = {k: job[k] for k in ("id", "model", "features", "split", "seed")}
-    out.update({k: job[k] for k in ("column", "dataset", "params", "labels", "scale") if k in job})
+    out.update({k: job[k] for k in ("column", "dataset", "params", "labels", "scale", "protocol", "variant") if k in job})
     s = result.summary()
     out.update({k: s[k] for k in ("accuracy", "optimal_move_accuracy", "fit_seconds", "predict_seconds",
                                   "fit_cpu_seconds", "predict_cpu_seconds",
@@ -111,6 +127,8 @@ def _run_job(job: dict) -> dict:
     if hasattr(est, "n_epochs_"):
         out["epochs"] = int(est.n_epochs_)
         out["best_epoch"] = int(est.best_epoch_)
+    elif hasattr(est, "n_iter_") and job["model"] == "mlp":  # scikit-learn's MLP keeps its last epoch
+        out["epochs"] = out["best_epoch"] = int(est.n_iter_)
     return out
 
 

@@ -1,8 +1,12 @@
 """The paper's Table 3, reproduced under its protocol and scored honestly beside it.
 
 ``run_table3`` trains the seven models on the four dataset columns of Table 3 (the datasets are
-the presets of :mod:`gridnav.dataset`, generated once into ``data_dir`` and reused), with the
-paper's 80/20 unstratified row split (seed 42) and, for the honest table, the world split. It
+the presets of :mod:`gridnav.dataset`, labelled by the paper's expert, generated once into
+``data_dir`` and reused) under the paper's protocol: StandardScaler first for all seven models
+(trees and Gaussian NB are unchanged by it), the 80/20 unstratified row split
+``train_test_split(test_size=0.2, random_state=42)``, and the paper's MLP, scikit-learn's
+MLPClassifier (100, 50) without early stopping (:func:`~gridnav.experiments.training.paper_mlp`);
+for the honest table the same models on the world split. It
 returns a plain dict (JSON-able) that ``write_table3`` turns into markdown, CSV, JSON and a
 grouped bar chart; nothing here prints (progress goes to an optional callback).
 """
@@ -49,25 +53,25 @@ def run_table3(data_dir="data", models=MODEL_NAMES, splits=("row", "world"), see
     for split in splits:
         for ci, col in enumerate(TABLE3_COLUMNS):
             for m in models:
-                jobs.append({"model": m, "features": col.features, "split": split, "seed": seed,
+                jobs.append({**_protocol(m), "features": col.features, "split": split, "seed": seed,
                              "column": col.label, "dataset": col.preset, "data": paths[col.preset],
                              "_cost": (_COST[m], -ci)})
     if sensitivity:  # every model once more on Dist+Dir_3k, labels re-chosen by another tie-break
         col = TABLE3_COLUMNS[1]
         for m in models:
+            jobs.append({**_protocol(m), "features": col.features, "split": "row", "seed": seed,
+                         "column": col.label, "dataset": col.preset, "data": paths[col.preset],
+                         "labels": "goal-closest", "variant": "labels", "_cost": (_COST[m], -1)})
+        for m in (m for m in models if m in SCALED and m != "mlp"):  # what scaling does: raw features
             jobs.append({"model": m, "features": col.features, "split": "row", "seed": seed,
                          "column": col.label, "dataset": col.preset, "data": paths[col.preset],
-                         "labels": "goal-closest", "_cost": (_COST[m], -1)})
-        for m in (m for m in models if m in SCALED):  # the scaling choice, measured: raw features
-            jobs.append({"model": m, "features": col.features, "split": "row", "seed": seed,
-                         "column": col.label, "dataset": col.preset, "data": paths[col.preset],
-                         "scale": False, "_cost": (_COST[m], -1)})
+                         "scale": False, "variant": "raw", "_cost": (_COST[m], -1)})
     for i, j in enumerate(jobs):
         j["id"] = i
     order = sorted(jobs, key=lambda j: j.pop("_cost"))
     results = run_jobs(order, workers, progress)
-    records = [r for r in results if "labels" not in r and "scale" not in r]
-    sens = [r for r in results if "labels" in r or "scale" in r]
+    records = [r for r in results if "variant" not in r]
+    sens = [r for r in results if "variant" in r]
     n_workers = default_n_jobs() if workers is None else workers
     what = "+".join(list(splits) + (["sensitivity"] if sensitivity else []))
     log = [run_entry(f"table3 {what}", results, time.perf_counter() - t0, n_workers, load0)]
@@ -77,6 +81,11 @@ def run_table3(data_dir="data", models=MODEL_NAMES, splits=("row", "world"), see
             "wall_seconds": time.perf_counter() - t0,
             "workers": default_n_jobs() if workers is None else workers,
             "machine": {**machine_info(), "load_average_at_start": load0}}
+
+
+def _protocol(model: str) -> dict:
+    """The paper's protocol for ``model``: standardised features; the mlp is the paper's."""
+    return {"model": model, "scale": True, **({"protocol": "paper"} if model == "mlp" else {})}
 
 
 def _lookup(records, model, column, split, key="accuracy"):
@@ -171,12 +180,12 @@ def _explanations(result: dict) -> list[str]:
     else:
         L += ["", text("t3.shrunken", runs=result.get("runs"))]
     L.append(text("t3.strict_vs_any"))
-    sens = [r for r in result.get("label_sensitivity", []) if r.get("labels") == "goal-closest"]
+    sens = [r for r in result.get("label_sensitivity", []) if r.get("variant") == "labels"]
     if sens:
         col = sens[0]["column"]
         ci = [c["label"] for c in result["columns"]].index(col)
         L += [text("t3.tie_break_intro", column=col), "",
-              "| Model | paper | ours, A*'s labels | ours, goal-nearest labels | paper inside that band |",
+              "| Model | paper | ours, the paper's expert | ours, goal-nearest labels | paper inside that band |",
               "| --- | --- | --- | --- | --- |"]
         inside_all = []
         for r in sorted(sens, key=lambda r: MODEL_NAMES.index(r["model"])):
@@ -191,11 +200,11 @@ def _explanations(result: dict) -> list[str]:
         L += ["", "  " + text("t3.tie_break_summary", tolerance=TOLERANCE, inside=sum(inside_all), total=len(inside_all))
               + (f" Not accounted for this way: {', '.join(missed)}." if missed else ""), ""]
     L.append(text("t3.goal_direction"))
-    raw = [r for r in result.get("label_sensitivity", []) if r.get("scale") is False]
+    raw = [r for r in result.get("label_sensitivity", []) if r.get("variant") == "raw"]
     if raw:
         col = raw[0]["column"]
         ci = [c["label"] for c in result["columns"]].index(col)
-        L += [text("t3.scaling", scaled=", ".join(sorted(SCALED)), column=col), "",
+        L += [text("t3.scaling", scaled=", ".join(sorted({r["model"] for r in raw})), column=col), "",
               "| Model | paper | ours, standardised | ours, raw features |", "| --- | --- | --- | --- |"]
         for r in sorted(raw, key=lambda r: MODEL_NAMES.index(r["model"])):
             L.append(f"| {PAPER_NAMES[r['model']]} | {PAPER_TABLE3[r['model']][ci]:.3f} | "

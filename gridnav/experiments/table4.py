@@ -1,6 +1,11 @@
 """The paper's Table 4, reproduced: the twelve MLP architectures on the 3-wall 10k set, and the
 paper's conclusions about them checked against a noise threshold, on its numbers and on ours.
 
+The paper's way (``records``): each net is scikit-learn's MLPClassifier on standardised
+features without early stopping (:func:`~gridnav.experiments.training.paper_mlp`, max_iter
+500), on the paper's 80/20 unstratified row split. Beside it (``early_stopped``): gridnav's
+torch MLP, which early-stops on a validation hold-out of the training rows.
+
 ``run_table4`` returns a plain dict (JSON-able) that ``write_table4`` turns into markdown, CSV,
 JSON and a bar chart; nothing here prints (progress goes to an optional callback).
 """
@@ -20,6 +25,7 @@ from ..plots import new_figure, save_png
 from .jobs import ProgressFn, cached_dataset, machine_info, run_entry, run_jobs, tie_statistics
 from .paper import PAPER_ROWS, PAPER_TABLE4, SEED, TABLE4_COLUMN, TOLERANCE
 from .report import csv_text, fmt, log_of, merge_results, runs_table, text
+from .training import PAPER_MLP_MAX_ITER
 
 OVERFIT_CHECK = ((64, 32), (256, 128), (256, 256, 256))
 """Architectures retrained without early stopping for a fixed 100 epochs by ``overfit_check``."""
@@ -27,52 +33,61 @@ OVERFIT_CHECK = ((64, 32), (256, 128), (256, 256, 256))
 
 def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int | None = None,
                seed_repeats: int = 2, runs: int | None = None, max_epochs: int | None = None,
-               overfit_check: bool = False, progress: ProgressFn | None = None) -> dict:
-    """Train the twelve MLPs of Table 4 (and ``seed_repeats`` extra seeds of the paper's best,
-    [64, 32], to show the seed-to-seed spread); returns a JSON-able dict."""
+               overfit_check: bool = False, early_stopped: bool = True,
+               progress: ProgressFn | None = None) -> dict:
+    """Train the twelve MLPs of Table 4 the paper's way (and ``seed_repeats`` extra seeds of the
+    paper's best, [64, 32], to show the seed-to-seed spread), and with ``early_stopped`` the same
+    twelve as gridnav's early-stopped torch nets; returns a JSON-able dict. ``max_epochs`` caps
+    every net's epochs (smoke tests)."""
     t0 = time.perf_counter()
     load0 = machine_info()["load_average_1_5_15"]
     col = TABLE4_COLUMN
     df, path = cached_dataset(col.preset, data_dir, runs)
     extra = {} if max_epochs is None else {"max_epochs": max_epochs}
+    paper_way = {"max_iter": PAPER_MLP_MAX_ITER if max_epochs is None else max_epochs}
+    base = {"model": "mlp", "features": col.features, "column": col.label, "dataset": col.preset, "data": str(path)}
     jobs = []
+
+    def size(layers):
+        return sum(a * b for a, b in zip((10,) + tuple(layers), tuple(layers) + (8,)))
+
     for split in splits:
         for layers, _ in PAPER_TABLE4:
-            jobs.append({"model": "mlp", "features": col.features, "split": split, "seed": seed,
-                         "column": col.label, "dataset": col.preset, "data": str(path),
-                         "params": {"hidden_layers": list(layers), **extra},
-                         "_cost": -sum(a * b for a, b in zip((10,) + layers, layers + (8,)))})
+            jobs.append({**base, "split": split, "seed": seed, "protocol": "paper",
+                         "params": {"hidden_layers": list(layers), **paper_way}, "_cost": -3 * size(layers)})
+            if early_stopped:
+                jobs.append({**base, "split": split, "seed": seed, "variant": "early-stopped",
+                             "params": {"hidden_layers": list(layers), **extra}, "_cost": -size(layers)})
     for r in range(seed_repeats):
-        jobs.append({"model": "mlp", "features": col.features, "split": "row", "seed": seed + 1 + r,
-                     "split_seed": seed, "column": col.label, "dataset": col.preset, "data": str(path),
-                     "params": {"hidden_layers": [64, 32], **extra}, "repeat": True, "_cost": 0})
-    if overfit_check:  # a fixed budget without early stopping, as a Keras-style training loop
+        jobs.append({**base, "split": "row", "seed": seed + 1 + r, "split_seed": seed, "protocol": "paper",
+                     "params": {"hidden_layers": [64, 32], **paper_way}, "variant": "repeat", "_cost": 0})
+    if overfit_check:  # gridnav's torch nets for a fixed budget without early stopping
         for layers in OVERFIT_CHECK:
-            jobs.append({"model": "mlp", "features": col.features, "split": "row", "seed": seed,
-                         "column": col.label, "dataset": col.preset, "data": str(path),
+            jobs.append({**base, "split": "row", "seed": seed,
                          "params": {"hidden_layers": list(layers), "early_stopping": False,
-                                    "max_epochs": max_epochs or 100}, "overfit": True,
-                         "_cost": -10 * sum(a * b for a, b in zip((10,) + layers, layers + (8,)))})
+                                    "max_epochs": max_epochs or 100}, "variant": "overfit",
+                         "_cost": -10 * size(layers)})
     for i, j in enumerate(jobs):
         j["id"] = i
     order = sorted(jobs, key=lambda j: j.pop("_cost"))
-    results = run_jobs(order, workers, progress)
-    overfit_ids = {j["id"] for j in jobs if j.get("overfit")}
-    repeat_ids = {j["id"] for j in jobs if j.get("repeat")} | overfit_ids
+    results = sorted(run_jobs(order, workers, progress), key=lambda r: r["id"])
     n_workers = default_n_jobs() if workers is None else workers
     log = [run_entry("table4 " + "+".join(splits), results, time.perf_counter() - t0, n_workers, load0)]
+
+    def part(variant):
+        return [r for r in results if r.get("variant") == variant]
+
     return {"table": 4, "gridnav_version": __version__, "seed": seed, "splits": list(splits), "runs": runs,
             "column": col.__dict__, "dataset": {**tie_statistics(df), "path": str(path)},
-            "records": sorted([r for r in results if r["id"] not in repeat_ids], key=lambda r: r["id"]),
-            "seed_repeats": [r for r in results if r["id"] in repeat_ids - overfit_ids], "run_log": log,
-            "no_early_stopping": [r for r in results if r["id"] in overfit_ids],
+            "records": part(None), "early_stopped": part("early-stopped"),
+            "seed_repeats": part("repeat"), "run_log": log, "no_early_stopping": part("overfit"),
             "wall_seconds": time.perf_counter() - t0,
             "workers": default_n_jobs() if workers is None else workers,
             "machine": {**machine_info(), "load_average_at_start": load0}}
 
 
-def _t4(result, layers, split="row", key="accuracy"):
-    for r in result["records"]:
+def _t4(result, layers, split="row", key="accuracy", part="records"):
+    for r in result.get(part) or []:
         if tuple(r["params"]["hidden_layers"]) == tuple(layers) and r["split"] == split:
             return r[key]
     return None
@@ -96,11 +111,12 @@ def _verdict(diff: float, noise: float) -> str:
     return "yes" if diff > noise else ("no" if diff < -noise else "within noise")
 
 
-def table4_checks(result: dict, split: str = "row") -> list[dict]:
-    """The paper's conclusions, each judged on the paper's numbers and on ours: "yes", "no", or
-    "within noise" when the difference is below :func:`table4_noise` (the same threshold for both)."""
+def table4_checks(result: dict, split: str = "row", part: str = "records") -> list[dict]:
+    """The paper's conclusions, each judged on the paper's numbers and on ours (``part``:
+    "records", the paper's way, or "early_stopped"): "yes", "no", or "within noise" when the
+    difference is below :func:`table4_noise` (the same threshold for both)."""
     paper = {layers: acc for layers, acc in PAPER_TABLE4}
-    ours = {layers: _t4(result, layers, split) for layers, _ in PAPER_TABLE4}
+    ours = {layers: _t4(result, layers, split, part=part) for layers, _ in PAPER_TABLE4}
     if any(v is None for v in ours.values()):
         return []
     noise = table4_noise(result)
@@ -145,9 +161,10 @@ def table4_markdown(result: dict) -> str:
     L = ["# Table 4, reproduced", "",
          text("t4.intro", version=result["gridnav_version"], label=col["label"], preset=col["preset"],
               seed=result["seed"]), ""]
-    head = "| Architecture | Layer sizes | paper | ours (row) | ours - paper | any-optimal (row) | epochs (best) | fit s (cpu) |"
+    head = ("| Architecture | Layer sizes | paper | ours, the paper's way (row) | ours - paper | any-optimal (row) "
+            "| epochs | fit s (cpu) | gridnav, early-stopped (row) | epochs (best) |")
     extra = " ours (world) | any-optimal (world) |" if "world" in splits else ""
-    L += [head + extra, "|" + " --- |" * (8 + (2 if extra else 0))]
+    L += [head + extra, "|" + " --- |" * (10 + (2 if extra else 0))]
     for layers, p in PAPER_TABLE4:
         o = _t4(result, layers)
         row = [f"{len(layers)}-layer MLP", str(list(layers)), f"{p:.3f}"]
@@ -157,8 +174,11 @@ def table4_markdown(result: dict) -> str:
             rec = next(r for r in recs if tuple(r["params"]["hidden_layers"]) == layers and r["split"] == "row")
             d = o - p
             row += [f"{o:.3f}", f"**{d:+.3f}**" if abs(d) > TOLERANCE else f"{d:+.3f}",
-                    f"{rec['optimal_move_accuracy']:.3f}", f"{rec.get('epochs', '?')} ({rec.get('best_epoch', '?')})",
+                    f"{rec['optimal_move_accuracy']:.3f}", f"{rec.get('epochs', '?')}",
                     f"{rec['fit_seconds']:.0f} ({fmt(rec.get('fit_cpu_seconds'), 0)})"]
+        es = next((r for r in result.get("early_stopped") or []
+                   if tuple(r["params"]["hidden_layers"]) == layers and r["split"] == "row"), None)
+        row += ["n/a", "n/a"] if es is None else [f"{es['accuracy']:.3f}", f"{es.get('epochs', '?')} ({es.get('best_epoch', '?')})"]
         if extra:
             row += [fmt(_t4(result, layers, "world")), fmt(_t4(result, layers, "world", "optimal_move_accuracy"))]
         L.append("| " + " | ".join(row) + " |")
@@ -185,16 +205,20 @@ def table4_markdown(result: dict) -> str:
 
 def _checks_section(result: dict) -> list[str]:
     checks = table4_checks(result)
+    es = table4_checks(result, part="early_stopped") if result.get("early_stopped") else []
     L = ["", "## The paper's conclusions, checked", ""]
     if checks:
         L += [text("t4.verdict_rule", noise=checks[0]["noise"]), "",
-              "| claim | paper | ours | holds (paper) | holds (ours) |", "| --- | --- | --- | --- | --- |"]
-        for c in checks:
+              "| claim | paper | ours, the paper's way | holds (paper) | holds (ours, the paper's way) "
+              "| holds (gridnav, early-stopped) |", "| --- | --- | --- | --- | --- | --- |"]
+        for i, c in enumerate(checks):
             o = c["ours_holds"]
+            e = es[i]["ours_holds"] if es else "n/a"
             L.append(f"| {c['claim']} | {c['paper']} | {c['ours']} | {c['paper_holds']} | "
-                     f"{'**' + o + '**' if o != c['paper_holds'] else o} |")
+                     f"{'**' + o + '**' if o != c['paper_holds'] else o} | {e} |")
         agree = sum(c["ours_holds"] == c["paper_holds"] for c in checks)
-        L += ["", f"Ours agrees with the paper's verdict on {agree} of {len(checks)} claims."]
+        L += ["", f"Ours, the paper's way, agrees with the paper's verdict on {agree} of {len(checks)} claims"
+              + (f"; gridnav's early-stopped nets on {sum(c['ours_holds'] == c['paper_holds'] for c in es)}." if es else ".")]
     return L
 
 
@@ -225,8 +249,11 @@ def table4_chart(result: dict, path: Path) -> Path:
     labels = [str(list(lay)) for lay, _ in PAPER_TABLE4]
     x = np.arange(len(labels))
     series = [("paper", [p for _, p in PAPER_TABLE4], "#9e9e9e"),
-              ("ours, row split", [_t4(result, lay) or 0.0 for lay, _ in PAPER_TABLE4], "#1f77b4"),
+              ("ours, the paper's way, row split", [_t4(result, lay) or 0.0 for lay, _ in PAPER_TABLE4], "#1f77b4"),
               ("ours, row, any-optimal", [_t4(result, lay, "row", "optimal_move_accuracy") or 0.0 for lay, _ in PAPER_TABLE4], "#2ca02c")]
+    if result.get("early_stopped"):
+        series.insert(2, ("gridnav early-stopped, row split",
+                          [_t4(result, lay, part="early_stopped") or 0.0 for lay, _ in PAPER_TABLE4], "#9467bd"))
     if "world" in result["splits"]:
         series.insert(2, ("ours, world split", [_t4(result, lay, "world") or 0.0 for lay, _ in PAPER_TABLE4], "#ff7f0e"))
     fig = new_figure(13, 5, dpi=110)
@@ -253,18 +280,17 @@ def write_table4(result: dict, out_dir="reports", merge: bool = True) -> dict:
     if merge and jpath.is_file():
         try:
             old = json.loads(jpath.read_text())
-            repeats = result.get("seed_repeats") or old.get("seed_repeats", [])
-            over = result.get("no_early_stopping") or old.get("no_early_stopping", [])
+            keep = {k: result.get(k) or old.get(k, []) for k in ("seed_repeats", "no_early_stopping", "early_stopped")}
             result = merge_results(old, result)
-            result["seed_repeats"] = repeats
-            result["no_early_stopping"] = over
+            result.update(keep)
         except (OSError, json.JSONDecodeError, KeyError):
             pass
     rows = []
     for layers, p in PAPER_TABLE4:
-        for r in result["records"]:
+        for r in list(result["records"]) + list(result.get("early_stopped") or []):
             if tuple(r["params"]["hidden_layers"]) == layers:
                 rows.append({"architecture": f"{len(layers)}-layer MLP", "layer_sizes": " ".join(map(str, layers)),
+                             "protocol": "paper" if r.get("protocol") == "paper" else "gridnav-early-stopped",
                              "split": r["split"], "paper": p if r["split"] == "row" else None,
                              "ours": round(r["accuracy"], 4),
                              "difference": round(r["accuracy"] - p, 4) if r["split"] == "row" else None,

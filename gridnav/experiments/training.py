@@ -176,12 +176,33 @@ class TrainResult:
 TRAIN_COLUMNS = list(dict.fromkeys(NEEDED_COLUMNS + ["action", "optimal_actions", "run_id"]))
 
 
-def train_and_score(table, config: TrainConfig, n_jobs: int | None = None, split=None) -> TrainResult:
+PAPER_MLP_MAX_ITER = 500
+"""Epochs at most of the paper's MLP (scikit-learn's ``max_iter``)."""
+
+
+def paper_mlp(hidden_layers=(100, 50), seed: int = 42, max_iter: int = PAPER_MLP_MAX_ITER):
+    """The paper's MLP: ``Pipeline(StandardScaler, MLPClassifier(hidden_layers, relu, adam,
+    max_iter))`` of scikit-learn with its other defaults (batch 200, lr 1e-3, L2 1e-4) and NO
+    early stopping: it trains on every training row until the training loss stops improving by
+    1e-4 for 10 epochs, or ``max_iter`` epochs. (gridnav's own ``mlp`` is a torch net that
+    early-stops on a validation hold-out; see :mod:`gridnav.models.mlp`.)"""
+    from sklearn.neural_network import MLPClassifier
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    return Pipeline([("scaler", StandardScaler()),
+                     ("mlp", MLPClassifier(hidden_layer_sizes=tuple(hidden_layers), activation="relu", solver="adam",
+                                           max_iter=int(max_iter), random_state=seed))])
+
+
+def train_and_score(table, config: TrainConfig, n_jobs: int | None = None, split=None, model=None) -> TrainResult:
     """Split ``table``, fit ``config.model`` on the training rows, score it on the test rows
     (``n_jobs`` threads for the models that use them, default 1).
 
     ``split`` may give precomputed (train, test) indices (the reproduction shares one split
-    among all models of a column). Needs the feature columns, action, optimal_actions, run_id.
+    among all models of a column). ``model`` may give the unfitted estimator to use instead of
+    ``make_model(config.model, ...)`` (e.g. :func:`paper_mlp`; ``config.params`` and
+    ``config.scale`` are then not used). Needs the feature columns, action, optimal_actions, run_id.
     """
     check_columns(table, TRAIN_COLUMNS, f"to train and score (feature set {config.features!r})")
     X = feature_matrix(table, config.features)
@@ -189,10 +210,11 @@ def train_and_score(table, config: TrainConfig, n_jobs: int | None = None, split
     if split is None:
         split = split_indices(table, config.split, config.test_size, config.seed, config.stratify)
     tr, te = split
-    params = dict(config.params)
-    if "hidden_layers" in params:
-        params["hidden_layers"] = tuple(params["hidden_layers"])
-    model = make_model(config.model, random_state=config.seed, n_jobs=n_jobs, scale=config.scale, **params)
+    if model is None:
+        params = dict(config.params)
+        if "hidden_layers" in params:
+            params["hidden_layers"] = tuple(params["hidden_layers"])
+        model = make_model(config.model, random_state=config.seed, n_jobs=n_jobs, scale=config.scale, **params)
     t0, c0 = time.perf_counter(), time.process_time()
     fit_model(model, X[tr], y[tr], n_jobs=n_jobs)
     t1, c1 = time.perf_counter(), time.process_time()
@@ -215,4 +237,5 @@ def goal_closest_labels(table) -> np.ndarray:
 
 
 __all__ = ["SPLITS", "TrainConfig", "TrainResult", "split_indices", "score_predictions", "optimal_hits",
-           "train_and_score", "check_columns", "goal_closest_labels", "FEATURE_SETS"]
+           "train_and_score", "check_columns", "goal_closest_labels", "paper_mlp", "PAPER_MLP_MAX_ITER",
+           "FEATURE_SETS"]
