@@ -18,12 +18,16 @@ from gridnav.dataset import (
 from gridnav.errors import DatasetError
 from gridnav.expert import optimal_moves
 from gridnav.sensors import distance_to_goal, goal_direction
-from gridnav_reference import MOVES, cost_to_go, optimal_mask_reference, ray_walk
+from gridnav_reference import MOVES, cost_to_go, optimal_mask_reference, ray_walk, reference_expert_move
+from paper_reference import paper_reference_path
 
-FREE_CFG = DatasetConfig(runs=600, world=WorldConfig(obstacle_prob=0.15, wall_count=2), seed=42)
+# One config per expert: the legacy reverse A*, the paper's (no-corner-cut, to cover the rule),
+# and the default, bearing.
+FREE_CFG = DatasetConfig(runs=600, world=WorldConfig(obstacle_prob=0.15, wall_count=2), seed=42, expert="astar-goal")
 NCC_CFG = DatasetConfig(runs=400, world=WorldConfig(size=16, obstacle_prob=0.25, wall_count=1,
                                                     min_start_goal_distance=6.0,
-                                                    diagonal="no-corner-cut"), seed=7)
+                                                    diagonal="no-corner-cut"), seed=7, expert="paper")
+BEARING_CFG = DatasetConfig(runs=300, world=WorldConfig(obstacle_prob=0.2, wall_count=2), seed=5)
 
 
 @pytest.fixture(scope="module")
@@ -36,9 +40,31 @@ def ncc_df():
     return generate_dataset(NCC_CFG)
 
 
-@pytest.fixture(params=["free", "ncc"])
-def case(request, free_df, ncc_df):
-    return (FREE_CFG, free_df) if request.param == "free" else (NCC_CFG, ncc_df)
+@pytest.fixture(scope="module")
+def bearing_df():
+    return generate_dataset(BEARING_CFG)
+
+
+@pytest.fixture(params=["free", "ncc", "bearing"])
+def case(request, free_df, ncc_df, bearing_df):
+    return {"free": (FREE_CFG, free_df), "ncc": (NCC_CFG, ncc_df), "bearing": (BEARING_CFG, bearing_df)}[request.param]
+
+
+def expected_path(config, w):
+    """The run's path by an implementation independent of the dataset kernel: gridnav's A*
+    (astar-goal), the literal heapq reference of the paper's rules (paper), or the plain-Python
+    expert of DESIGN.md walked from the start on scipy's distance field (bearing)."""
+    rule = config.world.diagonal
+    if config.expert == "astar-goal":
+        return astar(w.occupancy, w.start, w.goal, rule)
+    if config.expert == "paper":
+        return paper_reference_path(w.occupancy, w.start, w.goal, rule)
+    dist = cost_to_go(w.occupancy, w.goal, rule)
+    path = [tuple(w.start)]
+    while path[-1] != tuple(w.goal):
+        dx, dy = MOVES[reference_expert_move(w.occupancy, dist, path[-1], w.goal, rule)]
+        path.append((path[-1][0] + dx, path[-1][1] + dy))
+    return path
 
 
 # ----------------------------------------------------------------------------- the frame
@@ -78,8 +104,9 @@ def _split_runs(df):
 
 
 def test_every_row_matches_its_rebuilt_world(case):
-    """Positions are the A* path (goal excluded), the action is the step A* took, sensors and
-    goal features are those of the rebuilt world, optimal_actions are its optimal moves."""
+    """Positions are the expert's path (goal excluded, :func:`expected_path`), the action is the
+    step it took, sensors and goal features are those of the rebuilt world, optimal_actions
+    are its optimal moves."""
     config, df = case
     rule = config.world.diagonal
     groups = _split_runs(df)
@@ -88,7 +115,7 @@ def test_every_row_matches_its_rebuilt_world(case):
     for r in range(config.runs):
         rows = groups[r]
         w = rebuild_world(config, r)
-        path = astar(w.occupancy, w.start, w.goal, rule)
+        path = expected_path(config, w)
         pos = np.column_stack([rows["position_x"], rows["position_y"]]).astype(np.int64)
         assert [tuple(p) for p in pos.tolist()] == path[:-1], f"run {r}"
         steps = [MOVES.index((x1 - x0, y1 - y0)) for (x0, y0), (x1, y1) in zip(path[:-1], path[1:])]
@@ -144,20 +171,54 @@ def test_path_lengths_and_costs_are_optimal(case):
 
 def test_workers_do_not_change_the_frame(free_df):
     # 600 runs on 2 workers are split into 3 chunks of <= 256 runs, so chunking is exercised too.
-    df2 = generate_dataset(DatasetConfig(runs=600, world=FREE_CFG.world, seed=42, workers=2))
+    df2 = generate_dataset(DatasetConfig(runs=600, world=FREE_CFG.world, seed=42, workers=2, expert="astar-goal"))
     assert df2.equals(free_df)
     assert list(df2.dtypes) == list(free_df.dtypes)
 
 
 def test_workers_do_not_change_the_frame_ncc(ncc_df):
-    df3 = generate_dataset(DatasetConfig(runs=NCC_CFG.runs, world=NCC_CFG.world, seed=7, workers=3))
+    df3 = generate_dataset(DatasetConfig(runs=NCC_CFG.runs, world=NCC_CFG.world, seed=7, workers=3, expert="paper"))
     assert df3.equals(ncc_df)
+
+
+def test_workers_do_not_change_the_frame_bearing(bearing_df):
+    from dataclasses import replace
+
+    assert generate_dataset(replace(BEARING_CFG, workers=2)).equals(bearing_df)
+
+
+# ----------------------------------------------------------------------------- the experts
+
+def test_bearing_label_is_closest_to_bearing_on_every_row(bearing_df):
+    from gridnav.directions import closest_to_bearing
+
+    want = closest_to_bearing(bearing_df["optimal_actions"].to_numpy(), bearing_df["goal_direction"].to_numpy())
+    assert np.array_equal(bearing_df["action"].to_numpy(), want)
+    assert np.all(bearing_df["optimal_actions"].to_numpy() > 0)
+
+
+def test_experts_share_worlds_and_masks_and_differ_in_labels():
+    """Same worlds, same number of rows per run (every optimal path has as many steps), the
+    optimal_actions of a cell the same whoever visits it; the labels differ somewhere."""
+    from dataclasses import replace
+
+    base = DatasetConfig(runs=300, world=WorldConfig(obstacle_prob=0.15, wall_count=1), seed=11)
+    frames = {e: generate_dataset(replace(base, expert=e)) for e in ("paper", "bearing", "astar-goal")}
+    counts = {e: df.groupby("run_id").size().tolist() for e, df in frames.items()}
+    assert counts["paper"] == counts["bearing"] == counts["astar-goal"]
+    masks = {}
+    for df in frames.values():
+        for r, x, y, m in zip(df.run_id, df.position_x, df.position_y, df.optimal_actions):
+            assert masks.setdefault((r, x, y), m) == m
+    acts = {e: df["action"].to_numpy() for e, df in frames.items()}
+    assert not np.array_equal(acts["paper"], acts["bearing"])
+    assert not np.array_equal(acts["paper"], acts["astar-goal"])
 
 
 def test_same_seed_same_frame_other_seed_differs(free_df):
     again = generate_dataset(FREE_CFG)
     assert again.equals(free_df)
-    other = generate_dataset(DatasetConfig(runs=600, world=FREE_CFG.world, seed=43))
+    other = generate_dataset(DatasetConfig(runs=600, world=FREE_CFG.world, seed=43, expert="astar-goal"))
     assert not other.equals(free_df)
     # Not merely shifted: the first runs' worlds differ.
     assert rebuild_world(FREE_CFG, 0) != rebuild_world(DatasetConfig(runs=600, world=FREE_CFG.world, seed=43), 0)
@@ -165,7 +226,7 @@ def test_same_seed_same_frame_other_seed_differs(free_df):
 
 def test_prefix_property(free_df):
     # Run r depends only on (seed, r): a smaller dataset is a prefix of a bigger one.
-    small = generate_dataset(DatasetConfig(runs=50, world=FREE_CFG.world, seed=42))
+    small = generate_dataset(DatasetConfig(runs=50, world=FREE_CFG.world, seed=42, expert="astar-goal"))
     n = len(small)
     assert small.equals(free_df.iloc[:n].reset_index(drop=True))
     assert free_df["run_id"].iloc[n] == 50
@@ -283,7 +344,7 @@ def test_write_dataset_streaming_equals_generate(free_df, tmp_path, fmt, name, c
 
 
 def test_write_dataset_streaming_two_workers(free_df, tmp_path):
-    config = DatasetConfig(runs=600, world=FREE_CFG.world, seed=42, workers=2)
+    config = DatasetConfig(runs=600, world=FREE_CFG.world, seed=42, workers=2, expert="astar-goal")
     path, rows = write_dataset(config, tmp_path / "w2.parquet", chunk_runs=50)
     _assert_lossless(load_dataset(path), free_df)
 
@@ -339,6 +400,8 @@ def test_load_rejects_missing_and_foreign_files(tmp_path):
 
 def test_presets_are_table_2():
     assert set(PRESETS) == {"paper-3k", "paper-10k", "paper-10k-3walls"}
+    assert {p.expert for p in PRESETS.values()} == {"paper"}
+    assert DatasetConfig(runs=1).expert == "bearing"
     assert PRESETS["paper-3k"].runs == 3000 and PRESETS["paper-3k"].world.wall_count == 0
     assert PRESETS["paper-10k"].runs == 10000 and PRESETS["paper-10k"].world.wall_count == 0
     assert PRESETS["paper-10k-3walls"].runs == 10000 and PRESETS["paper-10k-3walls"].world.wall_count == 3
@@ -364,6 +427,7 @@ def test_paper_3k_generates_3000_runs():
     ("seed", -1), ("seed", 2**63), ("seed", 1.0), ("seed", "0"),
     ("workers", 0), ("workers", -1), ("workers", 257), ("workers", 2.0),
     ("world", {"size": 20}), ("world", None),
+    ("expert", "astar"), ("expert", None), ("expert", 0),
 ])
 def test_dataset_config_bad_field(field, value):
     kw = {"runs": 10, field: value}
@@ -374,5 +438,40 @@ def test_dataset_config_bad_field(field, value):
 
 
 def test_dataset_config_dict_round_trip():
-    c = DatasetConfig(runs=12, world=WorldConfig(size=9, min_start_goal_distance=3.0), seed=2**40, workers=2)
-    assert DatasetConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+    for expert in ("paper", "bearing", "astar-goal"):
+        c = DatasetConfig(runs=12, world=WorldConfig(size=9, min_start_goal_distance=3.0), seed=2**40, workers=2,
+                          expert=expert)
+        assert c.to_dict()["expert"] == expert
+        assert DatasetConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+
+
+def test_metadata_without_expert_loads_as_the_legacy_expert(tmp_path):
+    # A file written before the field: its config names no expert; it was made by astar-goal.
+    import pyarrow.parquet as pq
+
+    from gridnav.dataset import METADATA_KEY
+
+    config = DatasetConfig(runs=5, seed=3, expert="astar-goal")
+    path = save_dataset(generate_dataset(config), tmp_path / "old.parquet")
+    table = pq.read_table(path)
+    meta = json.loads(table.schema.metadata[METADATA_KEY])
+    del meta["config"]["expert"]
+    pq.write_table(table.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode()}), path)
+    loaded = dataset_config(load_dataset(path))
+    assert loaded.expert == "astar-goal" and loaded == config
+
+
+def test_cli_expert_flag_generate_and_info(tmp_path, capsys):
+    from gridnav.app.cli import main
+
+    rc = main(["generate", "--runs", "20", "--expert", "astar", "--out", str(tmp_path / "x.parquet")])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "expert" in err and "bearing" in err
+    assert not (tmp_path / "x.parquet").exists()
+    for args, want in (([], "bearing"), (["--expert", "astar-goal"], "astar-goal"), (["--preset", "paper-3k"], "paper")):
+        out = tmp_path / f"{want}.parquet"
+        assert main(["generate", "--runs", "20", *args, "--out", str(out)]) == 0
+        assert dataset_config(load_dataset(out)).expert == want
+        capsys.readouterr()
+        assert main(["info", str(out)]) == 0
+        assert f"expert {want}" in capsys.readouterr().out.splitlines()

@@ -1,7 +1,7 @@
 """Golden values: the reproducibility contract pinned with literals.
 
 A* paths and their tie-breaks on small hand-drawn maps (both diagonal rules), the goal-closest
-tie-break of the expert, and the sha256 of whole datasets. A change to any of these changes what
+tie-break of the expert, and the sha256 of whole datasets (for each dataset expert). A change to any of these changes what
 a config and a seed produce; if that is on purpose, say so and update the literal here.
 (The literal draws of the numba PCG64 port are in ``tests/test_rng.py``.)
 """
@@ -99,16 +99,38 @@ def dataset_sha256(df) -> str:
     return h.hexdigest()
 
 
+LEGACY = "astar-goal"
 DATASETS = {
+    # The legacy expert: the digests recorded before the core's deduplication (commit 25daeda),
+    # unchanged since; the same configs once named no expert (it was the only one).
+    "paper-3k, astar-goal": (replace(preset("paper-3k"), expert=LEGACY), 35658,
+                             "58fb66ba1bfa8dd4087a3662842d01e6b9e53a0aa775695a00e4fc4986294b60"),
+    "paper-10k-3walls, runs=500, astar-goal": (replace(preset("paper-10k-3walls"), runs=500, expert=LEGACY), 6186,
+                                               "cf4843518b7e3fd21cb7a5f06dee6343d85b84d5862ba39124134d2270eaf63a"),
+    "no-corner-cut, 2 walls, seed 7, runs=500, astar-goal": (
+        DatasetConfig(runs=500, world=WorldConfig(diagonal="no-corner-cut", wall_count=2), seed=7, expert=LEGACY), 6758,
+        "9db58370a072e7230db3070b0c2d8d870ff54b57e0f5218a9705aeaf2e598879"),
+    # The presets' expert since issue 10 (the labels changed on purpose; same rows per run).
     "paper-3k": (preset("paper-3k"), 35658,
-                 "58fb66ba1bfa8dd4087a3662842d01e6b9e53a0aa775695a00e4fc4986294b60"),
+                 "80ce30d88e3a65a8fde674c3fbb9a17fd50f58084160b21bab02806bd03e9d05"),
     "paper-10k-3walls, runs=500": (replace(preset("paper-10k-3walls"), runs=500), 6186,
-                                   "cf4843518b7e3fd21cb7a5f06dee6343d85b84d5862ba39124134d2270eaf63a"),
+                                   "f77b18a260aba0491c6207fa1a897dfac8484f40ab090c5a14e27126a82f7c85"),
+    # The default expert outside the presets, bearing (issue 10).
     "no-corner-cut, 2 walls, seed 7, runs=500": (
         DatasetConfig(runs=500, world=WorldConfig(diagonal="no-corner-cut", wall_count=2), seed=7), 6758,
-        "9db58370a072e7230db3070b0c2d8d870ff54b57e0f5218a9705aeaf2e598879"),
+        "fd6f9af92deb6f3fe6a74914b0e60b049b6a13d77e76d31115ae4641e888b821"),
+    "paper-3k, bearing": (replace(preset("paper-3k"), expert="bearing"), 35658,
+                          "addcaa6d5363fe97eff4ac353de10ac53d4aca4d579e78065c60bbe60553be01"),
 }
-"""(config, rows, sha256) recorded before the core's deduplication (commit 25daeda)."""
+"""(config, rows, sha256)."""
+
+
+def test_expert_of_each_digest():
+    assert {name: c.expert for name, (c, _, _) in DATASETS.items()} == {
+        "paper-3k, astar-goal": LEGACY, "paper-10k-3walls, runs=500, astar-goal": LEGACY,
+        "no-corner-cut, 2 walls, seed 7, runs=500, astar-goal": LEGACY, "paper-3k": "paper",
+        "paper-10k-3walls, runs=500": "paper", "no-corner-cut, 2 walls, seed 7, runs=500": "bearing",
+        "paper-3k, bearing": "bearing"}
 
 
 @pytest.mark.parametrize("name", list(DATASETS))
@@ -119,6 +141,8 @@ def test_dataset_digests(name):
     assert dataset_sha256(df) == digest
 
 
-def test_dataset_digest_does_not_depend_on_workers():
-    config, rows, digest = DATASETS["paper-10k-3walls, runs=500"]
+@pytest.mark.parametrize("name", ["paper-10k-3walls, runs=500", "paper-10k-3walls, runs=500, astar-goal",
+                                  "no-corner-cut, 2 walls, seed 7, runs=500"])
+def test_dataset_digest_does_not_depend_on_workers(name):
+    config, rows, digest = DATASETS[name]
     assert dataset_sha256(generate_dataset(replace(config, workers=2))) == digest

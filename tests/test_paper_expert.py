@@ -172,3 +172,35 @@ def test_paths_differ_from_gridnavs_current_expert_somewhere():
         w = rebuild_world(cfg, r)
         differ += paper_astar(w.occupancy, w.start, w.goal).tolist() != [list(c) for c in astar(w.occupancy, w.start, w.goal)]
     assert differ > 0
+
+
+def test_dataset_rows_are_the_reference_paths_rows():
+    """The paper expert's dataset rows (paper-3k's first 300 runs) equal rows built from the
+    literal reference's paths: cells, moves, sensors, goal features and optimal-move masks from
+    independent implementations; every path optimal (scipy's Dijkstra)."""
+    import math
+
+    from gridnav.dataset import generate_dataset
+    from gridnav_reference import MOVES, cost_to_go, optimal_mask_reference, ray_walk, reference_bearing
+
+    cfg = replace(preset("paper-3k"), runs=300)
+    assert cfg.expert == "paper"
+    df = generate_dataset(cfg)
+    want = []
+    for r in range(cfg.runs):
+        w = rebuild_world(cfg, r)
+        path = paper_reference_path(w.occupancy, w.start, w.goal, "free")
+        dist = cost_to_go(w.occupancy, w.goal, "free")
+        assert abs(check_path(w.occupancy, path, w.start, w.goal, "free") - dist[w.start[1], w.start[0]]) <= 1e-9
+        masks = optimal_mask_reference(w.occupancy, dist, "free")
+        gx, gy = w.goal
+        for (x, y), (x1, y1) in zip(path[:-1], path[1:]):
+            want.append((r, x, y, *ray_walk(w.occupancy, x, y), math.hypot(gx - x, gy - y),
+                         reference_bearing(gx - x, gy - y), MOVES.index((x1 - x, y1 - y)), int(masks[y, x])))
+    cols = ["run_id", "position_x", "position_y", *[f"sensor_{i}" for i in range(8)], "distance_to_goal",
+            "goal_direction", "action", "optimal_actions"]
+    got = list(df[cols].itertuples(index=False, name=None))
+    assert len(got) == len(want)
+    for g, e in zip(got, want):
+        assert g[:11] == e[:11] and g[13:] == e[13:], (g, e)
+        assert abs(g[11] - e[11]) <= 1e-12 and abs(g[12] - e[12]) <= 1e-12
