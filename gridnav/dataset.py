@@ -164,7 +164,8 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
         gx = sg[2]
         gy = sg[3]
         if expert == 0:  # the paper's forward A*
-            n = paper_search(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, px, py)
+            n = paper_search(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, px, py,
+                             g, closed)
         elif expert == 1:  # the bearing-closest optimal move, from the start on
             x = sg[0]
             y = sg[1]

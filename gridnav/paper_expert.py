@@ -34,7 +34,7 @@ from numba import njit
 
 from .directions import rule_code
 from .errors import NoPathError
-from .expert import _COST, _DX, _DY, _cell, _occ
+from .expert import _COST, _DX, _DY, _cell, _occ, optimal_mask_at
 
 
 def scratch_sizes(height: int, width: int) -> tuple[int, int]:
@@ -151,12 +151,22 @@ def _path_less(ent, a, b, c):
 
 
 @njit(cache=True)
-def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y):
+def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
+                 dist=None, exact=None):
     """The paper's A* from (sx, sy) to (gx, gy) on ``occ`` [y, x] (True = blocked), legality by
     ``rule`` (0 free, 1 no-corner-cut). Writes the path start..goal (both included) as gridnav
     (x, y) cells into ``path_x``/``path_y`` (int64, ``height * width`` always suffices) and
     returns its number of cells, or -1 when the goal is unreachable. Start and goal must be free
     cells inside the grid (not checked here).
+
+    With ``dist`` and ``exact`` (float64 / bool [h*w], c = y*w + x: the goal's cost-to-go,
+    exact where ``exact``, e.g. a finished complete :func:`gridnav.expert.search_kernel`) the
+    search pushes only optimal moves (:func:`gridnav.expert.optimal_mask_at`), with the same
+    result: the entry a cell on an optimal path is first popped with comes from an optimal move
+    (any other entry for it has a g larger by far more than float64 error, and the
+    optimal one is queued before it would pop), entries of other cells never lead to the goal,
+    and dropping entries does not change the order of the others (the key is a total order).
+    So only the cells of optimal paths are expanded. The goal must be reachable.
 
     Scratch (see :func:`paper_scratch`, sizes :func:`scratch_sizes`), contents need not survive
     between calls: ``cell_g`` float64[npad] (best queued g; -1 once closed, on blocked cells
@@ -203,7 +213,12 @@ def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, pat
         ux = u // hp - 1
         uy = h - u % hp
         du = ent[e, 2] + 1
+        allowed = 0xFF
+        if dist is not None:
+            allowed = optimal_mask_at(occ, dist, exact, ux, uy, rule)
         for i in range(8):
+            if not (allowed >> i) & 1:
+                continue
             v = u + _DX[i] * hp - _DY[i]
             bg = cell_g[v]
             if bg < 0.0:  # blocked, outside, or closed (such an entry would pop and be skipped)
