@@ -1,10 +1,15 @@
-"""Dataset generation speed: gridnav (numba) against a plain per-cell Python implementation of
-the same generation, timed in the same run, plus 2 workers and a streamed Parquet write.
+"""Dataset generation speed: paper-10k with each expert (paper, the presets' default; bearing;
+astar-goal), CPU seconds per run on one core and the same table on 2 workers; the legacy expert
+against a plain per-cell Python implementation of the same generation, timed in the same run;
+a streamed Parquet write.
 
     .venv/bin/python benchmarks/bench_dataset.py [--big-runs 1000000]
 
-Prints per-run cost, rows/s and the ratio. The Python reference draws the same uniforms
-(NumPy's SeedSequence children) and must produce the identical table; the script checks it.
+Prints per-run cost (CPU time of this process: other load on the machine inflates wall time
+more than CPU time; the load average is printed beside), rows/s and the ratio. The Python
+reference (of the astar-goal expert) draws the same uniforms (NumPy's SeedSequence children) and
+must produce the identical table; the script checks it. Target: the paper expert at most 20 us
+of CPU per run.
 """
 
 from __future__ import annotations
@@ -126,12 +131,12 @@ def py_rows(occ, size, rule, s, goal, g, parent, closed, r):
     return rows
 
 
-def timed(fn, repeat=3):
+def timed(fn, repeat=3, clock=time.perf_counter):
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best, out
 
 
@@ -142,24 +147,33 @@ def main():
     args = ap.parse_args()
 
     base = PRESETS["paper-10k"]
-    generate_dataset(replace(base, runs=50))  # warm: numba cache loaded, first-call dispatch done
-    t1, df = timed(lambda: generate_dataset(base))
-    t2, df2 = timed(lambda: generate_dataset(replace(base, workers=2)))
-    assert df.equals(df2), "workers=2 changed the table"
+    print(f"load average (1, 5, 15 min) at start: {os.getloadavg()}")
+    frames = {}
+    for expert in ("paper", "bearing", "astar-goal"):
+        cfg = replace(base, expert=expert)
+        generate_dataset(replace(cfg, runs=50))  # warm: numba cache loaded, first-call dispatch done
+        cpu, df = timed(lambda: generate_dataset(cfg), clock=time.process_time)
+        t2, df2 = timed(lambda: generate_dataset(replace(cfg, workers=2)))
+        assert df.equals(df2), f"workers=2 changed the {expert} table"
+        frames[expert] = df
+        print(f"paper-10k, expert {expert:<10}: {cpu / cfg.runs * 1e6:6.1f} us/run CPU, 1 worker "
+              f"({len(df) / cpu:10,.0f} rows/s); 2 workers {t2:.3f} s wall, pool start included, same table")
+    legacy = replace(base, expert="astar-goal")
+    t1, df = timed(lambda: generate_dataset(legacy))
     n_ref = args.reference_runs
-    t_ref, ref = timed(lambda: [row for r in range(n_ref) for row in py_run(base, r)], repeat=1)
+    t_ref, ref = timed(lambda: [row for r in range(n_ref) for row in py_run(legacy, r)], repeat=1)
     sub = df[df.run_id < n_ref]
     cols = ["run_id", "position_x", "position_y", *[f"sensor_{i}" for i in range(8)], "action", "optimal_actions"]
     assert np.array_equal(sub[cols].to_numpy(np.int64), np.array(ref, dtype=np.int64)), "reference disagrees"
 
-    per_run, per_run_ref = t1 / base.runs, t_ref / n_ref
-    print(f"paper-10k, 1 worker : {t1:.3f} s  {per_run * 1e6:6.1f} us/run  {len(df) / t1:12,.0f} rows/s  ({len(df)} rows)")
-    print(f"paper-10k, 2 workers: {t2:.3f} s  (pool start included)  {len(df) / t2:12,.0f} rows/s")
-    print(f"Python reference    : {per_run_ref * 1e6:6.1f} us/run on {n_ref} runs (identical rows)")
+    per_run, per_run_ref = t1 / legacy.runs, t_ref / n_ref
+    print(f"astar-goal, 1 worker: {t1:.3f} s wall  {per_run * 1e6:6.1f} us/run  ({len(df)} rows)")
+    print(f"Python reference    : {per_run_ref * 1e6:6.1f} us/run wall on {n_ref} runs (identical rows)")
     print(f"speed-up vs reference: {per_run_ref / per_run:.0f}x")
+    print(f"load average at end: {os.getloadavg()}")
 
     if args.big_runs:
-        big = replace(base, runs=args.big_runs, workers=2)
+        big = replace(base, runs=args.big_runs, workers=2)  # the paper expert
         with tempfile.TemporaryDirectory() as d:
             out = os.path.join(d, "big.parquet")
             t0 = time.perf_counter()

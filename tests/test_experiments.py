@@ -218,15 +218,47 @@ def test_table3_pipeline_on_shrunken_datasets(tmp_path):
         "paper-10k-3walls-60runs.parquet", "paper-10k-60runs.parquet", "paper-3k-60runs.parquet"]
 
 
+def test_table3_follows_the_papers_protocol(tmp_path):
+    """Every model standardised; the MLP is scikit-learn's (100, 50), adam, max_iter 500, no early
+    stopping; the split is train_test_split(test_size=0.2, random_state=42), unstratified."""
+    from sklearn.model_selection import train_test_split
+    from sklearn.neural_network import MLPClassifier
+    from sklearn.preprocessing import StandardScaler
+
+    from gridnav.experiments.jobs import _split
+    from gridnav.experiments.reproduce import run_table3
+    from gridnav.experiments.training import paper_mlp
+
+    pipe = paper_mlp()
+    assert isinstance(pipe.steps[0][1], StandardScaler) and isinstance(pipe.steps[-1][1], MLPClassifier)
+    p = pipe.steps[-1][1].get_params()
+    assert (p["hidden_layer_sizes"], p["solver"], p["max_iter"], p["early_stopping"], p["activation"]) == \
+        ((100, 50), "adam", 500, False, "relu")
+    res = run_table3(tmp_path / "data", models=("mlp", "rf"), splits=("row",), workers=1, runs=30, sensitivity=False)
+    assert all(r["scale"] is True for r in res["records"])
+    mlps = [r for r in res["records"] if r["model"] == "mlp"]
+    assert len(mlps) == 4 and all(r["protocol"] == "paper" and r["epochs"] >= 1 for r in mlps)
+    path = res["datasets"]["paper-3k"]["path"]
+    n = res["datasets"]["paper-3k"]["rows"]
+    tr, te = _split(path, "row", 42)
+    want_tr, want_te = train_test_split(np.arange(n), test_size=0.2, random_state=42)
+    assert np.array_equal(tr, want_tr) and np.array_equal(te, want_te)
+
+
 @pytest.mark.slow
 def test_table4_pipeline_in_worker_processes(tmp_path):
     from gridnav.experiments.reproduce import PAPER_TABLE4, run_table4, table4_checks, write_table4
 
     res = run_table4(tmp_path / "data", workers=2, runs=40, max_epochs=2, seed_repeats=1, overfit_check=True)
     assert len(res["records"]) == 12 and len(res["seed_repeats"]) == 1 and len(res["no_early_stopping"]) == 3
+    assert len(res["early_stopped"]) == 12
     assert all(r["params"]["early_stopping"] is False for r in res["no_early_stopping"])
     assert [tuple(r["params"]["hidden_layers"]) for r in res["records"]] == [lay for lay, _ in PAPER_TABLE4]
-    assert all(r["epochs"] <= 2 for r in res["records"])
+    assert [tuple(r["params"]["hidden_layers"]) for r in res["early_stopped"]] == [lay for lay, _ in PAPER_TABLE4]
+    # the paper's way: scikit-learn's MLP, no validation hold-out, every epoch of its budget
+    assert all(r["protocol"] == "paper" and r["params"]["max_iter"] == 2 and r["epochs"] == 2 for r in res["records"])
+    assert all("protocol" not in r and r["epochs"] <= 2 for r in res["early_stopped"])
+    assert res["seed_repeats"][0]["protocol"] == "paper" and res["seed_repeats"][0]["seed"] == 43
     again = run_table4(tmp_path / "data", workers=1, runs=40, max_epochs=2, seed_repeats=1)
     assert [r["accuracy"] for r in again["records"]] == [r["accuracy"] for r in res["records"]]  # workers don't matter
     checks = table4_checks(res)
@@ -235,6 +267,9 @@ def test_table4_pipeline_in_worker_processes(tmp_path):
     out = write_table4(res, tmp_path / "rep")
     md = out["paths"]["md"].read_text()
     assert "| 2-layer MLP | [64, 32] | 0.846 |" in md and "## Without early stopping" in md
+    assert "holds (gridnav, early-stopped)" in md
+    rows = pd.read_csv(out["paths"]["csv"])
+    assert sorted(rows.protocol.value_counts().items()) == [("gridnav-early-stopped", 12), ("paper", 12)]
 
 
 def test_table4_verdicts_respect_the_noise():

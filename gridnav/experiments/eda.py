@@ -161,7 +161,7 @@ def figure1(table, path: Path) -> Path:
     ax = axes[10]
     counts = np.bincount(np.asarray(table["action"], dtype=np.int64), minlength=8)
     ax.bar(NAMES, counts, color="#8172b2")
-    ax.set_title("action (A*'s move)")
+    ax.set_title("action (the expert's move)")
     ax = axes[11]
     mask = np.asarray(table["optimal_actions"], dtype=np.int64)
     n_opt = sum(((mask >> i) & 1) for i in range(8))
@@ -273,7 +273,7 @@ def eda_report(table, out_dir, label: str = "dataset") -> dict:
                  f"{r['50%']:.2f} | {r['75%']:.2f} | {r['max']:.2f} | {r['skew']:+.2f} |")
     L += ["", "## Label conflicts (section 4.3)", "",
           "A pattern conflicts when its rows carry more than one action. A conflict is a *tie* when every action "
-          "recorded in the group is optimal for every row of the group (only A*'s tie-breaking differs), else a "
+          "recorded in the group is optimal for every row of the group (only the expert's tie-breaking differs), else a "
           "*contradiction*.", "",
           "| grouping | patterns | conflicting | share | paper | ties | contradictions | rows in conflicting patterns |",
           "| --- | --- | --- | --- | --- | --- | --- | --- |",
