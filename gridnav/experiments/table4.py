@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..errors import ConfigError
 from ..models import default_n_jobs
 from ..plots import new_figure, save_png
 from .jobs import ProgressFn, cached_dataset, machine_info, run_entry, run_jobs, tie_statistics
@@ -33,12 +34,17 @@ OVERFIT_CHECK = ((64, 32), (256, 128), (256, 256, 256))
 
 def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int | None = None,
                seed_repeats: int = 2, runs: int | None = None, max_epochs: int | None = None,
-               overfit_check: bool = False, early_stopped: bool = True,
+               overfit_check: bool = False, early_stopped: bool = True, layers=None,
                progress: ProgressFn | None = None) -> dict:
     """Train the twelve MLPs of Table 4 the paper's way (and ``seed_repeats`` extra seeds of the
     paper's best, [64, 32], to show the seed-to-seed spread), and with ``early_stopped`` the same
     twelve as gridnav's early-stopped torch nets; returns a JSON-able dict. ``max_epochs`` caps
-    every net's epochs (smoke tests)."""
+    every net's epochs (smoke tests); ``layers`` picks a subset of the architectures (the others
+    show as n/a and the conclusions are not checked)."""
+    chosen = [lay for lay, _ in PAPER_TABLE4] if layers is None else [tuple(lay) for lay in layers]
+    for lay in chosen:
+        if lay not in dict(PAPER_TABLE4):
+            raise ConfigError("layers", list(lay), "architectures of the paper's Table 4")
     t0 = time.perf_counter()
     load0 = machine_info()["load_average_1_5_15"]
     col = TABLE4_COLUMN
@@ -52,12 +58,12 @@ def run_table4(data_dir="data", splits=("row",), seed: int = SEED, workers: int 
         return sum(a * b for a, b in zip((10,) + tuple(layers), tuple(layers) + (8,)))
 
     for split in splits:
-        for layers, _ in PAPER_TABLE4:
+        for lay in chosen:
             jobs.append({**base, "split": split, "seed": seed, "protocol": "paper",
-                         "params": {"hidden_layers": list(layers), **paper_way}, "_cost": -3 * size(layers)})
+                         "params": {"hidden_layers": list(lay), **paper_way}, "_cost": -3 * size(lay)})
             if early_stopped:
                 jobs.append({**base, "split": split, "seed": seed, "variant": "early-stopped",
-                             "params": {"hidden_layers": list(layers), **extra}, "_cost": -size(layers)})
+                             "params": {"hidden_layers": list(lay), **extra}, "_cost": -size(lay)})
     for r in range(seed_repeats):
         jobs.append({**base, "split": "row", "seed": seed + 1 + r, "split_seed": seed, "protocol": "paper",
                      "params": {"hidden_layers": [64, 32], **paper_way}, "variant": "repeat", "_cost": 0})

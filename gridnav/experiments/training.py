@@ -9,9 +9,9 @@ Splits (80/20 by default):
 - ``world``: whole runs (``run_id``) go to one side, so no world is seen in training and
   testing alike: ``round(test_size * runs)`` runs, drawn with ``numpy.random.Generator(seed)``.
 
-Scores: ``accuracy`` (the prediction is the move A* chose), ``optimal_move_accuracy`` (the
+Scores: ``accuracy`` (the prediction is the move the dataset's expert chose), ``optimal_move_accuracy`` (the
 prediction is any optimal move at that cell, from the ``optimal_actions`` bitmask), per-class
-precision / recall / support, and the 8x8 confusion matrix (rows: A*'s move, columns: predicted).
+precision / recall / support, and the 8x8 confusion matrix (rows: the expert's move, columns: predicted).
 """
 
 from __future__ import annotations
