@@ -63,7 +63,7 @@ def test_generate_preset_with_override_and_csv(tmp_path, capsys):
     rc, stdout, stderr = run_main(capsys, "generate", "--preset", "paper-10k-3walls", "--runs", 25,
                                   "--format", "csv", "--out", out)
     assert rc == 0, stderr
-    want = generate_dataset(DatasetConfig(runs=25, world=WorldConfig(wall_count=3)))
+    want = generate_dataset(DatasetConfig(runs=25, world=WorldConfig(wall_count=3), expert="paper"))
     assert load_dataset(out).equals(want)
     assert out.read_text().splitlines()[0].startswith("timestamp,run_id,position_x,position_y,sensor_0")
 
