@@ -268,7 +268,7 @@ def test_demo(tmp_path, capsys):
                                   "--models", "rf", "--out", out)
     assert rc == 0, stderr
     df = load_dataset(out / "paper-3k-free.parquet")
-    assert df.equals(generate_dataset(DatasetConfig(runs=60, seed=1)))
+    assert df.equals(generate_dataset(DatasetConfig(runs=60, seed=1, expert="paper")))
     ncc = load_dataset(out / "paper-3k-no-corner-cut.parquet")
     assert ncc.attrs["gridnav"]["config"]["world"]["diagonal"] == "no-corner-cut"
     for f in ("models/rf-free/manifest.json", "models/rf-no-corner-cut/manifest.json", "fidelity/report.md",
