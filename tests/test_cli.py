@@ -63,7 +63,7 @@ def test_generate_preset_with_override_and_csv(tmp_path, capsys):
     rc, stdout, stderr = run_main(capsys, "generate", "--preset", "paper-10k-3walls", "--runs", 25,
                                   "--format", "csv", "--out", out)
     assert rc == 0, stderr
-    want = generate_dataset(DatasetConfig(runs=25, world=WorldConfig(wall_count=3)))
+    want = generate_dataset(DatasetConfig(runs=25, world=WorldConfig(wall_count=3), expert="paper"))
     assert load_dataset(out).equals(want)
     assert out.read_text().splitlines()[0].startswith("timestamp,run_id,position_x,position_y,sensor_0")
 
@@ -268,7 +268,7 @@ def test_demo(tmp_path, capsys):
                                   "--models", "rf", "--out", out)
     assert rc == 0, stderr
     df = load_dataset(out / "paper-3k-free.parquet")
-    assert df.equals(generate_dataset(DatasetConfig(runs=60, seed=1)))
+    assert df.equals(generate_dataset(DatasetConfig(runs=60, seed=1, expert="paper")))
     ncc = load_dataset(out / "paper-3k-no-corner-cut.parquet")
     assert ncc.attrs["gridnav"]["config"]["world"]["diagonal"] == "no-corner-cut"
     for f in ("models/rf-free/manifest.json", "models/rf-no-corner-cut/manifest.json", "fidelity/report.md",
