@@ -26,7 +26,7 @@ def parser_generate(sub):
     p.add_argument("--expert", help="which optimal path labels each run: paper (the paper's A*, the presets' "
                                     "default), bearing (the optimal move nearest the goal bearing; the default "
                                     "without a preset) or astar-goal (gridnav's reverse A*, datasets before 0.2)")
-        p.add_argument("--seed", type=seed)
+    p.add_argument("--seed", type=seed)
     p.add_argument("--workers", type=workers)
     p.add_argument("--format", help="parquet (default) or csv")
     p.add_argument("--out", required=True, type=out_file, help="output file (parent folders are created)")
