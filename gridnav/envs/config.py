@@ -117,3 +117,17 @@ class GridNavConfig:
             low = np.array([bounds.get(c, (0.0, self.size - 1))[0] for c in cols])
             high = np.array([bounds.get(c, (0.0, self.size - 1))[1] for c in cols])
         return low.astype(np.float32), high.astype(np.float32)
+
+
+def grid_fields() -> tuple[str, ...]:
+    """The keyword arguments GridNavConfig takes (the grid part of every gridnav env's kwargs)."""
+    from dataclasses import fields
+
+    return tuple(f.name for f in fields(GridNavConfig))
+
+
+def split_env_kwargs(kwargs: dict) -> tuple[dict, dict]:
+    """(the GridNavConfig part, the rest) of an environment's keyword arguments: the physics
+    environments take GridNavConfig's plus their own (see physics.envs.PhysicsNavConfig)."""
+    names = set(grid_fields())
+    return ({k: v for k, v in kwargs.items() if k in names}, {k: v for k, v in kwargs.items() if k not in names})
