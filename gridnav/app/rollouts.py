@@ -37,6 +37,7 @@ def cmd_evaluate(args) -> int:
     register_backends()
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
+    _refuse_continuous(args.policy)
     policy = load_policy(args.policy, args.seed, args.features)
     progress = Progress("evaluate", "episode")
     try:
@@ -53,6 +54,21 @@ def cmd_evaluate(args) -> int:
         write_text_atomic(args.json, json.dumps(record, indent=2))
     return 0
 
+
+
+def _refuse_continuous(spec: str) -> None:
+    """UsageError for an RL policy of continuous commands: evaluate's closed loop takes moves."""
+    import json
+
+    from .args import UsageError
+
+    try:
+        meta = json.loads((Path(spec) / "policy.json").read_text())
+    except (OSError, ValueError):
+        return
+    if isinstance(meta, dict) and meta.get("format") == "gridnav-rl-policy" and meta.get("kind") == "box":
+        raise UsageError(f"--policy: {spec!r} is a continuous-command policy ({meta.get('env')}); evaluate's closed "
+                         "loop takes the 8 moves: score it with gridnav.rl.evaluate_continuous")
 
 
 def _rollout_flags(p, episodes: int):

@@ -1,4 +1,6 @@
-"""The configuration of a reinforcement-learning run on ``gridnav/GridNav-v0``."""
+"""The configuration of a reinforcement-learning run on a gridnav environment (the grid, or the
+physics ones, which gridnav.rl reaches only through their Gymnasium IDs: the core never imports
+physics)."""
 
 from __future__ import annotations
 
@@ -13,10 +15,8 @@ ALGOS = ("ppo", "dqn", "sac")
 ACTION_KINDS = {"ppo": ("discrete", "box"), "dqn": ("discrete",), "sac": ("box",)}
 """The action spaces each algorithm handles: Discrete(8) moves or a Box velocity command."""
 
-TRAINABLE = {"discrete": ("ppo", "dqn")}
-"""What :func:`gridnav.rl.train` trains today, by action kind. Adding SAC on a Box env is: a
-``"box": ("ppo", "sac")`` entry, a SAC branch in ``train._build`` and in ``policy.from_sb3``
-(the actor's latent_pi + mu layers, tanh-squashed), and the env ID in ``ENV_ACTIONS``."""
+TRAINABLE = {"discrete": ("ppo", "dqn"), "box": ("ppo", "sac")}
+"""What :func:`gridnav.rl.train` trains, by action kind."""
 
 ENV_ACTIONS = {"gridnav/GridNav-v0": "discrete", "gridnav/PhysicsNav-v0": "discrete",
                "gridnav/PhysicsNavContinuous-v0": "box"}
@@ -36,8 +36,24 @@ def check_algo_env(algo: str, env_id: str) -> str:
         raise ConfigError("algo", algo, f"an algorithm for {other} ({', '.join(a for a in ALGOS if kind in ACTION_KINDS[a])}) "
                           f"since {env_id} has {other}")
     if algo not in TRAINABLE.get(kind, ()):
-        raise ConfigError("env", env_id, "gridnav/GridNav-v0 (the environment gridnav.rl trains today)")
+        raise ConfigError("algo", algo, f"one of {', '.join(TRAINABLE.get(kind, ()))} (what gridnav.rl trains on {env_id})")
     return kind
+
+
+def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
+    """ConfigError now for bad keyword arguments of ``env_id``: GridNavConfig's for the grid;
+    the physics envs are constructed through Gymnasium (configuration only: no world is built)."""
+    from ..envs.config import GridNavConfig
+
+    if env_id == "gridnav/GridNav-v0":
+        GridNavConfig(**kwargs)
+        return
+    import gymnasium
+
+    from ..envs import register_envs
+
+    register_envs()
+    gymnasium.make(env_id, **kwargs).close()
 
 
 def _default_env() -> dict:
@@ -51,9 +67,10 @@ class RLConfig:
     """One training run: algorithm, environment, budget, seed and network."""
 
     algo: str = "ppo"
-    """``ppo`` or ``dqn`` (``sac`` once a Box env is trainable, see TRAINABLE)."""
+    """``ppo`` (either action kind), ``dqn`` (Discrete moves) or ``sac`` (the Box env)."""
     env: dict = field(default_factory=_default_env)
-    """Keyword arguments of the environment (gridnav/GridNav-v0: gridnav.envs.config.GridNavConfig)."""
+    """Keyword arguments of the environment (gridnav.envs.config.GridNavConfig's; the physics
+    envs add ``physics`` and, continuous, ``control_period``, ``goal_radius``, ``progress_scale``)."""
     env_id: str = "gridnav/GridNav-v0"
     """Gymnasium ID of the environment."""
     steps: int = 200_000
@@ -71,7 +88,7 @@ class RLConfig:
     n_steps: int = 256
     """PPO: steps per env per rollout."""
     batch_size: int = 256
-    """Minibatch size (PPO and DQN)."""
+    """Minibatch size (PPO, DQN and SAC)."""
     n_epochs: int = 10
     """PPO: passes over each rollout."""
     gae_lambda: float = 0.95
@@ -79,26 +96,29 @@ class RLConfig:
     ent_coef: float = 0.01
     """PPO: entropy bonus."""
     buffer_size: int = 100_000
-    """DQN: replay buffer transitions."""
+    """DQN and SAC: replay buffer transitions."""
     exploration_fraction: float = 0.3
     """DQN: fraction of training over which epsilon falls from 1 to exploration_final_eps."""
     exploration_final_eps: float = 0.05
     """DQN: the final epsilon."""
     learning_starts: int = 1000
-    """DQN: random steps before learning (at most a tenth of ``steps``)."""
+    """DQN and SAC: random steps before learning (at most a tenth of ``steps``)."""
     train_freq: int = 4
-    """DQN: env steps (per env) between updates."""
+    """DQN and SAC: env steps (per env) between updates."""
     gradient_steps: int = 1
-    """DQN: gradient steps per update."""
+    """DQN and SAC: gradient steps per update."""
     target_update_interval: int = 1000
     """DQN: env steps between target-network copies."""
     scale_obs: bool = True
     """Pass observations through the fixed transform of gridnav.rl.preprocess (bounds onto
     [-1, 1], sensors as nearness, the bearing as sine and cosine) inside the policy, saved with
     it; False: raw observations."""
+    tau: float = 0.005
+    """SAC: soft update coefficient of the target networks."""
     vec_env: str = "native"
-    """``native``: the compiled GridNavVectorEnv behind an SB3 adapter; ``sb3``: SB3's
-    DummyVecEnv of scalar envs (the same episodes, slower; tested)."""
+    """``native``: the env's own vector env (``vector_entry_point``: GridNav-v0's compiled one,
+    the physics envs' batched loop) behind an SB3 adapter; ``sb3``: SB3's DummyVecEnv of scalar
+    envs (the same episodes; tested)."""
     threads: int = 1
     """torch intra-op threads while training (restored afterwards); small networks run fastest
     on one, and more oversubscribe a shared machine."""
@@ -106,7 +126,7 @@ class RLConfig:
     def __post_init__(self):
         check_algo_env(self.algo, self.env_id)
         if not isinstance(self.env, dict):
-            raise ConfigError("env", self.env, "a dict of GridNav-v0 keyword arguments")
+            raise ConfigError("env", self.env, "a dict of the environment's keyword arguments")
         check_int("steps", self.steps, 1)
         check_int("seed", self.seed, 0)
         check_int("n_envs", self.n_envs, 1, 1024)
@@ -120,6 +140,7 @@ class RLConfig:
         check_number("ent_coef", self.ent_coef, 0.0)
         check_int("buffer_size", self.buffer_size, 1)
         check_number("exploration_fraction", self.exploration_fraction, 0.0, 1.0)
+        check_number("tau", self.tau, 0.0, 1.0, lo_open=True)
         check_int("threads", self.threads, 1, 256)
         check_number("gae_lambda", self.gae_lambda, 0.0, 1.0)
         check_number("exploration_final_eps", self.exploration_final_eps, 0.0, 1.0)
@@ -128,9 +149,7 @@ class RLConfig:
         check_choice("vec_env", self.vec_env, ("native", "sb3"))
         if not isinstance(self.scale_obs, bool):
             raise ConfigError("scale_obs", self.scale_obs, "True or False")
-        from ..envs.config import GridNavConfig
-
-        GridNavConfig(**self.env)  # validates the env's keyword arguments now
+        validate_env_kwargs(self.env_id, self.env)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -144,6 +163,11 @@ class RLConfig:
         return cls(**d)
 
 
+SAC_DEFAULTS = dict(env_id="gridnav/PhysicsNavContinuous-v0", steps=50_000, n_envs=4, learning_rate=3e-4,
+                    batch_size=256, buffer_size=100_000, learning_starts=1000, train_freq=1, gradient_steps=1,
+                    hidden=(64, 64))
+"""The SAC settings of ``default_config("sac")`` (its env: the continuous physics one)."""
+
 DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
                     exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
                     target_update_interval=2000)
@@ -152,5 +176,5 @@ DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=10
 
 def default_config(algo: str = "ppo", **overrides) -> RLConfig:
     """The default run of ``gridnav rl --algo ALGO`` (budget included), with ``overrides``."""
-    base = DQN_DEFAULTS if algo == "dqn" else {}
+    base = DQN_DEFAULTS if algo == "dqn" else SAC_DEFAULTS if algo == "sac" else {}
     return RLConfig(**{"algo": algo, **base, **overrides})

@@ -1,5 +1,5 @@
-"""Training stable-baselines3 PPO / DQN on ``gridnav/GridNav-v0``: seeded, silent (progress through
-a callback), returning the learning curve and a gridnav PolicyNet."""
+"""Training stable-baselines3 PPO / DQN / SAC on gridnav's environments: seeded, silent (progress
+through a callback), returning the learning curve and a gridnav PolicyNet."""
 
 from __future__ import annotations
 
@@ -60,25 +60,26 @@ class TrainResult:
         info = {"algo": self.config.algo, "config": self.config.to_dict(), "wall_time_s": self.wall_time,
                 "episodes": int(len(self.curve.returns)),
                 "final_success": float(self.curve.windowed()["success"][-1]) if len(self.curve.returns) else None}
-        return save_policy(self.net, out_dir, self.config.env, info)
+        return save_policy(self.net, out_dir, self.config.env, info, env_id=self.config.env_id)
 
 
 def make_train_env(config: RLConfig):
     """SB3 vector env of ``config.n_envs`` envs (env i seeded ``seed + i``) with episode
-    statistics: the native vector env behind :class:`gridnav.rl.vec.NativeVecEnv`, or SB3's
-    DummyVecEnv of Monitor-wrapped GridNavEnvs (``vec_env="sb3"``)."""
+    statistics: the env's native vector env behind :class:`gridnav.rl.vec.NativeVecEnv`, or
+    SB3's DummyVecEnv of Monitor-wrapped scalar envs (``vec_env="sb3"``), made by Gymnasium ID."""
     from stable_baselines3.common.vec_env import VecMonitor
 
+    from ..envs import register_envs
+
+    register_envs()
     if config.vec_env == "native":
         from .vec import NativeVecEnv
 
-        return VecMonitor(NativeVecEnv(config.n_envs, dict(config.env), seed=config.seed),
+        return VecMonitor(NativeVecEnv(config.n_envs, dict(config.env), seed=config.seed, env_id=config.env_id),
                           info_keywords=("is_success",))
     from stable_baselines3.common.env_util import make_vec_env
 
-    from ..envs.grid_env import GridNavEnv
-
-    return make_vec_env(GridNavEnv, n_envs=config.n_envs, seed=config.seed, env_kwargs=dict(config.env))
+    return make_vec_env(config.env_id, n_envs=config.n_envs, seed=config.seed, env_kwargs=dict(config.env))
 
 
 def _extractor(config: RLConfig, observation_space):
@@ -86,10 +87,11 @@ def _extractor(config: RLConfig, observation_space):
     gridnav.rl.preprocess (the identity with ``scale_obs=False``)."""
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-    from ..envs.config import GridNavConfig
+    from ..envs.config import GridNavConfig, split_env_kwargs
     from .preprocess import ObsTransform, transform_spec
 
-    spec = transform_spec(observation_space, GridNavConfig(**config.env).features, config.scale_obs)
+    features = GridNavConfig(**split_env_kwargs(config.env)[0]).features
+    spec = transform_spec(observation_space, features, config.scale_obs)
 
     class Preprocess(BaseFeaturesExtractor):
         def __init__(self, space):
@@ -105,7 +107,7 @@ def _extractor(config: RLConfig, observation_space):
 
 def _build(config: RLConfig, env):
     import torch
-    from stable_baselines3 import DQN, PPO
+    from stable_baselines3 import DQN, PPO, SAC
 
     ext = _extractor(config, env.observation_space)
     if config.algo == "ppo":
@@ -123,14 +125,20 @@ def _build(config: RLConfig, env):
                    gradient_steps=config.gradient_steps, target_update_interval=config.target_update_interval,
                    seed=config.seed, device="cpu", verbose=0,
                    policy_kwargs=dict(net_arch=list(config.hidden), activation_fn=torch.nn.ReLU, **ext))
-    raise ConfigError("algo", config.algo, "ppo or dqn (gridnav.rl.config.TRAINABLE)")
+    if config.algo == "sac":
+        return SAC("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+                   batch_size=config.batch_size, gamma=config.gamma, tau=config.tau,
+                   learning_starts=min(config.learning_starts, config.steps // 10), train_freq=config.train_freq,
+                   gradient_steps=config.gradient_steps, seed=config.seed, device="cpu", verbose=0,
+                   policy_kwargs=dict(net_arch=list(config.hidden), activation_fn=torch.nn.ReLU, **ext))
+    raise ConfigError("algo", config.algo, "ppo, dqn or sac (gridnav.rl.config.TRAINABLE)")
 
 
 def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = None) -> TrainResult:
     """Train ``config.algo`` for ``config.steps`` environment steps.
 
     ``progress(done_steps, total_steps, stats)`` is called after every rollout (PPO) or every
-    1,000 steps (DQN) and once at the end, ``stats`` holding the running ``success`` and ``return`` over the last
+    1,000 steps (DQN, SAC) and once at the end, ``stats`` holding the running ``success`` and ``return`` over the last
     100 episodes. Nothing is printed or written.
     """
     from stable_baselines3.common.callbacks import BaseCallback
@@ -154,7 +162,7 @@ def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = 
                     rets.append(float(ep["r"]))
                     lens.append(int(ep["l"]))
                     succ.append(bool(info.get("is_success", False)))
-            if progress is not None and config.algo == "dqn" and self.num_timesteps % 1000 < self.training_env.num_envs:
+            if progress is not None and config.algo != "ppo" and self.num_timesteps % 1000 < self.training_env.num_envs:
                 progress(min(self.num_timesteps, config.steps), config.steps, stats())
             return True
 

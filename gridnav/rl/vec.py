@@ -1,5 +1,5 @@
-"""stable-baselines3's VecEnv over gridnav's native vector env, so SB3 steps N worlds in one
-compiled call instead of N Python environments.
+"""stable-baselines3's VecEnv over a gridnav env's native vector env (``vector_entry_point``), so
+SB3 steps N worlds in one call: GridNav-v0's compiled kernel, or the physics envs' batched loop.
 
 SB3 expects same-step autoreset (the observation after a done is the next episode's first, the
 last one in ``info["terminal_observation"]``); the native env resets on the next step
@@ -16,18 +16,24 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 
 class NativeVecEnv(VecEnv):
-    """An SB3 VecEnv of ``num_envs`` ``gridnav/GridNav-v0`` envs with keyword arguments ``env_kwargs``.
+    """An SB3 VecEnv of ``num_envs`` ``env_id`` envs (default gridnav/GridNav-v0) with keyword
+    arguments ``env_kwargs``.
 
     ``info`` per env: ``is_success``, ``collision``, ``optimal_actions``, SB3's
     ``TimeLimit.truncated`` (a time-out, so the value is bootstrapped) and, on a done,
     ``terminal_observation``.
     """
 
-    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0):
-        from ..envs.grid_vector import GridNavVectorEnv
+    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0, env_id: str = "gridnav/GridNav-v0"):
+        import gymnasium
 
-        self.venv = GridNavVectorEnv(num_envs=num_envs, **env_kwargs)
+        from ..envs import register_envs
+
+        register_envs()
+        self.venv = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                                       **env_kwargs).unwrapped
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        self._box = not hasattr(self.venv.single_action_space, "n")
         self._seed = seed
         self._seeded = False
         self._actions = None
@@ -40,7 +46,10 @@ class NativeVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions) -> None:
-        self._actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        if self._box:
+            self._actions = np.asarray(actions, dtype=np.float32).reshape((self.num_envs,) + self.action_space.shape)
+        else:
+            self._actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
 
     def step_wait(self):
         obs, rew, term, trunc, info = self.venv.step(self._actions)
