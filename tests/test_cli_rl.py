@@ -19,7 +19,8 @@ def _err(capsys):
 @pytest.mark.parametrize("argv,needle", [
     (["--algo", "a2c"], "algo"),
     (["--algo", "dqn", "--env", "gridnav/PhysicsNavContinuous-v0"], "Box"),
-    (["--algo", "sac"], "Discrete"),
+    (["--algo", "sac", "--env", "gridnav/GridNav-v0"], "Discrete"),
+    (["--algo", "ppo", "--env", "gridnav/PhysicsNav-v0", "--walls", "-1"], "wall"),
     (["--env", "gridnav/Nope-v0"], "env"),
     (["--steps", "0"], "--steps"),
     (["--steps", "ten"], "--steps"),
@@ -75,3 +76,23 @@ def test_tiny_run_writes_policy_and_curve_then_evaluates(tmp_path, capsys):
     assert main(["rl", "--algo", "dqn", "--steps", "1024", "--out", str(out)]) == 0
     assert json.loads((out / "policy.json").read_text())["info"]["algo"] == "dqn"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.json", "ppo"]
+
+
+def test_physics_runs_sac_is_refused_by_evaluate_ppo_runs_on_the_physics_backend(tmp_path, capsys):
+    sac = tmp_path / "sac"
+    assert main(["rl", "--algo", "sac", "--steps", "400", "--out", str(sac)]) == 0  # default env: the continuous one
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["env"] == "gridnav/PhysicsNavContinuous-v0" and line["algo"] == "sac"
+    meta = json.loads((sac / "policy.json").read_text())
+    assert meta["kind"] == "box" and meta["squash"] == "tanh" and meta["env"] == line["env"]
+    assert main(["evaluate", "--policy", str(sac), "--worlds", "5"]) == 2
+    err = _err(capsys)
+    assert "continuous" in err and "evaluate_continuous" in err
+    ppo = tmp_path / "ppo"
+    assert main(["rl", "--algo", "ppo", "--env", "gridnav/PhysicsNav-v0", "--steps", "512", "--out", str(ppo)]) == 0
+    capsys.readouterr()
+    js = tmp_path / "phys.json"
+    assert main(["evaluate", "--policy", str(ppo), "--backend", "physics", "--worlds", "4", "--json", str(js)]) == 0
+    assert "rl-ppo (physics)" in capsys.readouterr().out
+    record = json.loads(js.read_text())
+    assert record["backend"] == "physics" and record["episodes"] == 4

@@ -78,7 +78,11 @@ def test_same_seed_same_policy(tmp_path):
 
 def test_bad_config_and_bad_files(tmp_path):
     with pytest.raises(ConfigError, match="algo"):
-        RLConfig(algo="sac")
+        RLConfig(algo="sac")  # on the grid env
+    with pytest.raises(ConfigError, match="control_period"):
+        RLConfig(env_id="gridnav/PhysicsNav-v0", env={"control_period": 0.1})
+    with pytest.raises(ConfigError, match="agent_radius"):
+        RLConfig(algo="sac", env_id="gridnav/PhysicsNavContinuous-v0", env={"physics": {"agent_radius": 2.0}})
     with pytest.raises(ConfigError, match="Box"):
         check_algo_env("dqn", "gridnav/PhysicsNavContinuous-v0")
     with pytest.raises(ConfigError, match="env"):
@@ -146,6 +150,8 @@ def test_native_adapter_steps_the_same_episodes_as_scalar_envs():
 
 def test_default_configs():
     ppo, dqn = default_config("ppo"), default_config("dqn", steps=10)
+    sac = default_config("sac")
+    assert sac.env_id == "gridnav/PhysicsNavContinuous-v0" and check_algo_env("ppo", sac.env_id) == "box"
     assert ppo.algo == "ppo" and ppo.steps == 200_000 and "shaping_gamma" not in ppo.env
     assert dqn.algo == "dqn" and dqn.steps == 10 and dqn.learning_rate == 5e-4 and dqn.n_envs == 4
 
@@ -156,3 +162,92 @@ def test_rl_baseline_example_runs():
                        capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert r.returncode == 0, r.stderr
     assert "ppo: 1,024 steps" in r.stdout and "on 10 fresh worlds: success" in r.stdout
+
+
+# ----------------------------------------------------------------------------- physics envs
+
+PHYS = "gridnav/PhysicsNav-v0"
+CONT = "gridnav/PhysicsNavContinuous-v0"
+
+
+def _env_observations(env_id, env_kwargs, n=150, seed=9):
+    import gymnasium as gym
+
+    env = gym.make(env_id, **env_kwargs)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(n):
+        out.append(obs)
+        obs, _, term, trunc, _ = env.step(env.action_space.sample() if env_id == CONT else int(rng.integers(8)))
+        if term or trunc:
+            obs, _ = env.reset()
+    return np.array(out)
+
+
+@pytest.mark.parametrize("algo,env_id", [("sac", CONT), ("ppo", CONT), ("ppo", PHYS)])
+def test_physics_train_save_reload_acts_identically(tmp_path, algo, env_id):
+    env = {"features": "dist+dir", "max_episode_steps": 25}
+    cfg = RLConfig(algo=algo, env_id=env_id, env=env, steps=1200, n_envs=2, n_steps=128, batch_size=64,
+                   n_epochs=1, learning_starts=200)
+    res = train(cfg)
+    assert len(res.curve.returns) > 5
+    out = res.save(tmp_path / "pol")
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["env"] == env_id and meta["env_kwargs"] == env
+    assert meta["kind"] == ("discrete" if env_id == PHYS else "box")
+    net, _ = load_policy(out)
+    obs = _env_observations(env_id, env)
+    want, _ = res.model.predict(obs, deterministic=True)
+    got = net.act(obs)
+    if env_id == PHYS:
+        assert np.array_equal(got, want)
+        pol = RLPolicy.load(out)  # in gridnav.evaluate's closed loop on the physics backend
+        cfg_e = EvalConfig(backend="physics")
+        import gymnasium as gym
+        import physics  # noqa: F401  (registers the backend)
+
+        pe = gym.make(PHYS, **env).unwrapped
+        s, eps = evaluate(pol, pe.config.grid.world_config, worlds=4, seed=2, config=cfg_e)
+        for i, e in enumerate(eps):  # the evaluation's observation columns are the env's observation
+            o, _ = pe.reset(options={"world": e.world, "noise": (2, i)})
+            assert e.actions[0] == int(net.act(o[None])[0])
+    else:
+        assert got.dtype == np.float32 and got.shape == (len(obs), 2)
+        np.testing.assert_allclose(got, want, atol=1e-6)  # SB3's own squash / clip
+        assert np.abs(got).max() <= 1.0 and np.unique(got[:, 0]).size > 10
+        with pytest.raises(ConfigError, match="moves"):
+            RLPolicy.load(out)
+        from gridnav.rl import evaluate_continuous
+
+        s1, e1 = evaluate_continuous(out, n_worlds=4, seed=3, batch=3)
+        s2, e2 = evaluate_continuous(net, n_worlds=4, seed=3, env_kwargs=env)
+        assert e1 == e2 and s1["episodes"] == 4 and all(e["steps"] >= 1 for e in e1)
+        assert s1["spl"] <= s1["success_rate"]
+
+
+def test_native_adapter_on_a_physics_env_steps_the_same_episodes_as_scalar_envs():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from gridnav.rl.vec import NativeVecEnv
+
+    kw = {"features": "dist+dir", "max_episode_steps": 8}
+    a = NativeVecEnv(3, kw, seed=5, env_id=CONT)
+    b = make_vec_env(CONT, n_envs=3, seed=5, env_kwargs=kw)
+    oa, ob = a.reset(), b.reset()
+    rng = np.random.default_rng(0)
+    dones = 0
+    for _ in range(30):
+        assert np.array_equal(oa, ob)
+        act = rng.uniform(-1, 1, size=(3, 2)).astype(np.float32)
+        a.step_async(act)
+        b.step_async(act)
+        oa, ra, da, ia = a.step_wait()
+        ob, rb, db, ib = b.step_wait()
+        assert np.array_equal(ra, rb) and np.array_equal(da, db)
+        for x, y in zip(ia, ib):
+            assert x["is_success"] == y["is_success"] and x["collision"] == y["collision"]
+            if "terminal_observation" in y:
+                assert np.array_equal(x["terminal_observation"], y["terminal_observation"])
+        dones += int(da.sum())
+    assert dones > 3

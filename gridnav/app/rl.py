@@ -18,11 +18,12 @@ CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
 
 
 def parser_rl(sub):
-    from ..envs import GRID_ENV_ID
+    from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID
 
     p = sub.add_parser("rl", help="train PPO / DQN (SAC: continuous env) on a gridnav env, save policy + curve")
     p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves) or sac (a Box action env)")
-    p.add_argument("--env", default=GRID_ENV_ID, help=f"Gymnasium ID (default {GRID_ENV_ID})")
+    p.add_argument("--env", help=f"Gymnasium ID (default {GRID_ENV_ID}; with --algo sac {CONTINUOUS_ENV_ID}); "
+                                 "also gridnav/PhysicsNav-v0")
     p.add_argument("--steps", type=positive_int, help="training env steps (default: the algorithm's, see gridnav.rl.config)")
     p.add_argument("--seed", type=integer, default=0, help="network, algorithm and training-env seed (default 0)")
     p.add_argument("--walls", type=integer, default=0, help="walls per world (default 0)")
@@ -47,6 +48,10 @@ def cmd_rl(args) -> int:
 
     from ..rl.config import RLConfig, check_algo_env, default_config
 
+    from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID
+
+    if args.env is None:
+        args.env = CONTINUOUS_ENV_ID if args.algo == "sac" else GRID_ENV_ID
     check_algo_env(args.algo, args.env)  # unknown algo / env, or a mismatch: one line, before any work
     check_policy_out(args.out)
     base = default_config(args.algo)

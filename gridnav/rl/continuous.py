@@ -5,7 +5,9 @@ gridnav.evaluate's closed loop asks a policy for one of the 8 moves; a velocity 
 place there, so these episodes run in the continuous env (made by its Gymnasium ID: the core
 does not import physics) on the evaluation worlds of :func:`gridnav.evaluate.eval_worlds`, world
 ``i`` with the physics noise streams ``noise_streams(seed, i)`` that the evaluation's physics
-backend gives world ``i``. Episodes run in lockstep, one policy call per step for all.
+backend gives world ``i``. The policy is asked row by row: a batched float32 matmul can differ
+in the last bit with the batch size, and the dynamics would amplify it, so the episodes do not
+depend on ``batch`` (tested).
 
 Metrics per episode: success (the env's arrival within ``goal_radius``), SPL = success * L /
 max(L, P) with L the optimal 8-connected path cost (A*, no-corner-cut, start centre to goal
@@ -67,10 +69,9 @@ def evaluate_continuous(policy, n_worlds: int = 1000, seed: int = 0, env_kwargs:
         eps = [{"success": False, "collision": False, "timeout": False, "steps": 0} for _ in ids]
         active = list(range(len(ids)))
         while active:
-            acts = policy.act(obs[active])
             still = []
-            for row, k in enumerate(active):
-                o, _, te, tr, info = envs[k].step(acts[row])
+            for k in active:
+                o, _, te, tr, info = envs[k].step(policy.act(obs[k:k + 1])[0])
                 obs[k] = o
                 e = eps[k]
                 e["steps"] += 1
