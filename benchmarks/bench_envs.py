@@ -1,5 +1,8 @@
 """Env-steps per second of gridnav/GridNav-v0: the native vector env against Gymnasium's
-``vectorization_mode="sync"`` over the same number of envs, in one run, one process (one core).
+``vectorization_mode="sync"`` over the same number of envs, in one run, one process (one core);
+then the same for the physics envs (gridnav/PhysicsNav-v0, gridnav/PhysicsNavContinuous-v0),
+whose vector env is a loop over N pymunk spaces (pymunk steps one space per call), so it is
+expected near sync: its gain is one call and batched numpy, not compiled stepping.
 
 Random actions (pre-drawn), the default reward and end-on-collision rule, so episodes are short
 and resets frequent. Both modes run with the same kwargs; ``--num-worlds 0`` draws a fresh world
@@ -7,6 +10,7 @@ at every reset (~0.3 ms each), ``--num-worlds K`` a fixed pool of K worlds gener
 timing (the same pool serves both modes).
 
     PYTHONPATH=$PWD python benchmarks/bench_envs.py --envs 256 --steps 2000
+    PYTHONPATH=$PWD python benchmarks/bench_envs.py --num-worlds --physics-envs 16 --physics-steps 100
 """
 
 from __future__ import annotations
@@ -18,18 +22,23 @@ import numpy as np
 
 import gymnasium as gym
 import gridnav  # noqa: F401  (registers the environments)
-from gridnav.envs import GRID_ENV_ID
+from gridnav.envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID
 
 
-def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0) -> tuple[float, int]:
-    env = gym.make_vec(GRID_ENV_ID, num_envs=n, vectorization_mode=mode, **kwargs)
-    actions = np.random.default_rng(seed).integers(8, size=(steps, n))
+def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID,
+        warmup: int = 50) -> tuple[float, int]:
+    env = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode, **kwargs)
+    rng = np.random.default_rng(seed)
+    if env_id == CONTINUOUS_ENV_ID:
+        actions = rng.uniform(-1, 1, size=(steps + warmup, n, 2)).astype(np.float32)
+    else:
+        actions = rng.integers(8, size=(steps + warmup, n))
     env.reset(seed=seed)
-    for t in range(min(50, steps)):  # warm-up: numba compilation, pool fill
+    for t in range(warmup):  # warm-up: numba compilation, pool fill
         env.step(actions[t])
     episodes = 0
     t0 = time.perf_counter()
-    for t in range(steps):
+    for t in range(warmup, warmup + steps):
         _, _, term, trunc, _ = env.step(actions[t])
         episodes += int(np.count_nonzero(term | trunc))
     dt = time.perf_counter() - t0
@@ -42,8 +51,10 @@ def main(argv=None):
     ap.add_argument("--envs", type=int, default=256)
     ap.add_argument("--steps", type=int, default=2000, help="vector steps timed (the sync run does --sync-steps)")
     ap.add_argument("--sync-steps", type=int, default=200)
-    ap.add_argument("--num-worlds", type=int, nargs="+", default=[1024, 0])
+    ap.add_argument("--num-worlds", type=int, nargs="*", default=[1024, 0])
     ap.add_argument("--features", default="dist+dir")
+    ap.add_argument("--physics-envs", type=int, default=16, help="envs of the physics runs (0: skip them)")
+    ap.add_argument("--physics-steps", type=int, default=200, help="vector steps timed per physics mode")
     args = ap.parse_args(argv)
     print(f"gridnav/GridNav-v0, {args.envs} envs, features={args.features}, random actions, 1 process")
     for k in args.num_worlds:
@@ -61,6 +72,15 @@ def main(argv=None):
         label = f"pool of {k} worlds" if k else "fresh world per episode"
         print(f"  {label:26s} vector {vec:12,.0f} steps/s ({ep_v / (args.envs * args.steps):.3f} ends/step)"
               f" | sync {sync:10,.0f} steps/s | ratio {vec / sync:6.1f}x")
+    if args.physics_envs:
+        n, steps = args.physics_envs, args.physics_steps
+        print(f"physics envs, {n} envs, features={args.features}, random actions, fresh world per episode, 1 process")
+        for env_id in (PHYSICS_ENV_ID, CONTINUOUS_ENV_ID):
+            kwargs = dict(features=args.features)
+            vec, ep_v = run("vector_entry_point", n, steps, kwargs, env_id=env_id, warmup=5)
+            sync, _ = run("sync", n, steps, kwargs, env_id=env_id, warmup=5)
+            print(f"  {env_id:33s} vector {vec:8,.0f} steps/s ({ep_v / (n * steps):.3f} ends/step)"
+                  f" | sync {sync:8,.0f} steps/s | ratio {vec / sync:5.2f}x")
 
 
 if __name__ == "__main__":

@@ -1,33 +1,53 @@
 """Reinforcement learning beside imitation: PPO on gridnav/GridNav-v0 (0 walls, dist+dir), saved
-as safetensors + JSON, reloaded and scored in gridnav.evaluate's closed loop.
+as safetensors + JSON, reloaded and scored in gridnav.evaluate's closed loop; or SAC on the
+continuous physics env, scored by its own env-based loop.
 
-    .venv/bin/python examples/rl_baseline.py [--steps N] [--worlds W] [--algo ppo|dqn]
+    .venv/bin/python examples/rl_baseline.py [--steps N] [--worlds W] [--algo ppo|dqn|sac]
+    .venv/bin/python examples/rl_baseline.py --algo ppo --env gridnav/PhysicsNav-v0 --steps 40000
 
-The default --steps (200,000, the `gridnav rl` default) trains in about a minute on one core and
-reaches ~0.99 success; tiny budgets (a few thousand steps) only check the wiring.
+The default --steps (200,000, the `gridnav rl` default) trains PPO in about a minute on one core
+and reaches ~0.99 success; tiny budgets (a few thousand steps) only check the wiring. A policy
+of the 8 moves trained on gridnav/PhysicsNav-v0 is scored on the physics backend.
 """
 
 import argparse
 import tempfile
 
-from gridnav.envs.config import GridNavConfig
+from gridnav.envs.config import GridNavConfig, split_env_kwargs
 from gridnav.evaluate import EvalConfig, evaluate
-from gridnav.rl import RLPolicy, default_config, train
+from gridnav.rl import RLPolicy, default_config, evaluate_continuous, train
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--algo", default="ppo")
-ap.add_argument("--steps", type=int, default=200_000)
+ap.add_argument("--env", help="Gymnasium ID (default: the algorithm's, see gridnav.rl.default_config)")
+ap.add_argument("--steps", type=int, default=None, help="training env steps (default: the algorithm's)")
 ap.add_argument("--worlds", type=int, default=300, help="evaluation worlds (seed 0's)")
 ap.add_argument("--seed", type=int, default=0)
 args = ap.parse_args()
 
-config = default_config(args.algo, steps=args.steps, seed=args.seed)
+overrides = {"seed": args.seed}
+if args.env:
+    overrides["env_id"] = args.env
+if args.steps:
+    overrides["steps"] = args.steps
+config = default_config(args.algo, **overrides)
 result = train(config)
 print(f"{config.algo}: {config.steps:,} steps in {result.wall_time:.1f} s, {len(result.curve.returns):,} episodes")
 with tempfile.TemporaryDirectory() as tmp:
     result.save(tmp)
-    policy = RLPolicy.load(tmp)  # safetensors + JSON, as `gridnav evaluate --policy DIR` loads it
-    world = GridNavConfig(**config.env).world_config
-    summary, _ = evaluate(policy, world, worlds=args.worlds, seed=0, config=EvalConfig())
-print(f"{policy.name} on {args.worlds} fresh worlds: success {summary['success_rate']:.3f}, "
-      f"SPL {summary['spl']:.3f}, collisions {summary['collision_rate']:.3f}, loops {summary['loop_rate']:.3f}")
+    if result.net.kind == "box":  # velocity commands: the continuous env's own loop
+        summary, _ = evaluate_continuous(tmp, args.worlds, seed=0)
+        name, backend = f"rl-{config.algo}", "continuous physics"
+    else:
+        policy = RLPolicy.load(tmp)  # safetensors + JSON, as `gridnav evaluate --policy DIR` loads it
+        backend = "grid" if config.env_id == "gridnav/GridNav-v0" else "physics"
+        grid_kw = split_env_kwargs(config.env)[0]
+        if backend == "physics":
+            import physics  # noqa: F401  (registers the "physics" evaluation backend)
+
+            grid_kw.setdefault("diagonal", "no-corner-cut")
+        world = GridNavConfig(**grid_kw).world_config
+        summary, _ = evaluate(policy, world, worlds=args.worlds, seed=0, config=EvalConfig(backend=backend))
+        name = policy.name
+print(f"{name} ({backend}) on {args.worlds} fresh worlds: success {summary['success_rate']:.3f}, "
+      f"SPL {summary['spl']:.3f}, collisions {summary['collision_rate']:.3f}")
