@@ -223,6 +223,13 @@ def test_rerun_recorder_logs_each_episode(tmp_path):
         env.reset()
         positions.append([env.unwrapped.position])
     env.close()  # writes the file; the third episode has no step yet
+    from pathlib import Path
+
+    rerun_cli = Path(sys.executable).with_name("rerun")
+    if rerun_cli.exists():
+        res = subprocess.run([str(rerun_cli), "rrd", "verify", str(path)], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+    assert not list(tmp_path.glob(".*part*"))
     chunks = {}
     for c in RrdReader(path).stream():
         chunks.setdefault(c.entity_path, []).append(c.to_record_batch())
