@@ -62,8 +62,10 @@ class PhysicsNavConfig:
     goal_radius: float = 0.5
     """Continuous env: the episode succeeds when the agent's centre is within this distance of
     the goal cell's centre, world units, in (0, 1]."""
-    progress_scale: float = 0.1
-    """Continuous env: reward per world unit by which the cost-to-go shrinks in a step."""
+    progress_scale: float = 1.0
+    """Continuous env: reward per world unit by which the cost-to-go shrinks in a step (as
+    PointGoal navigation's reward; at 0.1 the -1 of a crash outweighs all progress, and SAC
+    learned to creep about: 0.000 success at 10k steps against 0.067 at 1.0)."""
 
     @classmethod
     def from_kwargs(cls, kwargs: dict, continuous: bool) -> "PhysicsNavConfig":

@@ -163,10 +163,11 @@ class RLConfig:
         return cls(**d)
 
 
-SAC_DEFAULTS = dict(env_id="gridnav/PhysicsNavContinuous-v0", steps=50_000, n_envs=4, learning_rate=3e-4,
+SAC_DEFAULTS = dict(env_id="gridnav/PhysicsNavContinuous-v0", steps=50_000, n_envs=1, learning_rate=3e-4,
                     batch_size=256, buffer_size=100_000, learning_starts=1000, train_freq=1, gradient_steps=1,
                     hidden=(64, 64))
-"""The SAC settings of ``default_config("sac")`` (its env: the continuous physics one)."""
+"""The SAC settings of ``default_config("sac")`` (its env: the continuous physics one; one env, so
+an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is one per four)."""
 
 DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
                     exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
