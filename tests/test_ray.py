@@ -239,3 +239,18 @@ def test_only_the_ray_executor_imports_ray():
             if any(n == "ray" or n.startswith("ray.") for _, n in imported_names(tree, module, is_pkg)):
                 found.append(module)
     assert found == ["gridnav.parallel.ray_executor"]
+
+
+def test_rl_through_ray_equals_local(cluster, tmp_path):
+    """`gridnav rl --ray`: one Ray task trains the same seeded policy as the local run."""
+    from safetensors.numpy import load_file
+
+    from gridnav.app.cli import main
+
+    address, _ = cluster
+    here, there = tmp_path / "here", tmp_path / "there"
+    assert main(["rl", "--algo", "ppo", "--steps", "512", "--seed", "3", "--out", str(here)]) == 0
+    assert main(["rl", "--algo", "ppo", "--steps", "512", "--seed", "3", "--out", str(there), "--ray", address]) == 0
+    a, b = load_file(here / "policy.safetensors"), load_file(there / "policy.safetensors")
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert (here / "curve.json").read_text() == (there / "curve.json").read_text()

@@ -7,26 +7,26 @@ end, so a failure or Ctrl-C leaves nothing half-written.
 
 from __future__ import annotations
 
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
-from .args import Progress, UsageError, check_out_folder, int_in, seed, walls
+from .args import Progress, UsageError, add_ray_flag, check_out_folder, executor_from_args, int_in, seed, walls
 
 CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
 
 
 def parser_rl(sub):
-    from ..envs import GRID_ENV_ID
+    from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID
 
     p = sub.add_parser("rl", help="train PPO / DQN (SAC: continuous env) on a gridnav env, save policy + curve")
     p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves) or sac (a Box action env)")
-    p.add_argument("--env", default=GRID_ENV_ID, help=f"Gymnasium ID (default {GRID_ENV_ID})")
+    p.add_argument("--env", help=f"Gymnasium ID (default {GRID_ENV_ID}; with --algo sac {CONTINUOUS_ENV_ID}); "
+                                 "also gridnav/PhysicsNav-v0")
     p.add_argument("--steps", type=int_in(1, 10**9, "steps"), help="training env steps (default: the algorithm's, see gridnav.rl.config)")
     p.add_argument("--seed", type=seed, default=0, help="network, algorithm and training-env seed (default 0)")
     p.add_argument("--walls", type=walls, default=0, help="walls per world (default 0)")
     p.add_argument("--out", required=True, type=Path, help="folder for policy.json + policy.safetensors + curve.*")
+    add_ray_flag(p)
 
 
 def check_policy_out(path: Path) -> None:
@@ -43,10 +43,12 @@ def check_policy_out(path: Path) -> None:
 
 def cmd_rl(args) -> int:
     import json
-    import os
 
+    from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID
     from ..rl.config import RLConfig, check_algo_env, default_config
 
+    if args.env is None:
+        args.env = CONTINUOUS_ENV_ID if args.algo == "sac" else GRID_ENV_ID
     check_algo_env(args.algo, args.env)  # unknown algo / env, or a mismatch: one line, before any work
     check_policy_out(args.out)
     base = default_config(args.algo)
@@ -54,36 +56,33 @@ def cmd_rl(args) -> int:
     steps = base.steps if args.steps is None else args.steps
     config = RLConfig(**{**base.to_dict(), "hidden": base.hidden, "env": env, "env_id": args.env, "steps": steps,
                          "seed": args.seed})
-    from ..rl.train import train
+    from ..files import atomic_folder
+    from ..rl.train import train, train_elsewhere
 
     print(f"training {config.algo} on {config.env_id} ({env}) for {config.steps:,} steps, seed {config.seed}, "
           f"{config.n_envs} envs", file=sys.stderr)
-    bar = Progress(f"rl {config.algo}", "step")
-    try:
-        result = train(config, progress=lambda done, total, stats: bar(done, total))
-    finally:
-        bar.close()
-    out = args.out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
-    try:
+    with executor_from_args(args) as executor:
+        if executor is None:
+            bar = Progress(f"rl {config.algo}", "step")
+            try:
+                result = train(config, progress=lambda done, total, stats: bar(done, total))
+            finally:
+                bar.close()
+        else:  # one Ray task trains it: the same seeded run, shipped back as the greedy net and curve
+            print("training as a Ray task (no progress bar until it returns)", file=sys.stderr)
+            jobs = executor.imap(train_elsewhere, [config])
+            try:
+                result = next(jobs)
+            finally:
+                jobs.close()
+    with atomic_folder(args.out) as tmp:
         result.save(tmp)
         write_curve(result.curve, tmp)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     w = result.curve.windowed()
     last = f"{w['success'][-1]:.3f}" if len(w["success"]) else "n/a"
     print(json.dumps({"algo": config.algo, "env": config.env_id, "steps": config.steps, "seed": config.seed,
                       "episodes": int(len(result.curve.returns)), "train_success_last100": last,
-                      "wall_s": round(result.wall_time, 1), "out": str(out)}))
+                      "wall_s": round(result.wall_time, 1), "out": str(args.out)}))
     return 0
 
 
