@@ -13,11 +13,10 @@ knn      KNeighborsClassifier(n_neighbors=5)                                 yes
 mlp      TorchMLPClassifier(hidden_layers=(100, 50))  (gridnav.models.mlp)   yes
 =======  ==================================================================  ========
 
-"scaled" means a ``StandardScaler`` step first. The paper's code fed raw features to every model;
-with its published numbers, standardising logreg/svm/knn/mlp reproduces them better (KNN on
-raw radians scores 0.40 instead of the paper's 0.59 on Dist+Dir_3k) and the SVM and the
-logistic regression converge several times faster. Trees and Gaussian NB do not depend on
-feature scale.
+"scaled" means a ``StandardScaler`` step first, as in the paper's code, which standardised the
+features of all seven models (fitted on the training split); trees and Gaussian NB do not depend
+on feature scale, so gridnav scales only the four models that do (raw radians cost KNN 0.17
+on Dist+Dir_3k, and the SVM and the logistic regression converge several times faster scaled).
 """
 
 from __future__ import annotations
