@@ -4,6 +4,7 @@ through it must equal the local pool's, bit for bit."""
 from __future__ import annotations
 
 import ast
+from dataclasses import replace
 import os
 import subprocess
 import sys
@@ -47,7 +48,7 @@ def test_paper_3k_through_ray_equals_the_local_pool(cluster, paper3k, tmp_path):
     from gridnav.app.cli import main
 
     address, executor = cluster
-    pooled = generate_dataset(DatasetConfig(runs=3000, workers=2))
+    pooled = generate_dataset(replace(preset("paper-3k"), workers=2))  # the preset's expert, 2 processes
     pd.testing.assert_frame_equal(pooled, paper3k)
     out = tmp_path / "p3k.parquet"
     assert main(["generate", "--preset", "paper-3k", "--out", str(out), "--ray", address]) == 0
