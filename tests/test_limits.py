@@ -153,3 +153,49 @@ def test_a_killed_generate_is_cleaned_by_the_next_run(tmp_path):
     assert rc == 0
     assert err.splitlines() == [f"gridnav: warning: removed {partial}, a partial file left by a killed run"]
     assert [f.name for f in tmp_path.iterdir()] == ["d.parquet"]
+
+
+def _rrd_rows(path):
+    """Every logged row of a .rrd as (entity, static, {column: value}), sorted, without the row
+    ids and the recording's start time: its content whatever its chunking."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    rows = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # no footer: Rerun warns that it scans the whole file
+        reader = RrdReader(path)
+    for c in reader.stream():
+        b = c.to_record_batch()
+        names = [n for n in b.schema.names
+                 if "RowId" not in n and "row_id" not in n and n != "RecordingInfo:start_time"]
+        cols = {n: b.column(n).to_pylist() for n in names}
+        for r in range(b.num_rows):
+            values = sorted((n, cols[n][r]) for n in names if cols[n][r] is not None)
+            rows.append(repr((c.entity_path, c.is_static, values)))
+    return sorted(rows)
+
+
+def test_a_large_recording_streams_without_the_footer_and_holds_the_same_data(tmp_path):
+    """Rerun's file sink keeps a footer's manifest in memory for the whole file (issue 11: RSS
+    passed 1 GiB at 10^4 episodes): past ``footer_episodes`` the file is streamed without one,
+    with the same rows, and still loads (rerun rrd verify without the footer check)."""
+    from viz.record import RecordConfig, record_episodes
+    from viz.scene import build_tracks
+
+    from gridnav.evaluate import EvalConfig, ExpertPolicy, eval_worlds, run_episodes
+
+    cfg = EvalConfig()
+    tracks = build_tracks(run_episodes(ExpertPolicy(), eval_worlds(WorldConfig(wall_count=1), 3, seed=5), cfg), cfg)
+    footed, streamed = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    record_episodes(tracks, footed)
+    record_episodes(tracks, streamed, RecordConfig(footer_episodes=2))
+    rerun = Path(sys.executable).with_name("rerun")
+    assert subprocess.run([str(rerun), "rrd", "verify", str(footed)], capture_output=True).returncode == 0
+    assert subprocess.run([str(rerun), "rrd", "verify", str(streamed)], capture_output=True).returncode != 0  # no footer
+    res = subprocess.run([str(rerun), "rrd", "verify", "--check-footers", "false", str(streamed)], capture_output=True)
+    assert res.returncode == 0, res.stderr
+    a, b = _rrd_rows(footed), _rrd_rows(streamed)
+    assert len(a) > 100 and a == b
+    assert streamed.stat().st_size < footed.stat().st_size

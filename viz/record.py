@@ -61,6 +61,13 @@ CONTACT_Z = 0.1
 """Height of the contact markers, world units (above the floor, below the sphere's centre)."""
 RAY_RADIUS = 0.025
 """Ray line radius in the viewer, world units (disagreeing rays: twice that)."""
+FOOTER_EPISODES = 1000
+"""Files of at most this many episodes end with Rerun's footer (a manifest of every chunk, for
+random access). Rerun's file sink holds that manifest in memory until the file is closed, about
+0.1 MB per episode (~30 chunks each), and roughly doubles it while writing it out: 10^4
+episodes passed 1 GiB. Larger files are streamed without a footer (the same chunks, a valid
+.rrd that the viewer and ``rerun rrd`` read; ``rerun rrd optimize`` can add one), so memory
+stays bounded by the episode being logged."""
 
 
 @dataclass(frozen=True)
@@ -74,12 +81,15 @@ class RecordConfig:
     """Rerun application id (the viewer groups recordings and blueprints by it)."""
     blueprint_tabs: int = 8
     """Episodes that get a tab in the default blueprint (the rest are in the entity tree)."""
+    footer_episodes: int = FOOTER_EPISODES
+    """Files of at most this many episodes end with Rerun's footer (see :data:`FOOTER_EPISODES`)."""
 
     def __post_init__(self):
         check_choice("layout", self.layout, LAYOUTS)
         if not isinstance(self.application_id, str) or not self.application_id:
             raise ConfigError("application_id", self.application_id, "a non-empty string")
         object.__setattr__(self, "blueprint_tabs", check_int("blueprint_tabs", self.blueprint_tabs, 1))
+        object.__setattr__(self, "footer_episodes", check_int("footer_episodes", self.footer_episodes, 0))
 
 
 def _rgba(rgb, a=255):
@@ -312,7 +322,7 @@ def _write_one(path: Path, tracks: Iterator[Track], first: int, prefix_of, title
             ids = range(first, first + len(head))
             bp = default_blueprint([prefix_of(i) for i in ids], [title_of(i, t) for i, t in zip(ids, head)],
                                    [_eye(t) for t in head])
-            rec.save(tmp)
+            rec.save(tmp, write_footer=count <= config.footer_episodes)
             rec.send_blueprint(bp, make_active=True, make_default=True)
             rec.send_recording_name(title_of(first, head[0]) if count == 1 else f"{count} episodes")
             logged = 0

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -158,9 +159,15 @@ def parser_record(sub):
     p.add_argument("--out", required=True, type=out_file, help="the .rrd file (parent folders are created)")
 
 
+QUIET_FOOTER = "warn,re_log_encoding::rrd::file_sink=error"
+"""Rerun's log filter while recording (unless RUST_LOG is set): a file streamed without a
+footer (see :data:`viz.record.FOOTER_EPISODES`) is a choice, not a warning for the terminal."""
+
+
 def cmd_record(args) -> int:
     from collections import Counter
 
+    os.environ.setdefault("RUST_LOG", QUIET_FOOTER)  # read when Rerun is first imported
     from viz.record import RecordConfig, record_episodes
 
     from ..evaluate import EvalConfig
