@@ -61,13 +61,14 @@ CONTACT_Z = 0.1
 """Height of the contact markers, world units (above the floor, below the sphere's centre)."""
 RAY_RADIUS = 0.025
 """Ray line radius in the viewer, world units (disagreeing rays: twice that)."""
-FOOTER_EPISODES = 1000
+FOOTER_EPISODES = 256
 """Files of at most this many episodes end with Rerun's footer (a manifest of every chunk, for
-random access). Rerun's file sink holds that manifest in memory until the file is closed, about
-0.1 MB per episode (~30 chunks each), and roughly doubles it while writing it out: 10^4
-episodes passed 1 GiB. Larger files are streamed without a footer (the same chunks, a valid
-.rrd that the viewer and ``rerun rrd`` read; ``rerun rrd optimize`` can add one), so memory
-stays bounded by the episode being logged."""
+random access). Rerun's file sink holds that manifest in memory until the file is closed and
+roughly doubles it while writing it out: about 0.3 MB per grid episode and 0.6 MB per physics
+one at the peak (10^4 grid episodes passed 1 GiB). Larger files are streamed without a footer
+(the same rows, a valid .rrd: ``rerun rrd verify --check-footers false`` passes; Rerun's docs
+say ``rerun rrd optimize`` can add a footer), so memory stays bounded by the episode being
+logged (10^4 grid episodes: ~0.4 GB peak, see benchmarks/bench_memory.py)."""
 
 
 @dataclass(frozen=True)
