@@ -7,7 +7,9 @@ of 10^4 episodes, each run as a real ``gridnav`` process.
 Prints, per command: wall time, output size, the peak of the summed resident memory of the
 process and all its children, RSS and PSS (sampled every 0.1 s with psutil, if installed) and the largest
 single process's peak (``getrusage``: RUSAGE_CHILDREN's ru_maxrss is the largest descendant's,
-not a sum). The target is under 1 GB (summed).
+not a sum). The target is under 1 GB (summed). A recording of more than
+``viz.record.FOOTER_EPISODES`` episodes is streamed without Rerun's footer, whose manifest the
+file sink would hold in memory (10^4 episodes: 398 MiB peak without it, 2.5 GiB with it).
 """
 
 from __future__ import annotations
