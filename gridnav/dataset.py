@@ -330,6 +330,7 @@ def _pool_results(pool, fn, jobs: Iterator, ahead: int) -> Iterator:
         job, result = pending.popleft()
         while not result.ready():
             result.wait(0.1)
+            check_interrupt()  # an interrupt whose KeyboardInterrupt was swallowed must not leave us waiting
         value = result.get()
         for nxt in islice(jobs, 1):
             pending.append((nxt, pool.apply_async(fn, (nxt,))))
