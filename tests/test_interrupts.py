@@ -103,6 +103,8 @@ def _leftovers(folder: Path, allowed: set[str]) -> list[str]:
     return sorted(n.name for n in folder.iterdir() if n.name not in allowed)
 
 
+@pytest.mark.stress  # fails about 1 run in 2 when the suite runs beside it (-n 2): a trial of
+# `generate --workers 2` exits -2 or hangs 30 s (issue 11, open); alone it passes. Run: pytest -m stress
 def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
     import pyarrow.parquet as pq
 
