@@ -12,7 +12,6 @@ which allocate their workspace per call).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 
@@ -23,6 +22,8 @@ from gridnav.dataset import preset, rebuild_world
 from gridnav.directions import rule_code
 from gridnav.expert import Workspace, astar, search_kernel, trace_path
 from gridnav.paper_expert import PaperWorkspace, paper_astar, paper_search
+
+from bench_dataset import timed  # the benchmarks' one best-of timer (this folder is on sys.path)
 
 
 @njit(cache=True)
@@ -47,15 +48,6 @@ def _gridnav_all(occs, ends, rule, g, parent, closed, kf, kg, ks, knode, heap, p
     return total
 
 
-def best_of(fn, repeat, clock=time.perf_counter):
-    best = math.inf
-    for _ in range(repeat):
-        t0 = clock()
-        out = fn()
-        best = min(best, clock() - t0)
-    return best, out
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper-10k")
@@ -74,13 +66,13 @@ def main():
     paper = lambda: _paper_all(occs, ends, rule, *pw.arrays())  # noqa: E731
     current = lambda: _gridnav_all(occs, ends, rule, *gw.arrays(), px, py)  # noqa: E731
     paper(), current()  # compile / load the cache
-    t_paper, cells_paper = best_of(paper, args.repeat)
-    t_cur, cells_cur = best_of(current, args.repeat)
-    c_paper, _ = best_of(paper, args.repeat, time.process_time)
-    c_cur, _ = best_of(current, args.repeat, time.process_time)
+    t_paper, cells_paper = timed(paper, args.repeat)
+    t_cur, cells_cur = timed(current, args.repeat)
+    c_paper, _ = timed(paper, args.repeat, time.process_time)
+    c_cur, _ = timed(current, args.repeat, time.process_time)
     n = len(worlds)
-    t_pp, _ = best_of(lambda: [paper_astar(w.occupancy, w.start, w.goal) for w in worlds], 1)
-    t_pc, _ = best_of(lambda: [astar(w.occupancy, w.start, w.goal) for w in worlds], 1)
+    t_pp, _ = timed(lambda: [paper_astar(w.occupancy, w.start, w.goal) for w in worlds], 1)
+    t_pc, _ = timed(lambda: [astar(w.occupancy, w.start, w.goal) for w in worlds], 1)
 
     print(f"{args.preset}: {n} worlds {occs.shape[2]}x{occs.shape[1]}, diagonal={cfg.world.diagonal}, "
           f"{cells_paper / n:.2f} cells per paper path, {cells_cur / n:.2f} per current path")

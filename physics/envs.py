@@ -27,6 +27,7 @@ from gymnasium.vector.utils import batch_space
 from gridnav.errors import ConfigError
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
 from gridnav.envs.grid_env import observe, step_reward
+from gridnav.envs.grid_vector import reset_args
 from gridnav.envs.render import top_down
 from gridnav.envs.worlds import draw_world_index, shared_pool, world_tables
 from gridnav.features import FEATURE_SETS, feature_matrix
@@ -401,18 +402,7 @@ class PhysicsNavVectorEnv(VectorEnv):
         self._put(i, *self.envs[i].reset(seed=seed))
 
     def reset(self, *, seed=None, options=None):
-        n = self.num_envs
-        if seed is None:
-            seeds = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"seed: expected {n} seeds, got {len(seeds)}")
-        mask = np.ones(n, dtype=np.bool_)
-        if options and "reset_mask" in options:
-            mask = np.asarray(options["reset_mask"], dtype=np.bool_)
+        seeds, mask = reset_args(self.num_envs, seed, options)
         for i in np.flatnonzero(mask):
             self._reset_one(int(i), seeds[i])
         self._autoreset[mask] = False

@@ -125,6 +125,23 @@ def _patch_kernel(widx, cell, occ, goal, gtab, moves, half, obs, success, optima
         optimal[i] = moves[w, y, x]
 
 
+
+def reset_args(n: int, seed, options) -> tuple[list, np.ndarray]:
+    """A vector env's ``reset(seed=, options=)`` as (per-env seeds, reset mask): an int seeds env i
+    with ``seed + i``, a list gives one seed each, ``options["reset_mask"]`` picks the envs."""
+    if seed is None:
+        seeds = [None] * n
+    elif isinstance(seed, (int, np.integer)):
+        seeds = [int(seed) + i for i in range(n)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"seed: expected {n} seeds, got {len(seeds)}")
+    mask = np.ones(n, dtype=np.bool_)
+    if options and "reset_mask" in options:
+        mask = np.asarray(options["reset_mask"], dtype=np.bool_)
+    return seeds, mask
+
 class GridNavVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~gridnav.envs.grid_env.GridNavEnv` stepped together
     (same keyword arguments; see that class for actions, observations, rewards and ends).
@@ -206,18 +223,7 @@ class GridNavVectorEnv(VectorEnv):
 
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
-        n = self.num_envs
-        if seed is None:
-            seeds = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"seed: expected {n} seeds, got {len(seeds)}")
-        mask = np.ones(n, dtype=np.bool_)
-        if options and "reset_mask" in options:
-            mask = np.asarray(options["reset_mask"], dtype=np.bool_)
+        seeds, mask = reset_args(self.num_envs, seed, options)
         for i in np.flatnonzero(mask):
             if seeds[i] is not None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
