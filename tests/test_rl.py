@@ -68,9 +68,13 @@ def test_train_save_reload_acts_identically(tmp_path, algo, env):
         assert e.actions[0] == int(net.act(o[None])[0])
 
 
-def test_same_seed_same_policy(tmp_path):
+def test_same_seed_same_policy(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3's default logger would write
     cfg = RLConfig(algo="ppo", steps=512, n_envs=2, n_steps=128, batch_size=64, n_epochs=1)
     a, b = train(cfg), train(cfg)
+    assert not list(tmp_path.glob("SB3-*"))  # training leaves no SB3-<time> log folder behind
     obs = _observations(cfg.env, n=200)
     assert np.array_equal(a.net.act(obs), b.net.act(obs))
     assert np.array_equal(a.curve.returns, b.curve.returns)

@@ -181,6 +181,10 @@ def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = 
     try:
         env = make_train_env(config)
         model = _build(config, env)
+        # SB3's default logger makes a folder $TMPDIR/SB3-<time> on every learn(), even silent.
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
         t0 = time.perf_counter()
         model.learn(total_timesteps=config.steps, callback=_Curve(), progress_bar=False)
         wall = time.perf_counter() - t0
