@@ -160,6 +160,29 @@ def rebuild_world(config: DatasetConfig, run_id: int):
     return generate_world(config.world, run_rng(config.seed, run_id))
 
 
+def expert_path(world, expert: str = "bearing", diagonal: str = "free") -> list[tuple[int, int]]:
+    """The cells, start to goal, that ``expert`` (:data:`EXPERTS`) drives in ``world``: the
+    path a dataset run in this world would label. NoPathError when the goal is unreachable."""
+    from .expert import astar, optimal_moves
+    from .paper_expert import paper_astar
+
+    check_choice("expert", expert, EXPERTS)
+    if expert == "paper":
+        return [tuple(int(v) for v in c) for c in paper_astar(world.occupancy, world.start, world.goal, diagonal)]
+    if expert == "astar-goal":
+        return astar(world.occupancy, world.start, world.goal, diagonal)
+    masks = optimal_moves(world.occupancy, world.goal, diagonal)
+    (x, y), (gx, gy) = world.start, world.goal
+    if masks[y, x] == 0 and (x, y) != (gx, gy):
+        astar(world.occupancy, world.start, world.goal, diagonal)  # raises NoPathError
+    cells = [(int(x), int(y))]
+    while (x, y) != (gx, gy):
+        a = closest_to_bearing_one(int(masks[y, x]), float(goal_features(x, y, gx, gy)[1]))
+        x, y = x + int(_DX[a]), y + int(_DY[a])
+        cells.append((int(x), int(y)))
+    return cells
+
+
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
                  block_size, expert, btab, g, parent, closed, kf, kg, ks, knode, heap, px, py,

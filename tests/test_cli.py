@@ -15,7 +15,7 @@ import pytest
 
 from gridnav import DatasetConfig, GridWorld, WorldConfig, astar, generate_dataset, generate_world, load_dataset
 from gridnav.app.cli import main
-from gridnav.dataset import dataset_config
+from gridnav.dataset import dataset_config, expert_path
 
 ROOT = Path(__file__).resolve().parents[1]
 GRIDNAV = ROOT / ".venv" / "bin" / "gridnav"
@@ -220,15 +220,17 @@ def test_bad_input_through_the_real_console_script(tmp_path):
 
 # ----------------------------------------------------------------------------- world, info, demo
 
-def test_world_prints_the_generated_world_and_its_path(capsys):
-    rc, stdout, _ = run_main(capsys, "world", "--seed", 5, "--walls", 2)
+@pytest.mark.parametrize("expert", [None, "paper", "astar-goal"])
+def test_world_prints_the_generated_world_and_its_path(capsys, expert):
+    rc, stdout, _ = run_main(capsys, "world", "--seed", 5, "--walls", 2, *(["--expert", expert] if expert else []))
     assert rc == 0
     lines = stdout.splitlines()
     assert len(lines) == 21
     w = generate_world(WorldConfig(wall_count=2), np.random.default_rng(5))
     printed = GridWorld.from_ascii("\n".join(lines[:20]))
     assert printed == w
-    path = astar(w.occupancy, w.start, w.goal)
+    path = expert_path(w, expert or "bearing")
+    assert f"expert {expert or 'bearing'}" in lines[20]
     stars = {(x, 19 - r) for r, line in enumerate(lines[:20]) for x, c in enumerate(line) if c == "*"}
     assert stars == set(path[1:-1])
     cost = sum(math.sqrt(2.0) if a[0] != b[0] and a[1] != b[1] else 1.0 for a, b in zip(path, path[1:]))

@@ -13,7 +13,8 @@ from gridnav import (
     grid_sensors, load_dataset, rebuild_world, save_dataset,
 )
 from gridnav.dataset import (
-    COLUMNS, DTYPES, PAPER_COLUMNS, PRESETS, dataset_config, preset, run_rng, write_dataset,
+    COLUMNS, DTYPES, EXPERTS, PAPER_COLUMNS, PRESETS, dataset_config, expert_path, preset, run_rng,
+    write_dataset,
 )
 from gridnav.errors import DatasetError
 from gridnav.expert import optimal_moves
@@ -213,6 +214,20 @@ def test_experts_share_worlds_and_masks_and_differ_in_labels():
     acts = {e: df["action"].to_numpy() for e, df in frames.items()}
     assert not np.array_equal(acts["paper"], acts["bearing"])
     assert not np.array_equal(acts["paper"], acts["astar-goal"])
+
+
+@pytest.mark.parametrize("expert", EXPERTS)
+def test_expert_path_is_the_path_a_dataset_run_labels(expert):
+    """``expert_path`` (what `gridnav world` draws) is the cell sequence of the run's rows, for
+    every expert, in worlds with walls and both diagonal rules."""
+    for diagonal in ("free", "no-corner-cut"):
+        config = DatasetConfig(runs=60, world=WorldConfig(wall_count=2, diagonal=diagonal), seed=5, expert=expert)
+        df = generate_dataset(config)
+        for run_id, rows in df.groupby("run_id"):
+            w = rebuild_world(config, int(run_id))
+            path = expert_path(w, expert, diagonal)
+            assert path[-1] == w.goal
+            assert path[:-1] == list(zip(rows.position_x.tolist(), rows.position_y.tolist())), (expert, run_id)
 
 
 def test_same_seed_same_frame_other_seed_differs(free_df):

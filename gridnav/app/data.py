@@ -59,12 +59,14 @@ def parser_world(sub):
     p.add_argument("--size", type=size, default=20)
     p.add_argument("--obstacle-prob", type=probability, default=0.1)
     p.add_argument("--diagonal", default="free")
+    p.add_argument("--expert", default="bearing", help="whose optimal path to draw: "
+                   "paper, bearing or astar-goal (default bearing, the default of `generate` outside the presets)")
 
 
 def cmd_world(args) -> int:
     import numpy as np
 
-    from ..expert import astar_with_cost
+    from ..dataset import expert_path
     from ..world import WorldConfig, generate_world
 
     if args.seed < 0:
@@ -72,9 +74,10 @@ def cmd_world(args) -> int:
     config = WorldConfig(size=args.size, obstacle_prob=args.obstacle_prob, wall_count=args.walls,
                          diagonal=args.diagonal, min_start_goal_distance=default_distance(args.size))
     world = generate_world(config, np.random.default_rng(args.seed))
-    path, cost = astar_with_cost(world.occupancy, world.start, world.goal, config.diagonal)
+    path = expert_path(world, args.expert, config.diagonal)
+    cost = sum(float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in zip(path, path[1:]))
     print(world.render(path))
-    print(f"start {world.start}  goal {world.goal}  moves {len(path) - 1}  cost {cost:.3f}  "
+    print(f"start {world.start}  goal {world.goal}  moves {len(path) - 1}  cost {cost:.3f}  expert {args.expert}  "
           f"(S start, G goal, * path, # blocked; north up)")
     return 0
 
