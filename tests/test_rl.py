@@ -230,6 +230,33 @@ def test_physics_train_save_reload_acts_identically(tmp_path, algo, env_id):
         assert s1["spl"] <= s1["success_rate"]
 
 
+def test_physics_evaluation_drives_the_body_the_policy_was_trained_with(tmp_path, capsys):
+    """`gridnav evaluate --backend physics` of a policy trained with non-default physics uses
+    that physics (it used the defaults)."""
+    import physics
+    from gridnav.app.cli import main
+    from gridnav.world import WorldConfig
+
+    phys = {"agent_radius": 0.45, "sensor_noise_std": 0.5}
+    env = {"features": "dist+dir", "max_episode_steps": 25, "physics": phys}
+    res = train(RLConfig(algo="ppo", env_id=PHYS, env=env, steps=256, n_envs=2, n_steps=128, batch_size=64, n_epochs=1))
+    out = res.save(tmp_path / "pol")
+    assert RLPolicy.load(out).physics == phys
+    assert main(["evaluate", "--policy", str(out), "--backend", "physics", "--worlds", "8", "--seed", "1",
+                 "--json", str(tmp_path / "m.json")]) == 0
+    got = json.loads((tmp_path / "m.json").read_text())
+    keys = ("success_rate", "spl", "collision_rate", "mean_steps")
+    world = WorldConfig(diagonal="no-corner-cut")
+
+    def summary(**physics_kw):
+        cfg = EvalConfig(backend="physics", physics=physics.PhysicsConfig(**physics_kw))
+        return evaluate(RLPolicy.load(out), world, worlds=8, seed=1, config=cfg)[0]
+
+    trained, default = summary(**phys), summary()
+    assert [got[k] for k in keys] == [trained[k] for k in keys]
+    assert [default[k] for k in keys] != [trained[k] for k in keys]
+
+
 def test_native_adapter_on_a_physics_env_steps_the_same_episodes_as_scalar_envs():
     from stable_baselines3.common.env_util import make_vec_env
 

@@ -40,10 +40,11 @@ def cmd_evaluate(args) -> int:
     check_out_file(args.out, "--out", ".md", inputs=[args.policy])
     check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
-    world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     _refuse_continuous(args.policy)
     policy = load_policy(args.policy, args.seed, args.features)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
+                        physics=_trained_physics(policy) if args.backend == "physics" else None)
+    world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     progress = Progress("evaluate", "episode")
     try:
         with executor_from_args(args) as executor:
@@ -61,6 +62,17 @@ def cmd_evaluate(args) -> int:
         write_text_atomic(args.json, json.dumps(record, indent=2))
     return 0
 
+
+
+def _trained_physics(policy):
+    """The physics.PhysicsConfig a policy was trained in (an RL policy of a physics env with
+    non-default ``physics`` settings), so the evaluation drives the same body; None: the defaults."""
+    settings = getattr(policy, "physics", None)
+    if settings is None:
+        return None
+    from physics import PhysicsConfig
+
+    return settings if isinstance(settings, PhysicsConfig) else PhysicsConfig(**settings)
 
 
 def _refuse_continuous(spec: str) -> None:

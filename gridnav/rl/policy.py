@@ -165,7 +165,11 @@ class RLPolicy:
             raise ConfigError("policy", f"a {net.kind} policy",
                               "a policy of the 8 moves (a continuous one runs in gridnav.rl.evaluate_continuous)")
         self.net = net
-        self.env_config = GridNavConfig(**split_env_kwargs(env_kwargs)[0])  # the physics env's extras aside
+        grid_kwargs, extras = split_env_kwargs(env_kwargs)
+        self.env_config = GridNavConfig(**grid_kwargs)
+        # the physics env's ``physics`` argument it was trained with (a dict of PhysicsConfig's
+        # fields; None: the defaults): what `gridnav evaluate --backend physics` drives
+        self.physics = extras.get("physics")
         self.name = name
 
     @classmethod
