@@ -79,6 +79,8 @@ class MixturePolicy:
     """The expert's move with probability beta, else the learner's; each episode has its own
     random stream."""
 
+    memoryless = False  # its coin flips are random draws: a revisit proves no cycle
+
     def __init__(self, learner, beta: float, seed: int):
         self.learner, self.beta, self.seed = learner, beta, seed
         self.expert = ExpertPolicy()

@@ -47,6 +47,13 @@ class Policy(Protocol):
     """A batch of observations -> a batch of moves."""
 
     name: str
+    memoryless: bool
+    """True only when the move is a deterministic function of the current observation (no
+    state carried between steps, no random draws). On the grid such a policy that re-enters a
+    cell repeats itself for ever, so the loop rule (:attr:`EvalConfig.loop_window`) may end its
+    episode; for any other policy a revisit proves nothing and only the step cap ends it. A
+    policy without the attribute counts as not memoryless (:func:`is_memoryless`): the safe
+    default, since the rule can then never end an episode that could still succeed."""
 
     def reset(self, worlds: Sequence[GridWorld], diagonal: str) -> None:
         """Called once before the episodes start; ``worlds[i]`` is episode i's world. A policy
@@ -60,9 +67,13 @@ class Policy(Protocol):
 
 class ExpertPolicy:
     """The A* expert: at every cell, an optimal move from the goal distance field (the one
-    closest in bearing to the goal, ties to the lower index) under the backend's rule."""
+    closest in bearing to the goal, ties to the lower index) under the backend's rule.
+
+    Memoryless: its move is a fixed function of the cell (the distance field is the world's,
+    computed at reset, not a record of the episode); it never re-enters a cell on the grid."""
 
     name = "expert"
+    memoryless = True
 
     def reset(self, worlds, diagonal):
         self._moves = [optimal_moves(w.occupancy, w.goal, diagonal) for w in worlds]
@@ -74,9 +85,14 @@ class ExpertPolicy:
 
 
 class RandomPolicy:
-    """Uniform random moves; episode i draws from its own stream, so batching cannot change it."""
+    """Uniform random moves; episode i draws from its own stream, so batching cannot change it.
+
+    Not memoryless in the loop rule's sense: the move is a fresh draw, not a function of the
+    observation, so a revisited cell does not mean the same move again (a revisit proves no
+    cycle, and the step cap ends its episodes)."""
 
     name = "random"
+    memoryless = False
 
     def __init__(self, seed: int = 0):
         self.seed = seed
@@ -89,7 +105,11 @@ class RandomPolicy:
 
 
 class ModelPolicy:
-    """A fitted classifier with its feature set: one ``predict`` per step for all rows."""
+    """A fitted classifier with its feature set: one ``predict`` per step for all rows.
+    Memoryless (the feature sets of :mod:`gridnav.features` are functions of the current
+    observation; the history-based ``egomap`` runs in :class:`gridnav.mapfeatures.MapFeaturePolicy`)."""
+
+    memoryless = True
 
     def __init__(self, model, feature_set: str | None = None, name: str | None = None):
         self.model = model
@@ -120,8 +140,14 @@ class EvalConfig:
     on_collision: str = "end"
     """``end`` the episode on a collision (the paper's simulator) or ``stay`` and go on."""
     loop_window: int = 5
-    """An arrival on a cell seen within the last this many positions ends the episode as a
-    loop (0 disables)."""
+    """The loop rule, for memoryless policies only (:func:`is_memoryless`): an arrival on a cell
+    among the last this many positions (the start included) ends the episode as a loop (0
+    disables). For a deterministic memoryless policy on the grid the same cell means the same
+    observation and the same move, so a revisit is proof of an endless cycle (in physics, where
+    readings carry noise and the body may sit off its cell centre, it is the paper's heuristic).
+    A policy with memory (bug2, mapping, the GRU, the egomap model) or a random one may re-enter
+    a cell on its way to the goal (backing out of a dead end), so for those the rule is off and
+    the step cap ends wandering; :attr:`Episode.loop_window` records the window applied."""
     step_cap_factor: float = 3.0
     """Step cap = ceil(factor x the optimal path's number of moves)."""
     physics: object = None
@@ -171,6 +197,9 @@ class Episode:
     path_length: float = 0.0
     """Distance travelled, world units (arrived moves only)."""
     final_cost_to_go: float = math.inf
+    loop_window: int = 0
+    """The loop rule the episode ran under: the window applied (0: none; see
+    :attr:`EvalConfig.loop_window`)."""
 
     @property
     def steps(self) -> int:
@@ -179,6 +208,17 @@ class Episode:
     @property
     def success(self) -> bool:
         return self.outcome == "success"
+
+
+def is_memoryless(policy) -> bool:
+    """Whether ``policy`` declares itself memoryless (``memoryless = True``; see :class:`Policy`)."""
+    return getattr(policy, "memoryless", False) is True
+
+
+def loop_window_for(policy, config: EvalConfig) -> int:
+    """The loop window applied to ``policy``'s episodes: ``config.loop_window`` for a memoryless
+    policy, 0 (no loop rule) for any other."""
+    return config.loop_window if is_memoryless(policy) else 0
 
 
 def make_backend(world: GridWorld, config: EvalConfig, seed: int = 0, index: int = 0):
@@ -292,8 +332,10 @@ def _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, firs
 
 def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
     eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
+    window = loop_window_for(policy, config)
     for i in ids:
         ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
+        ep.loop_window = window
         b = make_backend(worlds[i], config, seed, first_index + i)
         b.reset(worlds[i].start)
         ep.cells.append(tuple(b.cell))
@@ -327,7 +369,7 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
                 ep.path_length += float(STEP_LENGTH[a])
                 if tuple(b.cell) == tuple(ep.world.goal):
                     end = "success"
-                elif config.loop_window and tuple(b.cell) in recent[k][-config.loop_window:]:
+                elif window and tuple(b.cell) in recent[k][-window:]:
                     end = "loop"
                 recent[k].append(tuple(b.cell))
             elif out.status == "collision":
@@ -350,7 +392,8 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
 # ----------------------------------------------------------------------------- metrics
 
 def episode_table(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
-    """Per-episode arrays: success, spl, soft_spl, collision, loop, timeout, steps, deviation."""
+    """Per-episode arrays: success, spl, soft_spl, collision, loop, timeout, steps, deviation,
+    loop_window (the loop rule applied)."""
     l = np.array([e.optimal_cost for e in episodes])
     p = np.array([e.path_length for e in episodes])
     s = np.array([e.success for e in episodes], dtype=float)
@@ -366,6 +409,7 @@ def episode_table(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
         "timeout": np.array([e.outcome == "timeout" for e in episodes], float),
         "steps": np.array([e.steps for e in episodes], float),
         "deviation": np.array([e.deviation for e in episodes]),
+        "loop_window": np.array([e.loop_window for e in episodes], float),
     }
 
 
@@ -384,7 +428,7 @@ BOOT_BLOCK = 4_000_000
 
 
 def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
-    """:func:`summarize` from an :func:`episode_table` (8 floats per episode): the bootstrap is
+    """:func:`summarize` from an :func:`episode_table` (9 floats per episode): the bootstrap is
     drawn in blocks of resamples, with the same draws as one (n_boot, n) array."""
     n = len(t["success"])
     out: dict = {"episodes": n}
@@ -410,6 +454,9 @@ def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0)
                       "success_rate": float(t["success"][sel].mean()) if sel.any() else math.nan,
                       "spl": float(t["spl"][sel].mean()) if sel.any() else math.nan}
     out["by_deviation"] = buckets
+    if "loop_window" in t:  # the loop rule the episodes ran under (0: none)
+        windows = sorted({int(w) for w in t["loop_window"]})
+        out["loop_window"] = windows[0] if len(windows) == 1 else windows
     return out
 
 
@@ -428,7 +475,7 @@ def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: 
     """Summary metrics and episodes of ``policy`` on ``worlds`` fresh evaluation worlds (world
     i from :func:`eval_rng`, so chunking cannot change them). Worlds are drawn and stepped in
     lockstep chunks of :func:`eval_chunk` worlds; with ``keep_episodes`` False only each
-    episode's 8 summary values are kept (64 bytes a world) and the episode list is empty.
+    episode's 9 summary values are kept (72 bytes a world) and the episode list is empty.
     ``executor``: each chunk's worlds run elsewhere in sub-chunks (see :func:`run_episodes`)."""
     from .interrupts import check as check_interrupt
 

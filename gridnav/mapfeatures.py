@@ -48,6 +48,8 @@ class MapFeaturePolicy:
     ``mask_blocked``: the most probable move among those the rays show free (invalid-action
     masking under the episode's diagonal rule, as :class:`gridnav.models.gru.GRUPolicy`); off: the classifier's ``predict``."""
 
+    memoryless = False  # its map is the episode's past (no loop rule)
+
     def __init__(self, model, name: str | None = None, mask_blocked: bool = True):
         self.model, self.mask_blocked = model, mask_blocked
         self.name = name or f"{getattr(model, 'model_name', 'model')}+egomap"

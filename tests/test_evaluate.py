@@ -52,15 +52,38 @@ def test_collision_stay_mode_goes_on_until_the_cap():
         assert e.statuses.count("collision") >= 1
 
 
-def test_loop_detection_ends_a_back_and_forth():
-    world = GridWorld.from_ascii("""
-        ..........
-        S........G
-        ..........
-    """)
+CORRIDOR = """
+    ..........
+    S........G
+    ..........
+"""
 
-    class EastWest:
-        name = "east-west"
+
+class EastWest:
+    """East on an even column, west on an odd one: a function of the observation alone."""
+
+    name = "east-west"
+    memoryless = True
+
+    def reset(self, worlds, diagonal):
+        pass
+
+    def act(self, obs, episodes):
+        return np.where(np.asarray(obs["cell_x"]) % 2 == 0, 2, 6)
+
+
+def test_loop_detection_ends_a_memoryless_back_and_forth():
+    world = GridWorld.from_ascii(CORRIDOR)
+    (ep,) = run_episodes(EastWest(), [world], EvalConfig(loop_window=5))
+    assert ep.outcome == "loop" and ep.steps == 2 and ep.cells == [(0, 1), (1, 1), (0, 1)]
+    assert ep.loop_window == 5
+    (ep,) = run_episodes(EastWest(), [world], EvalConfig(loop_window=0))
+    assert ep.outcome == "timeout" and ep.steps == 27 and ep.loop_window == 0
+
+
+def test_the_loop_rule_skips_a_policy_with_memory():
+    class Counting(EastWest):  # the same moves, from a step counter: state, not the observation
+        memoryless = False
 
         def reset(self, worlds, diagonal):
             self.t = 0
@@ -69,10 +92,34 @@ def test_loop_detection_ends_a_back_and_forth():
             self.t += 1
             return np.full(len(episodes), 2 if self.t % 2 else 6)
 
-    (ep,) = run_episodes(EastWest(), [world], EvalConfig(loop_window=5))
-    assert ep.outcome == "loop" and ep.steps == 2 and ep.cells == [(0, 1), (1, 1), (0, 1)]
-    (ep,) = run_episodes(EastWest(), [world], EvalConfig(loop_window=0))
-    assert ep.outcome == "timeout" and ep.steps == 27
+    class Undeclared:  # no attribute: treated as having memory (the safe default)
+        name = "undeclared"
+        reset, act = Counting.reset, Counting.act
+
+    world = GridWorld.from_ascii(CORRIDOR)
+    for policy in (Counting(), Undeclared()):
+        (ep,) = run_episodes(policy, [world], EvalConfig(loop_window=5))
+        assert ep.cells[:3] == [(0, 1), (1, 1), (0, 1)]
+        assert ep.outcome == "timeout" and ep.steps == 27 and ep.loop_window == 0
+    s = summarize(run_episodes(Counting(), [world] * 3, EvalConfig()))
+    assert s["loop_window"] == 0 and s["loop_rate"] == 0.0 and s["timeout_rate"] == 1.0
+    s = summarize(run_episodes(EastWest(), [world] * 3, EvalConfig()))
+    assert s["loop_window"] == 5 and s["loop_rate"] == 1.0
+
+
+def test_which_policies_are_memoryless():
+    from gridnav.dagger import MixturePolicy
+    from gridnav.evaluate import is_memoryless
+    from gridnav.mapfeatures import MapFeaturePolicy
+    from gridnav.models.gru import GRUPolicy
+    from gridnav.policies import Bug2Policy, MappingPolicy
+    from gridnav.rl.policy import RLPolicy
+
+    assert is_memoryless(ExpertPolicy()) and is_memoryless(ModelPolicy(None, "dist+dir", "m"))
+    assert RLPolicy.memoryless is True
+    for cls in (RandomPolicy, Bug2Policy, MappingPolicy, GRUPolicy, MapFeaturePolicy, MixturePolicy):
+        assert cls.memoryless is False, cls
+    assert not is_memoryless(object())
 
 
 def test_lockstep_equals_one_at_a_time():
@@ -211,13 +258,22 @@ def test_cli_evaluate_json(tmp_path, capsys):
     for key in ("success_rate", "spl", "soft_spl", "collision_rate", "loop_rate", "timeout_rate", "mean_steps", "episodes"):
         assert key in rec
     assert rec["success_rate"] == 1.0 and rec["episodes"] == 30
-    assert "| expert (grid) | 30 |" in capsys.readouterr().out
+    assert rec["loop_window"] == 5  # the expert is memoryless: the paper's rule applied
+    text = capsys.readouterr().out
+    assert "| expert (grid) | 30 |" in text and "last 5 cells" in text
+    for policy, flag, window in (("expert", ["--loop-window", "0"], 0), ("expert", ["--loop-window", "9"], 9),
+                                 ("bug2", ["--loop-window", "9"], 0)):
+        assert main(["evaluate", "--policy", policy, "--worlds", "5", "--walls", "3", "--json", str(out), *flag]) == 0
+        assert json.loads(out.read_text())["loop_window"] == window, (policy, flag)
+    assert "Loop rule: off" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, needle", [
     (["--policy", "expert", "--worlds", "0"], "--worlds"),
     (["--policy", "expert", "--backend", "gazebo"], "backend"),
     (["--policy", "/nonexistent/model"], "--policy"),
+    (["--policy", "expert", "--loop-window", "-1"], "--loop-window"),
+    (["--policy", "expert", "--loop-window", "five"], "--loop-window"),
 ])
 def test_cli_evaluate_bad_input(argv, needle, capsys):
     from gridnav.app.cli import main

@@ -70,6 +70,36 @@ def test_u_trap_defeats_the_memoryless_policy_and_not_the_planners(paper_rf):
     assert (8, 6) in ep.cells and max(x for x, _ in ep.cells) == 14
 
 
+INLET = """
+............
+......G.....
+............
+..########..
+..###.####..
+..###.####..
+............
+............
+......S.....
+............
+"""
+
+
+@pytest.mark.parametrize("make", [Bug2Policy, MappingPolicy])
+def test_a_memory_policy_backing_out_of_a_dead_end_is_not_a_loop(make):
+    """Both follow the wall into a 2-cell inlet and back out through the cell they entered by;
+    the paper's loop rule would end that as a loop, but it applies to memoryless policies only."""
+    w = GridWorld.from_ascii(INLET)
+    ep = run_one(make(), w)
+    assert ep.outcome == "success" and ep.loop_window == 0
+    assert ep.cells[3:6] == [(5, 4), (5, 5), (5, 4)]  # in and out again
+
+    class Forgetful(make):
+        memoryless = True  # a wrong declaration: the rule applies, and cuts the episode off
+
+    ep = run_one(Forgetful(), w)
+    assert ep.outcome == "loop" and ep.steps == 5
+
+
 def drive(policy, world, steps):
     """Step one episode by hand (run_episodes needs a reachable goal); returns the cells."""
     policy.reset([world], "free")

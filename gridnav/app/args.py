@@ -83,12 +83,15 @@ WALLS_MAX = 1000
 """Most walls per world."""
 WORKERS_MAX = 256
 """Most worker processes or threads."""
+LOOP_WINDOW_MAX = 10**6
+"""Largest loop window (cells); one longer than an episode changes nothing."""
 
 runs = int_in(1, RUNS_MAX, "runs")
 worlds = int_in(1, WORLDS_MAX, "worlds")
 walls = int_in(0, WALLS_MAX, "wall_count")
 size = int_in(2, 1000, "size")
 workers = int_in(1, WORKERS_MAX, "workers")
+loop_window = int_in(0, LOOP_WINDOW_MAX, "loop_window")
 probability = number_in(0.0, 1.0, field="obstacle_prob")
 seed = int_in(0, SEED_MAX, "seed")
 """An argparse type: a seed, 0 <= seed <= 2**63 - 1."""

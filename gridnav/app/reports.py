@@ -55,6 +55,15 @@ def results_tables(rows: dict[str, dict]) -> str:
     return metrics_table(rows) + "\n\n" + deviation_table(rows)
 
 
+def loop_rule(window) -> str:
+    """One line saying which loop rule the episodes ran under (a summary's ``loop_window``)."""
+    if window == 0:
+        return ("Loop rule: off (a policy with memory, or --loop-window 0): only the step cap ends "
+                "an episode that wanders.")
+    return (f"Loop rule: a memoryless policy re-entering one of its last {window} cells ends the "
+            "episode as a loop.")
+
+
 def evaluation_report(tables: str, worlds: int, walls: int, seed: int) -> str:
     """The markdown file of `gridnav evaluate --out`."""
     return f"# Closed-loop evaluation\n\n{worlds} worlds, walls {walls}, seed {seed}\n\n{tables}\n"

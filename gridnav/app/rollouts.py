@@ -8,10 +8,10 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, add_ray_flag, check_out_file, executor_from_args, int_in, load_policy, number_in, out_file,
-    register_backends, seed, walls, worlds,
+    Progress, add_ray_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window, number_in,
+    out_file, register_backends, seed, walls, worlds,
 )
-from .reports import evaluation_report, results_tables
+from .reports import evaluation_report, loop_rule, results_tables
 
 
 def parser_evaluate(sub):
@@ -22,6 +22,9 @@ def parser_evaluate(sub):
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
     p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
+    p.add_argument("--loop-window", type=loop_window, default=5,
+                   help="memoryless policies only: re-entering one of the last N cells ends the episode "
+                        "as a loop (default 5, the paper's; 0 disables; policies with memory never get it)")
     p.add_argument("--features", help="with a model: the feature set it must have been trained on")
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", type=out_file, help="markdown report")
@@ -40,7 +43,8 @@ def cmd_evaluate(args) -> int:
     check_out_file(args.out, "--out", ".md", inputs=[args.policy])
     check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
+                        loop_window=args.loop_window)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     _refuse_continuous(args.policy)
     policy = load_policy(args.policy, args.seed, args.features)
@@ -52,7 +56,7 @@ def cmd_evaluate(args) -> int:
     finally:
         progress.close()
     label = f"{policy.name} ({args.backend})"
-    text = results_tables({label: summary})
+    text = results_tables({label: summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
     print(text)
     if args.out:
         write_text_atomic(args.out, evaluation_report(text, args.worlds, args.walls, args.seed))

@@ -219,6 +219,8 @@ class GRUPolicy:
     """A GRU driving every episode of a batch; episode i keeps its own hidden state, first cell
     and previous move, so lockstep and one-at-a-time evaluation give the same moves."""
 
+    memoryless = False  # its hidden state is the episode's past (no loop rule)
+
     def __init__(self, model: GRUModel, name: str = "gru", mask_blocked: bool = True):
         """``mask_blocked``: choose the most likely move among those the rays show legal under the
         episode's diagonal rule (:func:`gridnav.policies.mapping.free_neighbour_mask`: a move into

@@ -55,6 +55,8 @@ class Recorder:
     """A Policy that drives the mixture of ``expert`` (share ``beta``) and ``learner`` (None:
     the expert alone) and logs every step with the expert's label."""
 
+    memoryless = False  # its expert and coin flips carry state
+
     def __init__(self, expert, learner=None, beta: float = 1.0, seed: int = 0):
         self.expert, self.learner, self.beta, self.seed = expert, learner, beta, seed
         self.name = "recorder"

@@ -38,10 +38,12 @@ class MappingPolicy:
 
     ``avoid_recent``: the robot's last this many cells (before the current one) are treated as
     blocked when a path exists without them, so it backs out of a dead end by another way
-    where there is one (the paper's simulator ends an episode that re-enters a cell of the
-    last 5 positions as a loop); 0 plans on the belief map alone."""
+    where there is one (written for the paper's loop rule, which no longer applies to a
+    policy with memory; kept so that the policy's moves stay as they were); 0 plans on the
+    belief map alone."""
 
     name = "mapping"
+    memoryless = False  # its belief map is the episode's past (no loop rule)
 
     def __init__(self, avoid_recent: int = 4):
         self.avoid_recent = int(avoid_recent)

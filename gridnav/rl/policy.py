@@ -160,6 +160,8 @@ class RLPolicy:
     """A loaded RL policy as a gridnav.evaluate Policy: builds the env's observation from the
     evaluation's columns (feature sets) or from the world around the cell (``patch``)."""
 
+    memoryless = True  # greedy (argmax) on the current observation (feature set or world patch)
+
     def __init__(self, net: PolicyNet, env_kwargs: dict, name: str = "rl"):
         if net.kind != "discrete":
             raise ConfigError("policy", f"a {net.kind} policy",
