@@ -100,6 +100,46 @@ def test_a_memory_policy_backing_out_of_a_dead_end_is_not_a_loop(make):
     assert ep.outcome == "loop" and ep.steps == 5
 
 
+WALL_TO_THE_EDGE = """
+............
+........G...
+............
+..##########
+............
+....S.......
+............
+"""
+
+
+def test_bug2_turns_back_where_the_wall_meets_the_arena_edge():
+    """The goal lies north-east, so bug2 follows the wall east; the wall runs into the arena's
+    east edge, and following on would take it round the whole arena (past the step cap)."""
+    w = GridWorld.from_ascii(WALL_TO_THE_EDGE)
+    ep = run_one(Bug2Policy(), w)
+    assert ep.outcome == "success" and ep.steps <= 26, w.render(ep.cells)
+    xs = [x for x, _ in ep.cells]
+    assert xs.index(11) < xs.index(1)  # east to the edge first, then back west round the end
+    assert all(y <= 5 for _, y in ep.cells)  # never along the arena's south and west edges
+    ep = run_one(Bug2Policy(reverse_at_edge=False), w)
+    assert ep.outcome == "timeout" and (0, 0) in ep.cells  # it followed the edge round
+
+
+def test_bug2_takes_a_new_hit_point_instead_of_declaring_failure():
+    """A single blocked cell on the m-line touches a wall at a corner: bug2 squeezes round the
+    cell alone and returns to its hit point. Declaring failure there is wrong (the goal is in
+    open space); with ``rehit`` the m-line cell past the cell is a new hit point on the wall."""
+    occ = np.zeros((20, 20), bool)
+    occ[9, 7] = True
+    occ[8, 8:14] = True
+    w = GridWorld(occ, (2, 16), (14, 0))
+    old = Bug2Policy(rehit=False)
+    run_one(old, w)
+    assert old._bugs[0].failed
+    new = Bug2Policy()
+    ep = run_one(new, w)
+    assert ep.outcome == "success" and not new._bugs[0].failed and ep.steps <= 25
+
+
 def drive(policy, world, steps):
     """Step one episode by hand (run_episodes needs a reachable goal); returns the cells."""
     policy.reset([world], "free")
@@ -197,14 +237,14 @@ def test_lockstep_equals_one_at_a_time(make):
 
 
 def test_planners_on_3_wall_worlds_beat_the_paper_policy(paper_rf):
-    """A fixed small setting (200 worlds, seed 11): mapping succeeds on >= 0.98, bug2 >= 0.85,
-    the memoryless forest trained above on far less."""
+    """A fixed small setting (200 worlds, seed 11): mapping succeeds on >= 0.98, bug2 >= 0.97
+    (0.99; 0.95 without its rehit and edge rules), the memoryless forest trained above on far less."""
     wc = WorldConfig(wall_count=3)
     mapping, _ = evaluate(MappingPolicy(), wc, 200, 11)
     bug2, _ = evaluate(Bug2Policy(), wc, 200, 11)
     rf, _ = evaluate(ModelPolicy(paper_rf, "dist+dir"), wc, 200, 11)
     assert mapping["success_rate"] >= 0.98
-    assert bug2["success_rate"] >= 0.85
+    assert bug2["success_rate"] >= 0.97
     assert mapping["success_rate"] >= rf["success_rate"] + 0.1
 
 

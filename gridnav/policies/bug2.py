@@ -7,16 +7,35 @@ is not legal (the ray in its direction reads 0, or under no-corner-cut a corner 
 cell is a *hit point* and the robot *follows the boundary*: Moore-neighbour tracing, i.e. from
 the direction of the last blocked neighbour it turns to the first legal move, so it circles the
 obstacle's boundary. The side is chosen at the hit point: the turn whose first move heads closer
-to the goal's bearing (``choose_side``; Bug2 proper fixes one side: 0.836 success instead
-of 0.894 on 1,000 fresh 3-wall grid worlds, seed 0). It *leaves* the boundary at an m-line cell (within half a cell of
-the line, or the line was crossed by the last move) with more progress than the hit point, from
-which the m-line move is legal. A repeated tracing state (cell and blocked direction: Jacob's
-stopping criterion) means a whole circuit without a leave point: failure (the goal is
-unreachable); a failed robot takes the move closest in bearing to the goal among its free
-neighbours.
+to the goal's bearing (``choose_side``; Bug2 proper fixes one side). Two rules of the grid
+version (both on by default; measured on 1,000 3-wall grid worlds of the development seeds 1
+and 2, never the evaluation seed 0, with no loop rule: success 0.951 / 0.955 with neither,
+0.964 / 0.976 with ``rehit`` alone, 0.979 / 0.972 with ``reverse_at_edge`` alone, 0.993 /
+0.994 with both):
 
-Only the robot's observations are used: its 8 readings (is each neighbour free?), its cell and
-its goal features (the goal cell from the first observation); never the world's occupancy.
+- ``rehit``: an m-line cell is one whose unit square the line crosses (``|side| <= (|ux| +
+  |uy|) / 2``, u the line's direction), or the line was crossed by the last move. Reaching one
+  with more progress than the hit point, the robot leaves if the m-line move is legal, and
+  otherwise takes it as a new hit point (Lumelsky and Stepanov's Bug2: each hit point lies
+  further along the m-line than the last), with a fresh circuit record and side. Without it, a
+  robot that squeezes diagonally round one blocked cell of a cluster comes back to its hit
+  point and declares a reachable goal unreachable.
+- ``reverse_at_edge``: when the boundary being followed reaches the arena's edge (the last
+  blocked neighbour lies outside the arena, whose side the robot knows), the obstacle is fused
+  with the edge and the way round lies the other way: the robot turns back once per hit point
+  and follows the boundary in the other direction (its circuit record cleared). Without it, it
+  follows the whole arena's edge round, past the 3x step cap.
+
+It *leaves* the boundary at an m-line cell with more progress than the hit point, from which
+the m-line move is legal. A repeated tracing state (cell and blocked direction: Jacob's stopping
+criterion) means a whole circuit without a leave point: failure (the goal is unreachable); a
+failed robot takes the move closest in bearing to the goal among its free neighbours. Hit points
+advance strictly along the m-line and each boundary is followed at most once each way from a
+hit point, so the robot still stops on every map: it reaches the goal or declares failure.
+
+Only the robot's observations are used: its 8 readings (is each neighbour free?), its cell, its
+goal features (the goal cell from the first observation) and the arena's side; never the
+world's occupancy.
 """
 
 from __future__ import annotations
@@ -53,12 +72,15 @@ class _Bug:
     the signed perpendicular distance (cells) of a cell centre from the start-goal line and
     ``progress`` its projection along it (cells from the start)."""
 
-    def __init__(self, start, goal, choose_side: bool = True):
-        self.choose_side = choose_side
+    def __init__(self, start, goal, choose_side: bool = True, size: int = 0, rehit: bool = True,
+                 reverse_at_edge: bool = True):
+        self.choose_side, self.size, self.rehit, self.reverse_at_edge = choose_side, size, rehit, reverse_at_edge
+        self.reversed = False
         self.start = np.asarray(start, dtype=np.float64)
         d = np.asarray(goal, dtype=np.float64) - self.start
         self.length = float(np.hypot(*d))
         self.unit = d / self.length if self.length > 0 else np.array([0.0, 1.0])
+        self.half_width = 0.5 * (abs(self.unit[0]) + abs(self.unit[1])) if rehit else 0.5
         self.goal = tuple(int(v) for v in goal)
         self.following = False
         self.failed = False
@@ -93,7 +115,7 @@ class _Bug:
         """On the m-line: within half a cell of it, or it was crossed by the last move."""
         s = self.side(cell)
         crossed = s == 0.0 or (s > 0) != (self.prev_side > 0)
-        return abs(s) <= 0.5 + 1e-9 or (crossed and abs(s) <= 1.5)
+        return abs(s) <= self.half_width + 1e-9 or (crossed and abs(s) <= 1.5)
 
     def step(self, cell, legal: int, free: int | None = None) -> int:
         """The move from ``cell`` given the bitmasks of legal moves and of free neighbours
@@ -107,13 +129,16 @@ class _Bug:
                 self.following = False
                 self.prev_side = self.side(cell)
                 return d
-            if not self.following:  # a hit point: follow the boundary from here
+            if not self.following or self.rehit:  # a hit point: follow the boundary from here
                 self.following, self.hit_progress, self.seen = True, self.progress(cell), set()
+                self.reversed = False
                 self.back = d if d >= 0 else 0
                 if free >> self.back & 1:  # a diagonal refused for its corner: trace from the corner's cell
                     self.back = next((c for c in ((d - 1) % 8, (d + 1) % 8) if not free >> c & 1), self.back)
                 self.turn = self._choose_turn(cell, legal)
         self.prev_side = self.side(cell)
+        if self.reverse_at_edge and not self.reversed and self._at_edge(cell):
+            self.turn, self.reversed, self.seen = -self.turn, True, set()
         state = (cell, self.back)
         if state in self.seen:  # a whole circuit of this boundary without leaving it
             self.failed = True
@@ -122,6 +147,12 @@ class _Bug:
         return self._trace(legal, free)
 
     turn = 1
+
+    def _at_edge(self, cell) -> bool:
+        """Whether the boundary being followed has reached the arena's edge here (the last
+        blocked neighbour lies outside the arena)."""
+        x, y = cell[0] + int(DX[self.back]), cell[1] + int(DY[self.back])
+        return self.size > 0 and not (0 <= x < self.size and 0 <= y < self.size)
 
     def _first_free(self, legal: int, turn: int) -> int:
         for k in range(1, 9):
@@ -159,15 +190,18 @@ class _Bug:
 
 
 class Bug2Policy:
-    """Bug2 for every episode of a batch (one small state machine each)."""
+    """Bug2 for every episode of a batch (one small state machine each); ``choose_side``,
+    ``rehit`` and ``reverse_at_edge`` as in the module's text (off: the earlier version)."""
 
     name = "bug2"
+    memoryless = False  # its tracing state and m-line are the episode's past (no loop rule)
 
-    def __init__(self, choose_side: bool = True):
-        self.choose_side = choose_side
+    def __init__(self, choose_side: bool = True, rehit: bool = True, reverse_at_edge: bool = True):
+        self.choose_side, self.rehit, self.reverse_at_edge = choose_side, rehit, reverse_at_edge
 
     def reset(self, worlds, diagonal):
         self._rule = rule_code(diagonal)
+        self._size = worlds[0].size if len(worlds) else 0
         self._bugs: list[_Bug | None] = [None] * len(worlds)
 
     def act(self, obs, episodes):
@@ -182,7 +216,8 @@ class Bug2Policy:
         for k, e in enumerate(episodes):
             cell = (int(xs[k]), int(ys[k]))
             if self._bugs[e] is None:
-                self._bugs[e] = _Bug(cell, tuple(goals[k]), self.choose_side)
+                self._bugs[e] = _Bug(cell, tuple(goals[k]), self.choose_side, self._size, self.rehit,
+                                     self.reverse_at_edge)
             out[k] = self._bugs[e].step(cell, int(legal[k]), int(free[k]))
         lost = out < 0
         if lost.any():
