@@ -112,7 +112,8 @@ class _Bug:
         return best
 
     def on_line(self, cell) -> bool:
-        """On the m-line: within half a cell of it, or it was crossed by the last move."""
+        """On the m-line: the line crosses the cell's unit square (``rehit``; else: within half
+        a cell of the cell's centre), or it was crossed by the last move."""
         s = self.side(cell)
         crossed = s == 0.0 or (s > 0) != (self.prev_side > 0)
         return abs(s) <= self.half_width + 1e-9 or (crossed and abs(s) <= 1.5)
