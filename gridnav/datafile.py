@@ -152,13 +152,28 @@ def _edge_steps(x: np.ndarray, y: np.ndarray, size: int, i: int) -> np.ndarray:
     return np.minimum(sx, sy)
 
 
+def _edge_reading(x: np.ndarray, y: np.ndarray, size: int, v) -> np.ndarray:
+    """The reading of a ray of step vector ``v`` (gridnav.sensors.ray_vectors) from (x, y) in an
+    empty grid of side ``size``: the most it can read, (k + 1/2) / |v| - 1/2 on the axis it
+    leaves by."""
+    out = np.full(len(x), np.inf)
+    for c, comp in ((x, v[0]), (y, v[1])):
+        if comp:
+            k = np.where(comp > 0, size - 1 - c, c).astype(np.float64)
+            out = np.minimum(out, (k + 0.5) / abs(comp) - 0.5)
+    return out
+
+
 def check_frame(df: pd.DataFrame, where: _Where, size: int, runs: int) -> pd.DataFrame:
     """``df`` (as read, nothing cast) checked column by column and across columns, cast to
     :data:`~gridnav.dataset.DTYPES`, in :data:`~gridnav.dataset.COLUMNS` order."""
-    from .dataset import COLUMN_RULES, COLUMNS, PAPER_COLUMNS, SENSOR_COLUMNS
+    from .dataset import PAPER_COLUMNS, column_rules, columns
+    from .sensors import RAYS, ray_vectors, sensor_columns
 
     names = [str(c) for c in df.columns]
-    missing = [c for c in PAPER_COLUMNS if c not in names]
+    rays = max((n for n in RAYS if f"sensor_{n - 1}" in names), default=8)
+    COLUMN_RULES, COLUMNS, SENSOR_COLUMNS = column_rules(rays), columns(rays), sensor_columns(rays)
+    missing = [c for c in COLUMNS if c not in names and (c in PAPER_COLUMNS or c.startswith("sensor_"))]
     if missing:
         raise where.fail(f"is not a gridnav dataset (missing columns: {', '.join(missing)})")
     unknown = [c for c in names if c not in COLUMN_RULES]
@@ -168,8 +183,10 @@ def check_frame(df: pd.DataFrame, where: _Where, size: int, runs: int) -> pd.Dat
         raise where.fail("has a column twice")
     out = {c: _column(df[c], c, COLUMN_RULES[c], size, runs, where) for c in COLUMNS if c in names}
     x, y = out["position_x"].astype(np.int64), out["position_y"].astype(np.int64)
+    vectors = ray_vectors(rays)
     for i, c in enumerate(SENSOR_COLUMNS):
-        bad = np.flatnonzero(out[c] > _edge_steps(x, y, size, i))
+        edge = _edge_steps(x, y, size, i) if rays == 8 else _edge_reading(x, y, size, vectors[i]) + 1e-9
+        bad = np.flatnonzero(out[c] > edge)
         if len(bad):
             r = bad[0]
             raise where.fail(f"{out[c][r]} reaches beyond the {size}x{size} grid from ({x[r]}, {y[r]})", r, c)
@@ -217,6 +234,9 @@ def read_dataset(path: Path) -> pd.DataFrame:
         size, runs = meta["config"]["world"]["size"], meta["config"]["runs"]
     out = check_frame(df, where, size, runs)
     if meta is not None:
+        want, got = meta["config"].get("rays", 8), sum(str(c).startswith("sensor_") for c in out.columns)
+        if want != got:
+            raise where.fail(f"metadata key 'config.rays' is {want}, but the file has {got} sensor columns")
         out.attrs["gridnav"] = meta
     return out
 

@@ -47,7 +47,7 @@ from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .paper_expert import paper_scratch, paper_search
 from .files import AtomicFile
 from .interrupts import check as check_interrupt
-from .sensors import bearing, goal_features, ray_counts
+from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
 from .validate import check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
 
@@ -91,6 +91,28 @@ COLUMN_RULES: dict[str, ColumnRule] = {
 (also: sensor i reaches no further than the grid's edge from the position, the action's bit is
 set in optimal_actions, and the goal that distance and direction point to is inside the grid)."""
 assert {c: r.dtype for c, r in COLUMN_RULES.items()} == DTYPES
+FLOAT_SENSOR = ColumnRule("float64", 0.0, "size-1")
+"""The rule of sensor_j in a 16- or 32-ray file: a float64 reading (gridnav.sensors), at most
+the cells to the edge along the ray's dominant axis (checked per row against the ray's exact
+edge bound by the loader)."""
+
+
+def columns(rays: int = 8) -> list[str]:
+    """:data:`COLUMNS` of a ``rays``-ray dataset (sensor_0 .. sensor_{rays-1})."""
+    i = COLUMNS.index("sensor_0")
+    return COLUMNS[:i] + sensor_columns(rays) + COLUMNS[i + 8:]
+
+
+def column_rules(rays: int = 8) -> dict[str, ColumnRule]:
+    """:data:`COLUMN_RULES` of a ``rays``-ray dataset: 8 rays int16 counts, 16 or 32 float64."""
+    if check_rays(rays) == 8:
+        return COLUMN_RULES
+    return {c: FLOAT_SENSOR if c.startswith("sensor_") else COLUMN_RULES[c] for c in columns(rays)}
+
+
+def dtypes(rays: int = 8) -> dict[str, str]:
+    """:data:`DTYPES` of a ``rays``-ray dataset."""
+    return {c: r.dtype for c, r in column_rules(rays).items()}
 FORMATS = ("parquet", "csv")
 METADATA_KEY = b"gridnav"
 EXPERTS: tuple[str, ...] = ("paper", "bearing", "astar-goal")
@@ -114,9 +136,12 @@ class DatasetConfig:
     """Worker processes; the output does not depend on it."""
     expert: str = "bearing"
     """Which optimal path each run follows and labels (:data:`EXPERTS`, module docstring)."""
+    rays: int = 8
+    """Range sensors per row (:data:`gridnav.sensors.RAYS`: 8, 16 or 32); columns sensor_0..rays-1."""
 
     def __post_init__(self):
         check_choice("expert", self.expert, EXPERTS)
+        check_rays(self.rays)
         check_int("runs", self.runs, 1, 2**40)
         check_int("seed", self.seed, 0, 2**63 - 1)
         check_int("workers", self.workers, 1, 256)
@@ -124,15 +149,16 @@ class DatasetConfig:
             raise ConfigError("world", self.world, "a WorldConfig")
 
     def to_dict(self) -> dict:
-        return {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers,
-                "expert": self.expert}
+        d = {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers,
+             "expert": self.expert}
+        return d if self.rays == 8 else {**d, "rays": self.rays}  # 8 rays: the same metadata as before
 
     @classmethod
     def from_dict(cls, d: dict) -> "DatasetConfig":
         """The config of ``to_dict``; without ``expert`` (files before the field) the legacy
         expert, :data:`LEGACY_EXPERT`, which made them."""
         return cls(runs=d["runs"], world=WorldConfig.from_dict(d["world"]), seed=d["seed"],
-                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT))
+                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT), rays=d.get("rays", 8))
 
 
 PRESETS: dict[str, DatasetConfig] = {
@@ -162,11 +188,12 @@ def rebuild_world(config: DatasetConfig, run_id: int):
 
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                 block_size, expert, btab, g, parent, closed, kf, kg, ks, knode, heap, px, py,
+                 block_size, expert, btab, vx, vy, g, parent, closed, kf, kg, ks, knode, heap, px, py,
                  o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
     """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`)
     with expert ``expert`` (index into :data:`EXPERTS`; ``btab[dy + size - 1, dx + size - 1]``
-    is :func:`gridnav.sensors.bearing` of (dx, dy), for the bearing expert).
+    is :func:`gridnav.sensors.bearing` of (dx, dy), for the bearing expert; ``vx, vy``: the ray
+    vectors when there are more than 8 rays, empty for 8: ``o_sens`` then holds float readings).
     Returns (next run, rows written): stops early when the buffers are full, or at a run whose
     world cannot be generated (fail[0] = run, fail[1:3] = attempts failing the distance /
     connectivity constraint)."""
@@ -226,8 +253,11 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             o_run[rows] = r
             o_x[rows] = x
             o_y[rows] = y
-            ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
-            o_sens[rows] = sens[0]
+            if vx.shape[0]:
+                ray_readings(occ, px[k:k + 1], py[k:k + 1], vx, vy, o_sens[rows:rows + 1])
+            else:
+                ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
+                o_sens[rows] = sens[0]
             o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
             for i in range(8):
                 if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
@@ -251,16 +281,19 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     args = kernel_args(w)
     ws = Workspace(w.size * w.size)
     btab = _bearing_table(w.size)
+    v = ray_vectors(config.rays) if config.rays != 8 else np.empty((0, 2))
+    vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
     parts = []
     r = lo
     while r < hi:
         cap = max((hi - r) * 16, w.size * w.size)
         buf = dict(run=np.empty(cap, np.int64), x=np.empty(cap, np.int64), y=np.empty(cap, np.int64),
-                   sens=np.empty((cap, 8), np.int64), act=np.empty(cap, np.int64),
+                   sens=np.empty((cap, config.rays), np.int64 if config.rays == 8 else np.float64),
+                   act=np.empty(cap, np.int64),
                    mask=np.empty(cap, np.int64), gx=np.empty(cap, np.int64), gy=np.empty(cap, np.int64))
         fail = np.full(3, -1, dtype=np.int64)
         nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size,
-                                  EXPERTS.index(config.expert), btab, *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
+                                  EXPERTS.index(config.expert), btab, vx, vy, *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
         if fail[0] >= 0:
             raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
         parts.append({k: v[:rows] for k, v in buf.items()})
@@ -269,10 +302,11 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     distance, direction = goal_features(b["x"], b["y"], b["gx"], b["gy"])
     cols = {"timestamp": np.zeros(len(b["run"]), np.int64), "run_id": b["run"],
             "position_x": b["x"], "position_y": b["y"],
-            **{c: b["sens"][:, i] for i, c in enumerate(SENSOR_COLUMNS)},
+            **{c: b["sens"][:, i] for i, c in enumerate(sensor_columns(config.rays))},
             "distance_to_goal": distance, "goal_direction": direction,
             "action": b["act"], "optimal_actions": b["mask"]}
-    return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
+    types = dtypes(config.rays)
+    return pd.DataFrame({c: np.asarray(v).astype(types[c], copy=False) for c, v in cols.items()})
 
 
 _INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
@@ -422,7 +456,7 @@ def _check_out(path) -> None:
 def _arrow_table(df: pd.DataFrame, meta: dict | None):
     import pyarrow as pa
 
-    table = pa.Table.from_pandas(df[COLUMNS], preserve_index=False)
+    table = pa.Table.from_pandas(df[columns(frame_rays(df))], preserve_index=False)
     schema_meta = dict(table.schema.metadata or {})
     schema_meta.pop(b"pandas", None)
     if meta is not None:
@@ -436,7 +470,8 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
     _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)
-    missing = [c for c in COLUMNS if c not in df.columns]
+    cols = columns(frame_rays(df))
+    missing = [c for c in cols if c not in df.columns]
     if missing:
         raise DatasetError(f"dataset: missing columns {', '.join(missing)}")
     with AtomicFile(path) as tmp:
@@ -445,7 +480,7 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
 
             pq.write_table(_arrow_table(df, df.attrs.get("gridnav")), tmp)
         else:
-            df[COLUMNS].to_csv(tmp, index=False)
+            df[cols].to_csv(tmp, index=False)
     return path
 
 
@@ -500,6 +535,19 @@ def load_dataset(path) -> pd.DataFrame:
     if not path.is_file():
         raise DatasetError(f"data: {str(path)!r} is not a regular file")
     return read_dataset(path)
+
+
+def frame_rays(df) -> int:
+    """The ray count of a dataset frame: its sensor_0, sensor_1, ... columns (8 when it has none,
+    so a frame without sensors is refused for its missing columns)."""
+    from .sensors import table_rays
+
+    if "sensor_0" not in df:
+        return 8
+    try:
+        return table_rays(df)
+    except ConfigError as exc:
+        raise DatasetError(f"dataset: its sensor columns are not sensor_0 .. sensor_{{8, 16 or 32}} - 1 ({exc})") from None
 
 
 def dataset_config(df: pd.DataFrame) -> DatasetConfig | None:

@@ -1,8 +1,27 @@
 """Grid range sensors and goal features, vectorised over many positions.
 
-Sensor ``i`` (direction order of :mod:`gridnav.directions`) is the number of free cells from the
-agent's cell along direction ``i`` before the first blocked cell or the world's edge: 0 when the
-neighbouring cell is blocked or outside. Distances are in cells, angles in radians.
+The robot has ``n`` rays, ``n`` in :data:`RAYS` (8, the paper's, by default; 16 or 32 for richer
+sensors). Ray ``j`` points at the bearing ``j * 2*pi/n`` clockwise from north
+(:func:`ray_angles`), so ray ``j * n/8`` is direction ``j`` of :mod:`gridnav.directions`
+(for n = 16 ray 2i is direction i, for n = 32 ray 4i).
+
+The reading of a ray from a cell centre is ``d / L - 1/2``: ``d`` the distance (world units)
+from the centre along the ray to the first blocked cell it enters (or the world's edge), ``L =
+1 / max(|sin|, |cos|)`` of the ray's bearing (its length per column or row crossed; the step
+vectors of :func:`ray_vectors` have that length).
+
+- The 8 lattice directions read the integer count of free cells from the agent's cell along
+  the direction before the first blocked cell or the edge (0 when the neighbouring cell is
+  blocked or outside): the paper's definition, ``d = (k + 1/2) L``. A diagonal ray at the corner
+  between two blocked side cells goes on (it "enters" only the diagonal cell; the ``free``
+  rule's corner semantics), so for n = 8 nothing changed from the 8-ray sensor.
+- Every other ray (n = 16, 32): from a cell centre it never passes exactly through a lattice
+  corner (the tangent of k * 11.25 degrees is irrational off the lattice angles), so the first
+  blocked cell entered is well defined; an exact grid traversal (Amanatides-Woo) finds it, and
+  the reading is non-integer in general (float64). It is at least 0 and at most the largest
+  reading along the dominant axis to the edge.
+
+Distances are in cells, angles in radians.
 """
 
 from __future__ import annotations
@@ -13,9 +32,72 @@ import numpy as np
 from numba import njit
 
 from .directions import DX, DY
+from .errors import ConfigError
+from .validate import check_choice
 
 _DX = DX.copy()
 _DY = DY.copy()
+
+RAYS: tuple[int, ...] = (8, 16, 32)
+"""The ray counts a world, dataset, evaluation or environment may use (8: the paper's)."""
+
+
+def check_rays(value) -> int:
+    """``value`` as one of :data:`RAYS` (ConfigError naming the field ``rays`` otherwise)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError("rays", value, "one of " + ", ".join(map(str, RAYS)))
+    return int(check_choice("rays", int(value), RAYS))
+
+
+def ray_angles(n: int = 8) -> np.ndarray:
+    """(n,) bearings of the n rays, radians clockwise from north: ray j at j * 2*pi/n."""
+    n = check_rays(n)
+    return np.arange(n) * (2.0 * math.pi / n)
+
+
+def ray_vectors(n: int = 8) -> np.ndarray:
+    """(n, 2) step vectors (x east, y north) of the n rays: the ray's direction scaled so that
+    its larger component has magnitude 1 (length L = 1 / max(|sin|, |cos|), world units). The
+    8 lattice rays get the exact (dx, dy) of :mod:`gridnav.directions`."""
+    a = ray_angles(n)
+    v = np.stack([np.sin(a), np.cos(a)], axis=1)
+    v /= np.abs(v).max(axis=1, keepdims=True)
+    lattice = np.arange(0, n, n // 8)
+    v[lattice, 0] = DX
+    v[lattice, 1] = DY
+    return np.ascontiguousarray(v)
+
+
+def step_lengths(n: int = 8) -> np.ndarray:
+    """(n,) L of each ray: 1 on the axes, sqrt(2) on the diagonals (world units per step)."""
+    v = ray_vectors(n)
+    return np.hypot(v[:, 0], v[:, 1])
+
+
+def sensor_columns(n: int = 8) -> list[str]:
+    """The dataset / observation columns of n rays: sensor_0 .. sensor_{n-1}."""
+    return [f"sensor_{j}" for j in range(check_rays(n))]
+
+
+def lattice_rays(n: int = 8) -> np.ndarray:
+    """(8,) the index of the ray of direction i (0..7) among n rays: i * n / 8."""
+    return np.arange(8) * (check_rays(n) // 8)
+
+
+def table_rays(table) -> int:
+    """The ray count of a DataFrame or dict of columns: how many of sensor_0, sensor_1, ... it
+    holds in a row from 0 (ConfigError when that is not one of :data:`RAYS`)."""
+    n = 0
+    while f"sensor_{n}" in table:
+        n += 1
+    return check_rays(n)
+
+
+def lattice_readings(table) -> np.ndarray:
+    """(N, 8) float64: the 8 lattice-direction readings of an n-ray table or observation (ray
+    i * n/8 is direction i), for the code that thinks in the 8 moves (maps, Bug2, the GRU)."""
+    idx = lattice_rays(table_rays(table))
+    return np.column_stack([np.asarray(table[f"sensor_{j}"], dtype=np.float64) for j in idx])
 
 
 @njit(cache=True)
@@ -38,6 +120,53 @@ def ray_counts(occ, xs, ys, out):
             out[k, i] = n
 
 
+@njit(cache=True)
+def ray_readings(occ, xs, ys, vx, vy, out):
+    """Fill ``out[k, j]`` (float64) with the reading of ray j (step vector (vx[j], vy[j]), of
+    :func:`ray_vectors`) from the centre of cell (xs[k], ys[k]): lattice rays by counting cells
+    (bit-equal to :func:`ray_counts`), the others by an exact grid traversal."""
+    h, w = occ.shape
+    for k in range(xs.shape[0]):
+        x0 = xs[k]
+        y0 = ys[k]
+        for j in range(vx.shape[0]):
+            ax = abs(vx[j])
+            ay = abs(vy[j])
+            if (ax == 0.0 or ax == 1.0) and (ay == 0.0 or ay == 1.0):  # a lattice direction
+                dx = int(vx[j])
+                dy = int(vy[j])
+                x = x0 + dx
+                y = y0 + dy
+                n = 0
+                while 0 <= x < w and 0 <= y < h and not occ[y, x]:
+                    n += 1
+                    x += dx
+                    y += dy
+                out[k, j] = n
+                continue
+            sx = 1 if vx[j] > 0 else -1
+            sy = 1 if vy[j] > 0 else -1
+            # steps (units of L) to the kx-th vertical / ky-th horizontal cell boundary: (k + 1/2) / |v|
+            kx = 0
+            ky = 0
+            x = x0
+            y = y0
+            while True:
+                tx = (kx + 0.5) / ax
+                ty = (ky + 0.5) / ay
+                if tx < ty:
+                    x += sx
+                    kx += 1
+                    t = tx
+                else:
+                    y += sy
+                    ky += 1
+                    t = ty
+                if not (0 <= x < w and 0 <= y < h) or occ[y, x]:
+                    out[k, j] = t - 0.5
+                    break
+
+
 def _as_positions(positions) -> np.ndarray:
     pos = np.asarray(positions)
     if pos.ndim == 1 and pos.shape == (2,):
@@ -49,18 +178,26 @@ def _as_positions(positions) -> np.ndarray:
     return pos.astype(np.int64, copy=False)
 
 
-def grid_sensors(occupancy: np.ndarray, positions) -> np.ndarray:
-    """The 8 grid sensor readings at each (x, y) cell of ``positions`` -> (N, 8) int64.
+def grid_sensors(occupancy: np.ndarray, positions, rays: int = 8) -> np.ndarray:
+    """The ``rays`` grid sensor readings at each (x, y) cell of ``positions`` -> (N, rays):
+    int64 free-cell counts for 8 rays, float64 readings (module docstring) for 16 or 32.
 
     ``occupancy`` is indexed ``[y, x]`` (True = blocked); positions must lie inside it.
     """
+    rays = check_rays(rays)
     occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
     pos = _as_positions(positions)
     h, w = occ.shape
     if len(pos) and (pos.min() < 0 or pos[:, 0].max() >= w or pos[:, 1].max() >= h):
         raise ValueError(f"positions: every (x, y) must lie inside the {w}x{h} grid")
-    out = np.empty((len(pos), 8), dtype=np.int64)
-    ray_counts(occ, np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), out)
+    xs, ys = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
+    if rays == 8:
+        out = np.empty((len(pos), 8), dtype=np.int64)
+        ray_counts(occ, xs, ys, out)
+        return out
+    v = ray_vectors(rays)
+    out = np.empty((len(pos), rays), dtype=np.float64)
+    ray_readings(occ, xs, ys, np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), out)
     return out
 
 
