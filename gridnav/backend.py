@@ -24,7 +24,7 @@ import numpy as np
 from .directions import DX, DY, rule_code
 from .errors import ConfigError
 from .expert import legal
-from .sensors import grid_sensors
+from .sensors import check_rays, grid_sensors
 from .world import GridWorld
 
 STATUSES = ("arrived", "collision", "timeout")
@@ -74,11 +74,13 @@ def cell_centre(cell) -> tuple[float, float]:
 
 class GridBackend:
     """The exact grid: a move succeeds when it is legal under ``diagonal``, else it collides and
-    the agent stays. Positions are cell centres; sensors are :func:`grid_sensors` (as floats)."""
+    the agent stays. Positions are cell centres; sensors are :func:`grid_sensors` (as floats)
+    with ``rays`` rays (8, 16 or 32)."""
 
-    def __init__(self, world: GridWorld, diagonal: str = "free"):
+    def __init__(self, world: GridWorld, diagonal: str = "free", rays: int = 8):
         self.world = world
         self.diagonal = diagonal
+        self.rays = check_rays(rays)
         self._rule = rule_code(diagonal)
         self._cell = tuple(world.start)
 
@@ -122,9 +124,9 @@ class GridBackend:
         return Outcome("arrived", (nx, ny))
 
     def read_sensors(self, points=None) -> np.ndarray:
-        """(N, 8) readings at the given cells (default: the agent's cell)."""
+        """(N, rays) readings at the given cells (default: the agent's cell)."""
         cells = np.array([self._cell]) if points is None else np.floor(np.asarray(points, dtype=float)).astype(np.int64)
-        return grid_sensors(self.world.occupancy, cells.reshape(-1, 2)).astype(np.float64)
+        return grid_sensors(self.world.occupancy, cells.reshape(-1, 2), self.rays).astype(np.float64)
 
 
 # ----------------------------------------------------------------------------- registry
@@ -165,7 +167,7 @@ def make_backend(name: str, world: GridWorld, config, seed: int = 0, index: int 
 
 
 def _grid_factory(world: GridWorld, config, seed: int, index: int) -> GridBackend:
-    return GridBackend(world, config.diagonal)
+    return GridBackend(world, config.diagonal, getattr(config, "rays", 8))
 
 
 register_backend("grid", _grid_factory)

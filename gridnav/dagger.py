@@ -16,13 +16,13 @@ numbers anyway, in physics the model is trained on the same readings it is later
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 import pandas as pd
 
-from .dataset import COLUMNS, DTYPES, DatasetConfig, generate_dataset, rebuild_world
+from .dataset import DTYPES, DatasetConfig, columns, dtypes, generate_dataset, rebuild_world
 from .directions import closest_to_bearing
 from .errors import ConfigError
 from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate, run_episodes
@@ -108,17 +108,19 @@ def label_rows(world, run_id: int, cells, sensors, rule: str) -> pd.DataFrame:
     masks = optimal_moves(world.occupancy, world.goal, rule)
     m = masks[cells[:, 1], cells[:, 0]]
     keep = m > 0
-    sens = np.asarray(sensors).reshape(-1, 8)
-    sens_dtype = DTYPES["sensor_0"] if np.issubdtype(sens.dtype, np.integer) else np.float64
+    sens = np.asarray(sensors)
+    sens = sens.reshape(len(cells), -1) if sens.size else sens.reshape(0, 8)
+    n = sens.shape[1]  # 8, 16 or 32 rays; 8-ray integer counts keep the dataset's int16
+    sens_dtype = DTYPES["sensor_0"] if np.issubdtype(sens.dtype, np.integer) and n == 8 else np.float64
     cells, m, sens = cells[keep], m[keep], sens[keep].astype(sens_dtype)
     distance, direction = goal_features(cells[:, 0], cells[:, 1], world.goal[0], world.goal[1])
     cols = {"timestamp": np.zeros(len(cells), np.int64), "run_id": np.full(len(cells), run_id),
             "position_x": cells[:, 0], "position_y": cells[:, 1],
-            **{f"sensor_{i}": sens[:, i] for i in range(8)},
+            **{f"sensor_{i}": sens[:, i] for i in range(n)},
             "distance_to_goal": distance, "goal_direction": direction,
             "action": closest_to_bearing(m, direction), "optimal_actions": m}
-    dtypes = {**DTYPES, **{f"sensor_{i}": sens_dtype for i in range(8)}}
-    return pd.DataFrame({c: np.asarray(cols[c]).astype(dtypes[c]) for c in COLUMNS})
+    types = {**dtypes(n), **{f"sensor_{i}": sens_dtype for i in range(n)}}
+    return pd.DataFrame({c: np.asarray(cols[c]).astype(types[c]) for c in columns(n)})
 
 
 def full_coverage_dataset(config: DatasetConfig) -> pd.DataFrame:
@@ -128,7 +130,7 @@ def full_coverage_dataset(config: DatasetConfig) -> pd.DataFrame:
         w = rebuild_world(config, r)
         ys, xs = np.nonzero(~w.occupancy)
         cells = np.column_stack([xs, ys])
-        frames.append(label_rows(w, r, cells, grid_sensors(w.occupancy, cells), config.world.diagonal))
+        frames.append(label_rows(w, r, cells, grid_sensors(w.occupancy, cells, config.rays), config.world.diagonal))
     df = pd.concat(frames, ignore_index=True)
     df["timestamp"] = np.arange(len(df))
     return df
@@ -162,7 +164,9 @@ def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig
     data = generate_dataset(train, executor=executor)
     worlds = [rebuild_world(train, r) for r in range(train.runs)]
     collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
-                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, physics=config.eval.physics)
+                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, physics=config.eval.physics,
+                         rays=train.rays)
+    scoring = replace(config.eval, rays=train.rays)  # the learner reads the training data's rays
     out = []
     model = None
     for i in range(config.iterations + 1):
@@ -173,7 +177,7 @@ def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig
             new = [label_rows(w, r, e.cells[:-1], e.sensors, rule) for r, (w, e) in enumerate(zip(worlds, eps))]
             data = pd.concat([data, *new], ignore_index=True)
         model = fit(make_model, features, data)
-        summary, _ = evaluate(ModelPolicy(model, features), train.world, config.eval_worlds, config.seed, config.eval,
+        summary, _ = evaluate(ModelPolicy(model, features), train.world, config.eval_worlds, config.seed, scoring,
                               executor=executor)
         it = Iteration(i, beta, len(data), summary, model)
         out.append(it)

@@ -20,7 +20,7 @@ from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
 from .expert import distance_field, optimal_moves
-from .sensors import goal_features
+from .sensors import check_rays, goal_features
 from .validate import check_choice, check_int, check_number
 from .world import GridWorld, WorldConfig, generate_world
 
@@ -103,7 +103,8 @@ class ModelPolicy:
         from .features import feature_matrix
         from .models import predict_model
 
-        return np.asarray(predict_model(self.model, feature_matrix(obs, self.feature_set)), dtype=np.int64)
+        X = feature_matrix(obs, self.feature_set, getattr(self.model, "rays", None))  # a loaded model's own ray count
+        return np.asarray(predict_model(self.model, X), dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- episodes
@@ -126,6 +127,9 @@ class EvalConfig:
     """Step cap = ceil(factor x the optimal path's number of moves)."""
     physics: object = None
     """A physics.PhysicsConfig for the physics backend (None: its defaults)."""
+    rays: int = 8
+    """Range sensors the backend reads (gridnav.sensors.RAYS: 8, 16 or 32): observations hold
+    sensor_0 .. sensor_{rays-1}."""
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
@@ -134,6 +138,7 @@ class EvalConfig:
         check_choice("on_collision", self.on_collision, ON_COLLISION)
         check_int("loop_window", self.loop_window, 0)
         check_number("step_cap_factor", self.step_cap_factor, 1.0)
+        check_rays(self.rays)
 
     @property
     def expert_rule(self) -> str:
@@ -160,7 +165,7 @@ class Episode:
     optimal: list = field(default_factory=list)
     """Per step: bitmask of the optimal moves at the cell the move started from."""
     sensors: list = field(default_factory=list)
-    """Per step: the backend's 8 readings the policy saw."""
+    """Per step: the backend's readings the policy saw (EvalConfig.rays of them)."""
     trajectory: list = field(default_factory=list)
     """Per step: (K, 2) sub-step centres (physics; empty on the grid)."""
     contacts: list = field(default_factory=list)
@@ -211,14 +216,15 @@ def _new_episode(world: GridWorld, rule: str) -> tuple[Episode, np.ndarray, np.n
     return ep, dist, optimal_moves(world.occupancy, world.goal, rule, dist)
 
 
-def observe(backends, goals) -> dict[str, np.ndarray]:
-    """The observation columns (sensor_0..7, distance_to_goal, goal_direction, cell_x, cell_y)
-    of each backend's agent; goal features from its cell."""
+def observe(backends, goals, rays: int = 8) -> dict[str, np.ndarray]:
+    """The observation columns (sensor_0..sensor_{rays-1}, distance_to_goal, goal_direction,
+    cell_x, cell_y) of each backend's agent (built with that many rays); goal features from its
+    cell."""
     cells = np.array([b.cell for b in backends], dtype=np.int64).reshape(-1, 2)
-    sens = np.vstack([b.read_sensors() for b in backends]) if backends else np.zeros((0, 8))
+    sens = np.vstack([b.read_sensors() for b in backends]) if backends else np.zeros((0, rays))
     g = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
     distance, direction = goal_features(cells[:, 0], cells[:, 1], g[:, 0], g[:, 1])
-    obs = {f"sensor_{i}": sens[:, i] for i in range(8)}
+    obs = {f"sensor_{i}": sens[:, i] for i in range(sens.shape[1])}
     obs.update(distance_to_goal=distance, goal_direction=direction, cell_x=cells[:, 0], cell_y=cells[:, 1])
     return obs
 
@@ -306,7 +312,7 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
         recent.append([tuple(b.cell)])
     active = list(range(len(ids)))
     while active:
-        obs = observe([backends[k] for k in active], [eps[k].world.goal for k in active])
+        obs = observe([backends[k] for k in active], [eps[k].world.goal for k in active], config.rays)
         actions = policy.act(obs, np.array([ids[k] for k in active], dtype=np.int64))
         still = []
         for row, k in enumerate(active):
@@ -314,7 +320,7 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
             x, y = b.cell
             ep.actions.append(a)
             ep.optimal.append(int(masks[k][y, x]))
-            ep.sensors.append(np.array([obs[f"sensor_{i}"][row] for i in range(8)]))
+            ep.sensors.append(np.array([obs[f"sensor_{i}"][row] for i in range(config.rays)]))
             out = b.step(a)
             ep.statuses.append(out.status)
             ep.trajectory.append(out.trajectory)

@@ -2,14 +2,18 @@
 
 ``dist`` is the paper's first set (8 sensors + distance_to_goal), ``dist+dir`` adds
 goal_direction (radians, clockwise from north), ``dist+dir-sincos`` replaces the angle by its
-sine and cosine, which removes the jump at north.
+sine and cosine, which removes the jump at north. :data:`FEATURE_SETS` lists them with the 8
+rays; with 16 or 32 rays (:mod:`gridnav.sensors`) a set's sensor columns are sensor_0 ..
+sensor_{n-1} (:func:`feature_columns`), the rest unchanged, and the ray count of a table is
+read from its columns.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .errors import DatasetError
+from .errors import ConfigError, DatasetError, FeatureSetMismatchError
+from .sensors import check_rays, sensor_columns, table_rays
 from .validate import check_choice
 
 SENSORS = [f"sensor_{i}" for i in range(8)]
@@ -31,13 +35,35 @@ def check_feature_set(name: str) -> list[str]:
     return FEATURE_SETS[check_choice("features", name, FEATURE_SETS)]
 
 
-def feature_matrix(table, name: str) -> np.ndarray:
-    """(N, F) float64 matrix of feature set ``name`` from a DataFrame or a dict of columns
-    holding sensor_0..sensor_7, distance_to_goal and goal_direction."""
+def feature_columns(name: str, rays: int = 8) -> list[str]:
+    """The columns of feature set ``name`` with ``rays`` sensors (8: :data:`FEATURE_SETS`)."""
     names = check_feature_set(name)
+    if check_rays(rays) == 8:
+        return names
+    return sensor_columns(rays) + [c for c in names if not c.startswith("sensor_")]
+
+
+def rays_of(names) -> int:
+    """The ray count of a list of feature columns (how many sensor_* it holds)."""
+    return sum(1 for c in names if c.startswith("sensor_"))
+
+
+def feature_matrix(table, name: str, rays: int | None = None) -> np.ndarray:
+    """(N, F) float64 matrix of feature set ``name`` from a DataFrame or a dict of columns
+    holding sensor_0..sensor_{n-1} (n = 8, 16 or 32, read from the table), distance_to_goal and
+    goal_direction. ``rays``: the ray count the caller expects (a model's); a table with another
+    count is refused (FeatureSetMismatchError), never silently cut."""
+    check_feature_set(name)
     missing = [c for c in NEEDED_COLUMNS if c not in table]
     if missing:
         raise DatasetError(f"data: missing columns needed by feature set {name!r}: {', '.join(missing)}")
+    try:
+        n = table_rays(table)
+    except ConfigError:
+        raise DatasetError("data: its sensor columns are not sensor_0 .. sensor_{n-1} for n = 8, 16 or 32") from None
+    if rays is not None and n != rays:
+        raise FeatureSetMismatchError(f"data: the observations hold {n} rays, but the model takes {rays}")
+    names = feature_columns(name, n)
     cols = []
     for c in names:
         if c == "goal_direction_sin":

@@ -93,6 +93,21 @@ probability = number_in(0.0, 1.0, field="obstacle_prob")
 seed = int_in(0, SEED_MAX, "seed")
 """An argparse type: a seed, 0 <= seed <= 2**63 - 1."""
 
+def rays(text: str) -> int:
+    """An argparse type: a ray count of :data:`gridnav.sensors.RAYS` (8, 16 or 32)."""
+    from ..sensors import RAYS
+
+    value = _parse_int(text)
+    if value not in RAYS:
+        raise argparse.ArgumentTypeError(f"{text} is not a ray count; expected one of {', '.join(map(str, RAYS))}")
+    return value
+
+
+def add_rays_flag(p, what: str) -> None:
+    """``--rays 8|16|32``: the range sensors of ``what``."""
+    p.add_argument("--rays", type=rays, help=f"range sensors {what}: 8 (the paper's), 16 or 32")
+
+
 positive_int = int_in(1, 2**31 - 1)
 """An argparse type: an integer > 0 (prefer int_in with the flag's own maximum)."""
 
@@ -222,7 +237,7 @@ def dataset_config_from_args(args):
     if "size" in world_kw and "min_start_goal_distance" not in world_kw:
         world_kw["min_start_goal_distance"] = default_distance(world_kw["size"], base.world.min_start_goal_distance)
     world = replace(base.world, **world_kw) if world_kw else base.world
-    kw = {f: getattr(args, f) for f in ("runs", "seed", "workers", "expert") if getattr(args, f, None) is not None}
+    kw = {f: getattr(args, f) for f in ("runs", "seed", "workers", "expert", "rays") if getattr(args, f, None) is not None}
     return replace(base, world=world, **kw)
 
 
@@ -239,6 +254,18 @@ def final_model_dir(path: Path) -> Path:
     if not its:
         raise UsageError(f"--policy: {str(path)!r} holds no model (manifest.json) and no DAgger iteration_N/")
     return its[-1]
+
+
+def policy_rays(policy, explicit: int | None) -> int:
+    """The ray count to evaluate ``policy`` with: a model's own (its manifest's feature columns;
+    an RL policy's environment's), ``explicit`` (``--rays``) where the policy has none, else 8; a
+    ``--rays`` that contradicts the model's is a UsageError."""
+    own = getattr(getattr(policy, "model", None), "rays", None)
+    if own is None:
+        own = getattr(getattr(policy, "env_config", None), "rays", None)
+    if own is not None and explicit is not None and explicit != own:
+        raise UsageError(f"--rays: {explicit}, but the policy {policy.name!r} was trained on {own} rays")
+    return explicit if explicit is not None else own if own is not None else 8
 
 
 def load_policy(spec: str, seed: int = 0, features: str | None = None):

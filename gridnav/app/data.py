@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, UsageError, add_ray_flag, check_out_file, dataset_config_from_args, default_distance,
+    Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, dataset_config_from_args, default_distance,
     executor_from_args, int_in, number_in, out_file, probability, runs, seed, size, walls, workers,
 )
 from .reports import describe_dataset
@@ -30,6 +30,7 @@ def parser_generate(sub):
     p.add_argument("--workers", type=workers)
     p.add_argument("--format", help="parquet (default) or csv")
     p.add_argument("--out", required=True, type=out_file, help="output file (parent folders are created)")
+    add_rays_flag(p, "per row (columns sensor_0 .. sensor_{rays-1}; default 8)")
     add_ray_flag(p)
 
 
@@ -94,4 +95,7 @@ def cmd_info(args) -> int:
         recorded = "expert" in df.attrs["gridnav"]["config"]
         print(f"expert {config.expert}" + ("" if recorded else "  (not recorded: written before the field, "
                                                               "so the expert of that time)"))
+    from ..dataset import frame_rays
+
+    print(f"rays {frame_rays(df)}" + ("  (float64 readings)" if frame_rays(df) != 8 else ""))
     return 0

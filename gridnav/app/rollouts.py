@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, add_ray_flag, check_out_file, executor_from_args, int_in, load_policy, number_in, out_file,
-    register_backends, seed, walls, worlds,
+    Progress, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, number_in, out_file,
+    policy_rays, register_backends, seed, walls, worlds,
 )
 from .reports import evaluation_report, results_tables
 
@@ -26,6 +26,7 @@ def parser_evaluate(sub):
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", type=out_file, help="markdown report")
     p.add_argument("--json", type=out_file, help="metrics as JSON")
+    add_rays_flag(p, "the backend reads (default: a model's own, else 8)")
     add_ray_flag(p)
 
 
@@ -40,10 +41,11 @@ def cmd_evaluate(args) -> int:
     check_out_file(args.out, "--out", ".md", inputs=[args.policy])
     check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision)
-    world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     _refuse_continuous(args.policy)
     policy = load_policy(args.policy, args.seed, args.features)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
+                        rays=policy_rays(policy, args.rays))
+    world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     progress = Progress("evaluate", "episode")
     try:
         with executor_from_args(args) as executor:

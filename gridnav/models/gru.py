@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelFileError
+from ..sensors import lattice_readings
 from ..validate import check_int, check_number
 
 KIND = "gridnav-gru"
@@ -69,7 +70,7 @@ def step_features(obs, start_x, start_y, previous) -> np.ndarray:
     """(N, 13) raw continuous inputs + (N, 9) previous-move one-hot -> (N, 22) float32, unscaled.
     ``start_x/start_y`` are each row's first cell, ``previous`` its last executed move (-1: none)."""
     d = np.asarray(obs["goal_direction"], dtype=np.float64)
-    cols = [np.asarray(obs[f"sensor_{i}"], dtype=np.float64) for i in range(8)]
+    cols = list(lattice_readings(obs).T)  # the 8 lattice rays of an 8-, 16- or 32-ray observation
     cols += [np.asarray(obs["distance_to_goal"], dtype=np.float64), np.sin(d), np.cos(d),
              np.asarray(obs["cell_x"], dtype=np.float64) - start_x, np.asarray(obs["cell_y"], dtype=np.float64) - start_y]
     prev = np.asarray(previous, dtype=np.int64)

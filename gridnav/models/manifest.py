@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ModelFileError
-from ..features import FEATURE_SETS
+from ..features import FEATURE_SETS, feature_columns, rays_of
+from ..sensors import RAYS
 from .registry import MODEL_NAMES, final_estimator
 
 KINDS = {"skops": "model.skops", "xgboost-json": "model.json", "torch-mlp-safetensors": "model.safetensors"}
@@ -48,7 +49,10 @@ def check_manifest(manifest: dict, path) -> None:
         raise bad("kind", f"is {kind!r}, but a {m['model_name']} model is saved as {want_kind!r}")
     if not isinstance(m["feature_set"], str) or m["feature_set"] not in FEATURE_SETS:
         raise bad("feature_set", f"is {m['feature_set']!r}, not one of {', '.join(FEATURE_SETS)}")
-    names = FEATURE_SETS[m["feature_set"]]
+    rays = rays_of(m["feature_names"]) if isinstance(m["feature_names"], list) else 0
+    if rays not in RAYS:
+        raise bad("feature_names", f"holds {rays} sensor columns, not 8, 16 or 32")
+    names = feature_columns(m["feature_set"], rays)
     if m["feature_names"] != names:
         raise bad("feature_names", f"is not the columns of feature set {m['feature_set']!r}")
     if not _is_int(m["n_features"]) or m["n_features"] != len(names):

@@ -21,7 +21,8 @@ import numpy as np
 
 from .. import __version__
 from ..errors import FeatureSetMismatchError, ModelFileError
-from ..features import check_feature_set, feature_matrix
+from ..features import check_feature_set, feature_columns, feature_matrix, rays_of
+from ..sensors import RAYS
 from ..files import atomic_folder, jsonable
 from .manifest import check_manifest, check_shapes
 from .registry import check_model_name, final_estimator, model_name_of
@@ -114,9 +115,11 @@ def _write_weights(model, name: str, folder: Path) -> tuple[str, dict]:
 
 
 def save_model(model, directory, feature_set: str, train_config: dict | None = None,
-               model_name: str | None = None, metrics: dict | None = None) -> Path:
+               model_name: str | None = None, metrics: dict | None = None, rays: int | None = None) -> Path:
     """Save a fitted model into folder ``directory`` (created; replaced atomically if it already
-    holds a gridnav model; refused if it holds anything else). Returns the folder's path."""
+    holds a gridnav model; refused if it holds anything else). Returns the folder's path.
+    ``rays``: the sensors it was trained on (8, 16 or 32; None: read from the model's input
+    width); the manifest's feature_names then list sensor_0 .. sensor_{rays-1}."""
     from sklearn.utils.validation import check_is_fitted
 
     names = check_feature_set(feature_set)
@@ -127,6 +130,10 @@ def save_model(model, directory, feature_set: str, train_config: dict | None = N
     except Exception:
         raise ModelFileError(f"model: the {name} model is not fitted; nothing to save") from None
     n_in = getattr(model, "n_features_in_", None) or getattr(est, "n_features_in_", None)
+    if rays is None:
+        wide = None if n_in is None else int(n_in) - len(names) + 8
+        rays = wide if wide in RAYS else 8
+    names = feature_columns(feature_set, rays)
     if n_in is not None and int(n_in) != len(names):
         raise FeatureSetMismatchError(
             f"model: the {name} model takes {int(n_in)} features, but feature set {feature_set!r} has {len(names)}")
@@ -185,6 +192,8 @@ class LoadedModel:
         self.feature_set: str = manifest["feature_set"]
         self.feature_names: list[str] = list(manifest["feature_names"])
         self.n_features_in_: int = int(manifest["n_features"])
+        self.rays: int = rays_of(self.feature_names)
+        """The sensors the model reads (8, 16 or 32): evaluate it with that many rays."""
         self.train_config: dict = manifest.get("train_config", {})
         self.classes_ = getattr(final_estimator(estimator), "classes_", None)
 
@@ -218,7 +227,7 @@ class LoadedModel:
 
     def predict_table(self, table) -> np.ndarray:
         """Predictions for a DataFrame or dict of columns (sensor_0..7, distance_to_goal, goal_direction)."""
-        return self.predict(feature_matrix(table, self.feature_set))
+        return self.predict(feature_matrix(table, self.feature_set, self.rays))
 
 
 def _read_manifest(folder: Path) -> dict:

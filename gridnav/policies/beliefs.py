@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..directions import DX, DY
+from ..sensors import lattice_readings
 
 _DX = DX.copy()
 _DY = DY.copy()
@@ -39,9 +40,10 @@ def goal_cells(obs) -> np.ndarray:
     return np.column_stack([gx, gy]).astype(np.int64)
 
 
-def readings(obs, rays: int = 8) -> np.ndarray:
-    """(N, rays) float64 readings of the observation rows."""
-    return np.column_stack([np.asarray(obs[f"sensor_{i}"], dtype=np.float64) for i in range(rays)])
+def readings(obs) -> np.ndarray:
+    """(N, 8) float64 readings of the observation rows along the 8 moves: with 16 or 32 rays,
+    the lattice rays (:func:`gridnav.sensors.lattice_readings`; the maps use those only)."""
+    return lattice_readings(obs)
 
 
 @njit(cache=True)
