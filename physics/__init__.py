@@ -20,9 +20,10 @@ from .world import NOISE_STREAM, DriveResult, PhysicsOutcome, PhysicsWorld, nois
 def make_backend(world, config, seed: int, index: int) -> PhysicsWorld:
     """The backend registry's factory: world ``index`` of an evaluation with seed ``seed``, under
     ``config.physics`` (an EvalConfig's; None: the defaults), with its sensor and actuation noise
-    streams from :func:`noise_streams` (seed, index)."""
+    streams from :func:`noise_streams` (seed, index), with ``config.rays`` range sensors."""
     sensor_rng, actuation_rng = noise_streams(seed, index)
-    return PhysicsWorld(world, getattr(config, "physics", None), rng=sensor_rng, actuation_rng=actuation_rng)
+    return PhysicsWorld(world, getattr(config, "physics", None), rng=sensor_rng, actuation_rng=actuation_rng,
+                        rays=getattr(config, "rays", 8))
 
 
 register_backend("physics", make_backend)

@@ -101,9 +101,9 @@ class PhysicsNavConfig:
         distance to the goal (< size * sqrt 2)."""
         g = self.grid
         low, high = g.obs_bounds()
-        n_sens = 0 if g.features == "patch" else 8
+        n_sens = 0 if g.features == "patch" else g.rays
         low[:n_sens], high[:n_sens] = -0.5, g.size
-        k = g.patch_size ** 2 if g.features == "patch" else 8
+        k = g.patch_size ** 2 if g.features == "patch" else g.rays
         high[k] = np.float32(g.size * math.sqrt(2.0))
         return low, high
 
@@ -186,14 +186,14 @@ class PhysicsNavEnv(gym.Env):
                              else spaces.Discrete(8))
         low, high = self.config.obs_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._pool = shared_pool(g.world_config, g.world_seed, g.num_worlds)
+        self._pool = shared_pool(g.world_config, g.world_seed, g.num_worlds, g.rays)
         self._tables = None
         self.physics_world: PhysicsWorld | None = None
         self._steps = 0
         self.world_index = -1
         self.trail: list[tuple[float, float]] = []
         self.path_length = 0.0
-        self.readings = np.zeros(8)
+        self.readings = np.zeros(g.rays)
 
     # -- state ---------------------------------------------------------------
     @property
@@ -224,7 +224,7 @@ class PhysicsNavEnv(gym.Env):
             cols.update(distance_to_goal=[float(dist)], goal_direction=[float(bear)])
             obs[-3:] = feature_matrix(cols, "dist+dir-sincos")[0, 8:]
             return obs
-        cols = {f"sensor_{i}": [float(self.readings[i])] for i in range(8)}
+        cols = {f"sensor_{i}": [float(self.readings[i])] for i in range(g.rays)}
         cols.update(distance_to_goal=[float(dist)], goal_direction=[float(bear)])
         return feature_matrix(cols, g.features)[0].astype(np.float32)
 
@@ -254,7 +254,7 @@ class PhysicsNavEnv(gym.Env):
                 raise ConfigError("options['world']", world.occupancy.shape,
                                   f"a {g.size}x{g.size} GridWorld (the env's size)")
             self.world_index = -1
-            self._tables = world_tables(world, g.diagonal)
+            self._tables = world_tables(world, g.diagonal, g.rays)
         key = int(self.np_random.integers(NOISE_KEYS))
         if "noise" in options:
             key, index = (int(v) for v in options["noise"])
@@ -262,7 +262,7 @@ class PhysicsNavEnv(gym.Env):
             index = max(self.world_index, 0)
         sensor_rng, actuation_rng = noise_streams(key, index)
         self.physics_world = PhysicsWorld(self._tables.world, self.config.physics, rng=sensor_rng,
-                                          actuation_rng=actuation_rng)
+                                          actuation_rng=actuation_rng, rays=g.rays)
         self._steps = 0
         self.trail = [self.physics_world.position]
         self.path_length = 0.0

@@ -1,9 +1,14 @@
 """Range sensors of a physics world: segment queries through its pymunk space.
 
-Sensors: ray ``i`` (the direction order of :mod:`gridnav.directions`) is a segment query from the
-point along (dx_i, dy_i). Reading (grid unit, free cells) = ``distance / step_length - 0.5``,
-step length 1 (axis) or sqrt(2) (diagonal): from a cell centre, a ray with k free cells before the
-first blocked cell (or the edge) meets it after k + 0.5 steps and reads exactly k, the grid's value.
+Sensors: ray ``j`` of ``n`` (8, 16 or 32; the bearings of :func:`gridnav.sensors.ray_angles`,
+ray ``i`` of 8 along direction i of :mod:`gridnav.directions`) is a segment query from the point
+along its step vector (:func:`gridnav.sensors.ray_vectors`). Reading (grid unit) = ``distance /
+step_length - 0.5``, step length L = 1 / max(|sin|, |cos|) (1 on the axes, sqrt(2) on the
+diagonals): from a cell centre, a lattice ray with k free cells before the first blocked cell
+(or the edge) meets it after k + 0.5 steps and reads exactly k, the grid's value; any other ray
+reads the grid's d / L - 1/2 (:mod:`gridnav.sensors`), bit-equal where nothing grazes it (the
+entry into the hit box is computed the way the grid's traversal computes it: the distance to
+the box's face over the step vector's component).
 
 The corner degeneracy, and the choice made here: a diagonal ray from a cell centre passes
 exactly through lattice corners. A ray touching a blocked cell's corner is a hit (the cell is
@@ -30,6 +35,7 @@ import pymunk
 
 from gridnav.directions import DX, DY, STEP_LENGTH
 from gridnav.errors import ConfigError
+from gridnav.sensors import check_rays, ray_vectors, step_lengths
 
 from .config import PhysicsConfig
 from .geometry import SENSOR_FILTER
@@ -46,7 +52,8 @@ _DIRS = tuple((int(DX[i]), int(DY[i])) for i in range(8))
 
 @dataclass(frozen=True)
 class SensorRays:
-    """The 8 rays from each of N points (direction order N, NE, ..., NW)."""
+    """The n rays (8, 16 or 32; ray j at bearing j * 2*pi/n clockwise from north) from each of N
+    points; the arrays below show n = 8."""
 
     origins: np.ndarray
     """(N, 2) ray origins, world units."""
@@ -68,7 +75,8 @@ class SensorRays:
 
 
 class RangeSensors:
-    """The 8 range sensors of one world, read from any points or from the agent's centre.
+    """The range sensors of one world (``rays`` of them: 8, 16 or 32), read from any points or
+    from the agent's centre.
 
     ``space``: the world's pymunk space; ``box``: each static shape's (x0, y0, x1, y1) (the region
     beyond an edge segment for the boundary); ``occupancy``: ``[y, x]`` blocked cells;
@@ -77,17 +85,23 @@ class RangeSensors:
     """
 
     def __init__(self, space: pymunk.Space, box: dict, occupancy: np.ndarray, config: PhysicsConfig,
-                 agent_body: pymunk.Body, rng: np.random.Generator | None):
+                 agent_body: pymunk.Body, rng: np.random.Generator | None, rays: int = 8):
         self.space, self._box, self._occ, self.config = space, box, occupancy, config
         self.agent_body, self.rng = agent_body, rng
+        self.rays = n = check_rays(rays)
         self.height, self.width = occupancy.shape
         reach = float(max(self.width, self.height) + 1)  # steps: leaves the world from any point inside it
         self._reach = reach
-        self._rays = tuple((dx, dy, reach * dx, reach * dy) for dx, dy in _DIRS)
-        if config.sensor_range is None:
-            self._range_steps = np.full(8, _INF)
+        if n == 8:
+            self._step, self._vec = _STEP, _DIRVEC
+            self._rays = tuple((dx, dy, reach * dx, reach * dy) for dx, dy in _DIRS)
         else:
-            self._range_steps = config.sensor_range / _STEP
+            self._step, self._vec = step_lengths(n), ray_vectors(n)
+            self._rays = tuple((vx, vy, reach * vx, reach * vy) for vx, vy in self._vec.tolist())
+        if config.sensor_range is None:
+            self._range_steps = np.full(n, _INF)
+        else:
+            self._range_steps = config.sensor_range / self._step
         self._plain = config.ray_radius == 0.0 and config.sensor_range is None and config.sensor_noise_std == 0.0
 
     def _points(self, points) -> tuple[np.ndarray | None, list, bool]:
@@ -115,7 +129,10 @@ class RangeSensors:
         """Distance to the first touch along each line ray, in steps (N*8 floats): the query
         names the first shape touched, the hit box's edges give the exact distance (the
         entry of the ray into the box: one subtraction per axis, the larger one for a
-        diagonal). Unrolled over the 8 directions: this loop is the sensor's whole cost."""
+        diagonal). Unrolled over the 8 directions: this loop is the sensor's whole cost. With 16
+        or 32 rays, :meth:`_line_steps_checked` per point."""
+        if self.rays != 8:
+            return [t for ox, oy in pts for t in self._line_steps_checked(ox, oy)]
         query = self.space.segment_query_first
         box = self._box
         flt = SENSOR_FILTER
@@ -152,7 +169,10 @@ class RangeSensors:
         return out
 
     def _line_steps_checked(self, ox: float, oy: float) -> list:
-        """:meth:`_line_steps` for one point, tolerating rays that meet nothing (inf)."""
+        """:meth:`_line_steps` for one point, tolerating rays that meet nothing (inf): the entry
+        into the hit box along step vector (dx, dy) is the larger of (face - origin) / component
+        over the axes the ray moves along (for the 8 rays, components -1, 0, 1, the same
+        subtraction as :meth:`_line_steps`)."""
         query = self.space.segment_query_first
         out = []
         for dx, dy, ex, ey in self._rays:
@@ -161,15 +181,19 @@ class RangeSensors:
                 out.append(_INF)
                 continue
             x0, y0, x1, y1 = self._box[hit.shape]
-            tx = x0 - ox if dx > 0 else (ox - x1 if dx < 0 else -_INF)
-            ty = y0 - oy if dy > 0 else (oy - y1 if dy < 0 else -_INF)
+            if self.rays == 8:
+                tx = x0 - ox if dx > 0 else (ox - x1 if dx < 0 else -_INF)
+                ty = y0 - oy if dy > 0 else (oy - y1 if dy < 0 else -_INF)
+            else:  # (k + 1/2) / |component| from a cell centre: the grid traversal's own expression
+                tx = (x0 - ox) / dx if dx > 0 else ((ox - x1) / -dx if dx < 0 else -_INF)
+                ty = (y0 - oy) / dy if dy > 0 else ((oy - y1) / -dy if dy < 0 else -_INF)
             t = tx if tx > ty else ty
             out.append(t if t > 0.0 else 0.0)
         return out
 
     def _thick_steps(self, pts: list) -> list:
         """Distance along each ray at which a circle of ``ray_radius`` swept along it first
-        touches something, in steps (N*8 floats)."""
+        touches something, in steps (N*rays floats)."""
         query = self.space.segment_query_first
         r = self.config.ray_radius
         flt = SENSOR_FILTER
@@ -193,8 +217,8 @@ class RangeSensors:
         line = None
         if want_exact or line_ray:
             # never negative (a box entered before the origin can only be one the point touches)
-            line = np.maximum(np.array(self._line_steps(lst)).reshape(n, 8), 0.0)
-        t = line if line_ray else np.array(self._thick_steps(lst)).reshape(n, 8)
+            line = np.maximum(np.array(self._line_steps(lst)).reshape(n, self.rays), 0.0)
+        t = line if line_ray else np.array(self._thick_steps(lst)).reshape(n, self.rays)
         if check:
             inside = self._in_obstacle(pts)
             if inside.any():
@@ -207,12 +231,12 @@ class RangeSensors:
         rng = self.rng if rng is None else rng
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", rng, "a numpy.random.Generator when sensor_noise_std > 0")
-        d = t * _STEP + rng.normal(0.0, self.config.sensor_noise_std, size=t.shape)
-        hi = self._range_steps * _STEP
-        return np.clip(d, 0.0, hi) / _STEP
+        d = t * self._step + rng.normal(0.0, self.config.sensor_noise_std, size=t.shape)
+        hi = self._range_steps * self._step
+        return np.clip(d, 0.0, hi) / self._step
 
     def read_sensors(self, points=None, rng: np.random.Generator | None = None) -> np.ndarray:
-        """(N, 8) readings in the grid's unit from each (x, y) point in world units (default:
+        """(N, rays) readings in the grid's unit from each (x, y) point in world units (default:
         the agent's centre). ``rng`` overrides the world's generator for the noise draw.
 
         Points must lie strictly inside the world (ConfigError otherwise). A point inside a
@@ -224,7 +248,7 @@ class RangeSensors:
             c = self.agent_body.position
             t = np.array(self._line_steps(((c.x, c.y),)))
             t -= 0.5
-            return t.reshape(1, 8)
+            return t.reshape(1, self.rays)
         _, _, t, _ = self._steps(points, False)
         if self.config.sensor_range is not None:
             t = np.minimum(t, self._range_steps)
@@ -244,7 +268,7 @@ class RangeSensors:
         noiseless = t - 0.5
         if self.config.sensor_noise_std > 0:
             t = self._noisy_steps(t, rng)
-        dist = t * _STEP
-        ends = pts[:, None, :] + t[:, :, None] * _DIRVEC[None, :, :]
+        dist = t * self._step
+        ends = pts[:, None, :] + t[:, :, None] * self._vec[None, :, :]
         return SensorRays(pts, t - 0.5, dist, ends, hit, noiseless, None if line is None else line - 0.5)
 

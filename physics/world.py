@@ -110,6 +110,7 @@ class PhysicsWorld:
     the sensor noise stream (required when ``config.sensor_noise_std > 0``); ``actuation_rng``:
     the actuation noise stream (required when ``config.speed_noise_std`` or
     ``heading_noise_std > 0``). :func:`noise_streams` derives both from (seed, world index).
+    ``rays``: the range sensors (8, 16 or 32, :mod:`physics.sensors`).
 
     Attributes: ``world``, ``config``, ``rng``, ``actuation_rng``, ``space`` (the pymunk Space),
     ``obstacles`` (the box shapes), ``boundary`` (the four edge segments: south, east, north,
@@ -119,7 +120,8 @@ class PhysicsWorld:
     """
 
     def __init__(self, world: GridWorld, config: PhysicsConfig | None = None,
-                 rng: np.random.Generator | None = None, actuation_rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, actuation_rng: np.random.Generator | None = None,
+                 rays: int = 8):
         if not isinstance(world, GridWorld):
             raise ConfigError("world", type(world).__name__, "a gridnav.GridWorld")
         config = PhysicsConfig() if config is None else config
@@ -160,7 +162,7 @@ class PhysicsWorld:
         self.joints = (pivot, gear)
         self.time = 0.0
         self.contact_log = ContactLog(space, lambda: self.time)
-        self.sensors = RangeSensors(space, self._box, occ, config, body, rng)
+        self.sensors = RangeSensors(space, self._box, occ, config, body, rng, rays)
 
         self._h = config.substep_dt
         self._periods = max(1, math.floor(config.step_timeout / config.dt + 1e-9))

@@ -10,7 +10,8 @@ import numpy as np
 
 from ..directions import DIAGONAL_RULES
 from ..errors import ConfigError
-from ..features import FEATURE_SETS
+from ..features import FEATURE_SETS, feature_columns
+from ..sensors import check_rays
 from ..validate import check_choice, check_int, check_number
 from ..world import WorldConfig
 
@@ -64,6 +65,9 @@ class GridNavConfig:
     """0: a fresh world every episode; K > 0: episodes draw from a fixed set of K worlds."""
     world_seed: int = 0
     """Seed of the environment's world stream (see gridnav.envs.worlds)."""
+    rays: int = 8
+    """Range sensors in a feature-set observation (gridnav.sensors.RAYS: 8, 16 or 32): the
+    observation starts with that many readings (16 or 32: float readings, not counts)."""
 
     def __post_init__(self):
         check_int("size", self.size, 2, 1000)
@@ -82,6 +86,7 @@ class GridNavConfig:
             check_int("max_episode_steps", self.max_episode_steps, 1)
         check_int("num_worlds", self.num_worlds, 0, 10_000_000)
         check_int("world_seed", self.world_seed, 0)
+        check_rays(self.rays)
         self.world_config  # validates the world fields (ConfigError names the field)
 
     @property
@@ -101,7 +106,7 @@ class GridNavConfig:
     def obs_size(self) -> int:
         if self.features == "patch":
             return self.patch_size ** 2 + len(FEATURE_SETS["dist+dir-sincos"]) - 8
-        return len(FEATURE_SETS[self.features])
+        return len(feature_columns(self.features, self.rays))
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """float32 (low, high) of the observation vector."""
@@ -113,7 +118,7 @@ class GridNavConfig:
         else:
             bounds = {"distance_to_goal": (0.0, far), "goal_direction": (0.0, 2 * math.pi),
                       "goal_direction_sin": (-1.0, 1.0), "goal_direction_cos": (-1.0, 1.0)}
-            cols = FEATURE_SETS[self.features]
+            cols = feature_columns(self.features, self.rays)
             low = np.array([bounds.get(c, (0.0, self.size - 1))[0] for c in cols])
             high = np.array([bounds.get(c, (0.0, self.size - 1))[1] for c in cols])
         return low.astype(np.float32), high.astype(np.float32)

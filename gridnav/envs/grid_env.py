@@ -64,8 +64,9 @@ class GridNavEnv(gym.Env):
 
     ## Observation space
     A float32 ``Box``. With ``features`` a feature set of ``gridnav.features.FEATURE_SETS``
-    (``dist``, ``dist+dir``, ``dist+dir-sincos``): that feature vector, the 8 grid sensors (free
-    cells before the first blocked one, in direction order) then distance_to_goal (cells) and the
+    (``dist``, ``dist+dir``, ``dist+dir-sincos``): that feature vector, the ``rays`` grid sensors (8 by default: free
+    cells before the first blocked one, in direction order; 16 or 32: the float readings of
+    ``gridnav.sensors``, ray j at bearing j * 360/rays degrees) then distance_to_goal (cells) and the
     goal bearing (radians clockwise from north, or its sine and cosine), exactly as a dataset row.
     With ``features="patch"``: the ``patch_size`` x ``patch_size`` occupancy window centred on
     the agent, north-up (the grid agent has no heading), flattened row by row as
@@ -111,7 +112,8 @@ class GridNavEnv(gym.Env):
         self.action_space = spaces.Discrete(8)
         low, high = self.config.obs_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._pool = shared_pool(self.config.world_config, self.config.world_seed, self.config.num_worlds)
+        self._pool = shared_pool(self.config.world_config, self.config.world_seed, self.config.num_worlds,
+                                 self.config.rays)
         self._tables: WorldTables | None = None
         self._backend: GridBackend | None = None
         self._steps = 0
@@ -147,8 +149,8 @@ class GridNavEnv(gym.Env):
                 raise ConfigError("options['world']", world.occupancy.shape,
                                   f"a {self.config.size}x{self.config.size} GridWorld (the env's size)")
             self.world_index = -1
-            self._tables = world_tables(world, self.config.diagonal)
-        self._backend = GridBackend(self._tables.world, self.config.diagonal)
+            self._tables = world_tables(world, self.config.diagonal, self.config.rays)
+        self._backend = GridBackend(self._tables.world, self.config.diagonal, self.config.rays)
         self._backend.reset(self._tables.world.start)
         self._steps = 0
         return observe(self.config, self._tables, self._backend.cell), self._info(False)

@@ -87,16 +87,17 @@ def _features_kernel(widx, cell, sensors, goal, gtab, moves, obs, success, optim
     n = widx.shape[0]
     size = sensors.shape[1]
     g = gtab.shape[2]
+    nr = sensors.shape[3]
     for i in range(n):
         w = widx[i]
         x = cell[i, 0]
         y = cell[i, 1]
-        for j in range(8):
+        for j in range(nr):
             obs[i, j] = np.float32(sensors[w, y, x, j])
         oy = goal[w, 1] - y + size - 1
         ox = goal[w, 0] - x + size - 1
         for j in range(g):
-            obs[i, 8 + j] = np.float32(gtab[oy, ox, j])
+            obs[i, nr + j] = np.float32(gtab[oy, ox, j])
         success[i] = x == goal[w, 0] and y == goal[w, 1]
         optimal[i] = moves[w, y, x]
 
@@ -162,9 +163,9 @@ class GridNavVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         n, s = num_envs, cfg.size
-        self._pool = shared_pool(cfg.world_config, cfg.world_seed, cfg.num_worlds)
+        self._pool = shared_pool(cfg.world_config, cfg.world_seed, cfg.num_worlds, cfg.rays)
         # Fresh worlds live in N slots of their own; pooled worlds are read from the pool.
-        self._store = self._pool if cfg.num_worlds > 0 else WorldPool(cfg.world_config, cfg.world_seed, n)
+        self._store = self._pool if cfg.num_worlds > 0 else WorldPool(cfg.world_config, cfg.world_seed, n, cfg.rays)
         self._rule = rule_code(cfg.diagonal)
         self._gtab = np.ascontiguousarray(goal_table(s, PATCH_GOAL_FEATURES if cfg.features == "patch" else cfg.features))
         self._rngs: list[np.random.Generator | None] = [None] * n

@@ -48,7 +48,7 @@ def env_world(config: WorldConfig, world_seed: int, k: int) -> GridWorld:
 @dataclass(frozen=True, eq=False)
 class WorldTables:
     """A world with what a step needs, per cell [y, x]: the cost-to-go (world units, under the
-    environment's diagonal rule), the optimal-move bitmask and the 8 grid sensor readings."""
+    environment's diagonal rule), the optimal-move bitmask and the grid sensor readings."""
 
     world: GridWorld
     dist: np.ndarray
@@ -56,18 +56,19 @@ class WorldTables:
     moves: np.ndarray
     """uint8 [y, x] bitmask of the optimal moves (0 at the goal and blocked cells)."""
     sensors: np.ndarray
-    """int32 [y, x, 8] grid sensor readings (0 at blocked cells)."""
+    """[y, x, rays] grid sensor readings (0 at blocked cells): int32 counts for 8 rays, float64
+    readings for 16 or 32."""
 
 
-def world_tables(world: GridWorld, diagonal: str) -> WorldTables:
-    """The per-cell tables of ``world`` (computed with the expert and the grid sensors)."""
+def world_tables(world: GridWorld, diagonal: str, rays: int = 8) -> WorldTables:
+    """The per-cell tables of ``world`` (computed with the expert and the ``rays`` grid sensors)."""
     occ = world.occupancy
     size = occ.shape[0]
     dist = distance_field(occ, world.goal, diagonal)
     moves = optimal_moves(occ, world.goal, diagonal, dist)
     ys, xs = np.nonzero(~occ)
-    sens = np.zeros((size, size, 8), dtype=np.int32)
-    sens[ys, xs] = grid_sensors(occ, np.stack([xs, ys], axis=1))
+    sens = np.zeros((size, size, rays), dtype=np.int32 if rays == 8 else np.float64)
+    sens[ys, xs] = grid_sensors(occ, np.stack([xs, ys], axis=1), rays)
     return WorldTables(world, dist, moves, sens)
 
 
@@ -79,26 +80,27 @@ class WorldPool:
     from ``np.zeros``); ``capacity`` = 0 is a fresh-world source with no cache.
     """
 
-    def __init__(self, config: WorldConfig, world_seed: int, capacity: int):
+    def __init__(self, config: WorldConfig, world_seed: int, capacity: int, rays: int = 8):
         self.config = config
         self.world_seed = world_seed
         self.capacity = capacity
+        self.rays = rays
         self._worlds: dict[int, WorldTables] = {}
         s, n = config.size, max(capacity, 0)
         self.occ = np.zeros((n, s, s), dtype=np.bool_)
         self.dist = np.zeros((n, s, s), dtype=np.float64)
         self.moves = np.zeros((n, s, s), dtype=np.uint8)
-        self.sensors = np.zeros((n, s, s, 8), dtype=np.int32)
+        self.sensors = np.zeros((n, s, s, rays), dtype=np.int32 if rays == 8 else np.float64)
         self.start = np.zeros((n, 2), dtype=np.int64)
         self.goal = np.zeros((n, 2), dtype=np.int64)
 
     def get(self, k: int) -> WorldTables:
         """World ``k``'s tables (generated on first use when the pool caches)."""
         if self.capacity == 0:
-            return world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal)
+            return world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal, self.rays)
         t = self._worlds.get(k)
         if t is None:
-            t = world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal)
+            t = world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal, self.rays)
             self.occ[k], self.dist[k], self.moves[k], self.sensors[k] = t.world.occupancy, t.dist, t.moves, t.sensors
             self.start[k], self.goal[k] = t.world.start, t.world.goal
             self._worlds[k] = t
@@ -109,15 +111,15 @@ _POOLS: dict[tuple, WorldPool] = {}
 _MAX_POOLS = 8
 
 
-def shared_pool(config: WorldConfig, world_seed: int, num_worlds: int) -> WorldPool:
-    """The process-wide pool of (config, world_seed, num_worlds); the oldest of more than
+def shared_pool(config: WorldConfig, world_seed: int, num_worlds: int, rays: int = 8) -> WorldPool:
+    """The process-wide pool of (config, world_seed, num_worlds, rays); the oldest of more than
     eight is dropped."""
-    key = (config, world_seed, num_worlds)
+    key = (config, world_seed, num_worlds, rays)
     pool = _POOLS.get(key)
     if pool is None:
         if len(_POOLS) >= _MAX_POOLS:
             _POOLS.pop(next(iter(_POOLS)))
-        pool = _POOLS[key] = WorldPool(config, world_seed, num_worlds)
+        pool = _POOLS[key] = WorldPool(config, world_seed, num_worlds, rays)
     return pool
 
 
