@@ -33,7 +33,7 @@ import numpy as np
 
 import physics
 from gridnav.directions import DX, DY, NAMES, STEP_LENGTH
-from gridnav.sensors import grid_sensors
+from gridnav.sensors import grid_sensors, lattice_rays
 
 WALL_RUN = 3
 """Blocked cells in a straight run at least this long are drawn as wall."""
@@ -143,7 +143,8 @@ def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
     readings = np.asarray(rays.readings, dtype=np.float64).reshape(-1, 8).copy()
     ends = np.asarray(rays.hit_points, dtype=np.float64).reshape(-1, 8, 2).copy()
     if seen is not None and len(seen):
-        seen = np.asarray(seen, dtype=np.float64).reshape(-1, 8)
+        seen = np.asarray(seen, dtype=np.float64)
+        seen = seen.reshape(len(seen), -1)[:, lattice_rays(seen.size // len(seen))]  # 16/32 rays: draws the 8 lattice ones
         k = len(seen)
         readings[:k] = seen
         ends[:k] = positions[:k, None, :] + (seen + 0.5)[:, :, None] * DIRS[None]

@@ -180,7 +180,7 @@ class RLPolicy:
     def observations(self, obs: dict, episodes: np.ndarray) -> np.ndarray:
         cfg = self.env_config
         if cfg.features != "patch":
-            return feature_matrix(obs, cfg.features).astype(np.float32)
+            return feature_matrix(obs, cfg.features, cfg.rays).astype(np.float32)
         return np.stack([observe(cfg, self._tables[e], (int(obs["cell_x"][k]), int(obs["cell_y"][k])))
                          for k, e in enumerate(episodes)])
 

@@ -21,7 +21,8 @@ import torch
 from torch import nn
 
 from ..errors import ConfigError
-from ..features import FEATURE_SETS, SENSORS
+from ..features import FEATURE_SETS, feature_columns
+from ..sensors import RAYS
 
 KINDS = ("linear", "nearness", "angle")
 
@@ -31,7 +32,9 @@ def column_kinds(features: str, obs_dim: int) -> list[str]:
     if features == "patch":
         return ["linear"] * obs_dim
     cols = FEATURE_SETS[features]
-    return ["nearness" if c in SENSORS else "angle" if c == "goal_direction" else "linear" for c in cols]
+    rays = obs_dim - len(cols) + 8  # 8, 16 or 32 sensors lead the observation
+    cols = feature_columns(features, rays) if rays in RAYS else cols
+    return ["nearness" if c.startswith("sensor_") else "angle" if c == "goal_direction" else "linear" for c in cols]
 
 
 def transform_spec(observation_space, features: str, enabled: bool = True) -> dict:
