@@ -313,3 +313,14 @@ def test_envs_with_16_rays(env_id):
         assert np.array_equal(vobs[0], obs)
     with pytest.raises(ConfigError, match="rays"):
         gym.make(env_id, rays=12)
+
+
+def test_rays_example_runs_headless():
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / "rays.py"), "--runs", "30", "--worlds", "10"],
+                       capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[1].startswith("16 rays") and "22.5:" in lines[1]
+    table = [ln.split() for ln in lines[lines.index(next(ln for ln in lines if ln.startswith("rays"))) + 1:]]
+    assert [row[0] for row in table] == ["8", "16", "32"]
+    assert all(0.0 <= float(row[1]) <= 1.0 and len(row) == 7 for row in table)

@@ -103,6 +103,9 @@ def rays(text: str) -> int:
     return value
 
 
+rays.__name__ = "one of (8, 16, 32)"
+
+
 def add_rays_flag(p, what: str) -> None:
     """``--rays 8|16|32``: the range sensors of ``what``."""
     p.add_argument("--rays", type=rays, help=f"range sensors {what}: 8 (the paper's), 16 or 32")
