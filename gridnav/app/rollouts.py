@@ -102,9 +102,9 @@ def _rollouts(args):
     from ..world import WorldConfig
 
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
-    worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
     policy = load_policy(args.policy, args.seed)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
+    worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
     progress = Progress("episodes", "episode")
     try:
         episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
@@ -127,9 +127,9 @@ def _track_stream(args, counts):
     from ..world import WorldConfig, generate_world
 
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
-    wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     policy = load_policy(args.policy, args.seed)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
+    wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     chunk = min(RECORD_CHUNK, eval_chunk(wc, args.episodes))
 
     def tracks():
