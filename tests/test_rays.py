@@ -324,3 +324,14 @@ def test_rays_example_runs_headless():
     table = [ln.split() for ln in lines[lines.index(next(ln for ln in lines if ln.startswith("rays"))) + 1:]]
     assert [row[0] for row in table] == ["8", "16", "32"]
     assert all(0.0 <= float(row[1]) <= 1.0 and len(row) == 7 for row in table)
+
+
+def test_dagger_aggregates_16_ray_rows():
+    from gridnav.dagger import DaggerConfig, dagger
+    from gridnav.models import make_model
+
+    config = DaggerConfig(train=DatasetConfig(runs=25, world=WorldConfig(wall_count=2), rays=16), iterations=1,
+                          eval_worlds=10, seed=1)
+    its = dagger(lambda: make_model("rf", n_estimators=10), "dist+dir", config)
+    assert its[-1].rows > its[0].rows
+    assert [m.n_features_in_ for m in (its[0].model, its[-1].model)] == [18, 18]

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from .args import (
-    UsageError, add_ray_flag, check_model_out, check_out_file, check_out_folder, executor_from_args, int_in,
+    UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_out_folder, executor_from_args, int_in,
     model_params, number_in, out_file, register_backends, runs, trainable_split, walls, workers, worlds,
 )
 from .reports import dagger_report, plot_dagger
@@ -123,6 +123,7 @@ def parser_dagger(sub):
     p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
     p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
     p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
+    add_rays_flag(p, "of the classifier's data and rollouts (default 8; the memory learners read the 8 lattice rays)")
     add_ray_flag(p)
 
 
@@ -148,13 +149,16 @@ def cmd_dagger(args) -> int:
     if args.runs is None:
         args.runs = (2000 if args.model == "gru" else 1000) if memory else 3000
     if memory:
+        if args.rays not in (None, 8):
+            raise UsageError(f"--rays: {args.rays}, but the memory learners (gru, egomap, --expert mapping) read "
+                             "the 8 lattice rays; --rays is for a classifier with --expert astar")
         return _memory_dagger(args)
     check_model_name(args.model)
     check_feature_set(args.features)
     register_backends()
-    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal)
+    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=args.rays or 8)
     train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
-                          seed=args.seed)
+                          seed=args.seed, rays=ev.rays)
     config = DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
                           eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
     make = lambda: make_model(args.model, random_state=args.seed)  # noqa: E731
