@@ -47,50 +47,14 @@ from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .paper_expert import paper_scratch, paper_search
 from .files import AtomicFile
 from .interrupts import check as check_interrupt
-from .sensors import bearing, goal_features, ray_counts
+from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
 from .validate import check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
+from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; its names stay importable from here)
+    COLUMN_RULES, COLUMNS, DTYPES, FLOAT_SENSOR, MAX_SIZE, PAPER_COLUMNS, SENSOR_COLUMNS, ColumnRule, column_rules,
+    columns, dtypes, frame_rays,
+)
 
-SENSOR_COLUMNS = [f"sensor_{i}" for i in range(8)]
-PAPER_COLUMNS = ["timestamp", "run_id", "position_x", "position_y", *SENSOR_COLUMNS,
-                 "distance_to_goal", "goal_direction", "action"]
-COLUMNS = PAPER_COLUMNS + ["optimal_actions"]
-DTYPES = {"timestamp": "int64", "run_id": "int64", "position_x": "int16", "position_y": "int16",
-          **{c: "int16" for c in SENSOR_COLUMNS}, "distance_to_goal": "float64",
-          "goal_direction": "float64", "action": "int8", "optimal_actions": "uint8"}
-MAX_SIZE = 1000
-"""The largest grid side WorldConfig allows; bounds the cell columns of a file without metadata."""
-
-
-@dataclass(frozen=True)
-class ColumnRule:
-    """What a dataset file may hold in one column: its dtype after loading and its closed range
-    [lo, hi]. ``hi`` is a number or a bound that depends on the file's grid: ``size-1`` (a cell
-    index or a count of cells, ``size`` from the metadata, else MAX_SIZE), ``diagonal``
-    ((size-1)*sqrt(2), in cells), ``runs-1`` (a run index) or ``2pi`` (radians, open)."""
-
-    dtype: str
-    lo: float
-    hi: float | str
-
-    def bounds(self, size: int = MAX_SIZE, runs: int = 2**40) -> tuple[float, float, bool]:
-        """(lo, hi, hi_open) for a file of grid side ``size`` with ``runs`` runs."""
-        hi = {"size-1": size - 1, "diagonal": (size - 1) * 2**0.5, "runs-1": runs - 1,
-              "2pi": 2 * np.pi}.get(self.hi, self.hi) if isinstance(self.hi, str) else self.hi
-        return self.lo, hi, self.hi == "2pi"
-
-
-COLUMN_RULES: dict[str, ColumnRule] = {
-    "timestamp": ColumnRule("int64", 0, 2**62), "run_id": ColumnRule("int64", 0, "runs-1"),
-    "position_x": ColumnRule("int16", 0, "size-1"), "position_y": ColumnRule("int16", 0, "size-1"),
-    **{c: ColumnRule("int16", 0, "size-1") for c in SENSOR_COLUMNS},
-    "distance_to_goal": ColumnRule("float64", 0.0, "diagonal"), "goal_direction": ColumnRule("float64", 0.0, "2pi"),
-    "action": ColumnRule("int8", 0, 7), "optimal_actions": ColumnRule("uint8", 0, 255),
-}
-"""Column -> dtype and range, checked by :func:`load_dataset` on the raw values before any cast
-(also: sensor i reaches no further than the grid's edge from the position, the action's bit is
-set in optimal_actions, and the goal that distance and direction point to is inside the grid)."""
-assert {c: r.dtype for c, r in COLUMN_RULES.items()} == DTYPES
 FORMATS = ("parquet", "csv")
 METADATA_KEY = b"gridnav"
 EXPERTS: tuple[str, ...] = ("paper", "bearing", "astar-goal")
@@ -114,9 +78,12 @@ class DatasetConfig:
     """Worker processes; the output does not depend on it."""
     expert: str = "bearing"
     """Which optimal path each run follows and labels (:data:`EXPERTS`, module docstring)."""
+    rays: int = 8
+    """Range sensors per row (:data:`gridnav.sensors.RAYS`: 8, 16 or 32); columns sensor_0..rays-1."""
 
     def __post_init__(self):
         check_choice("expert", self.expert, EXPERTS)
+        check_rays(self.rays)
         check_int("runs", self.runs, 1, 2**40)
         check_int("seed", self.seed, 0, 2**63 - 1)
         check_int("workers", self.workers, 1, 256)
@@ -124,15 +91,16 @@ class DatasetConfig:
             raise ConfigError("world", self.world, "a WorldConfig")
 
     def to_dict(self) -> dict:
-        return {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers,
-                "expert": self.expert}
+        d = {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers,
+             "expert": self.expert}
+        return d if self.rays == 8 else {**d, "rays": self.rays}  # 8 rays: the same metadata as before
 
     @classmethod
     def from_dict(cls, d: dict) -> "DatasetConfig":
         """The config of ``to_dict``; without ``expert`` (files before the field) the legacy
         expert, :data:`LEGACY_EXPERT`, which made them."""
         return cls(runs=d["runs"], world=WorldConfig.from_dict(d["world"]), seed=d["seed"],
-                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT))
+                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT), rays=d.get("rays", 8))
 
 
 PRESETS: dict[str, DatasetConfig] = {
@@ -185,11 +153,12 @@ def expert_path(world, expert: str = "bearing", diagonal: str = "free") -> list[
 
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                 block_size, expert, btab, g, parent, closed, kf, kg, ks, knode, heap, px, py,
+                 block_size, expert, btab, vx, vy, g, parent, closed, kf, kg, ks, knode, heap, px, py,
                  o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
     """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`)
     with expert ``expert`` (index into :data:`EXPERTS`; ``btab[dy + size - 1, dx + size - 1]``
-    is :func:`gridnav.sensors.bearing` of (dx, dy), for the bearing expert).
+    is :func:`gridnav.sensors.bearing` of (dx, dy), for the bearing expert; ``vx, vy``: the ray
+    vectors when there are more than 8 rays, empty for 8: ``o_sens`` then holds float readings).
     Returns (next run, rows written): stops early when the buffers are full, or at a run whose
     world cannot be generated (fail[0] = run, fail[1:3] = attempts failing the distance /
     connectivity constraint)."""
@@ -249,8 +218,11 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             o_run[rows] = r
             o_x[rows] = x
             o_y[rows] = y
-            ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
-            o_sens[rows] = sens[0]
+            if vx.shape[0]:
+                ray_readings(occ, px[k:k + 1], py[k:k + 1], vx, vy, o_sens[rows:rows + 1])
+            else:
+                ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
+                o_sens[rows] = sens[0]
             o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
             for i in range(8):
                 if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
@@ -274,16 +246,19 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     args = kernel_args(w)
     ws = Workspace(w.size * w.size)
     btab = _bearing_table(w.size)
+    v = ray_vectors(config.rays) if config.rays != 8 else np.empty((0, 2))
+    vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
     parts = []
     r = lo
     while r < hi:
         cap = max((hi - r) * 16, w.size * w.size)
         buf = dict(run=np.empty(cap, np.int64), x=np.empty(cap, np.int64), y=np.empty(cap, np.int64),
-                   sens=np.empty((cap, 8), np.int64), act=np.empty(cap, np.int64),
+                   sens=np.empty((cap, config.rays), np.int64 if config.rays == 8 else np.float64),
+                   act=np.empty(cap, np.int64),
                    mask=np.empty(cap, np.int64), gx=np.empty(cap, np.int64), gy=np.empty(cap, np.int64))
         fail = np.full(3, -1, dtype=np.int64)
         nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size,
-                                  EXPERTS.index(config.expert), btab, *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
+                                  EXPERTS.index(config.expert), btab, vx, vy, *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
         if fail[0] >= 0:
             raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
         parts.append({k: v[:rows] for k, v in buf.items()})
@@ -292,10 +267,11 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     distance, direction = goal_features(b["x"], b["y"], b["gx"], b["gy"])
     cols = {"timestamp": np.zeros(len(b["run"]), np.int64), "run_id": b["run"],
             "position_x": b["x"], "position_y": b["y"],
-            **{c: b["sens"][:, i] for i, c in enumerate(SENSOR_COLUMNS)},
+            **{c: b["sens"][:, i] for i, c in enumerate(sensor_columns(config.rays))},
             "distance_to_goal": distance, "goal_direction": direction,
             "action": b["act"], "optimal_actions": b["mask"]}
-    return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
+    types = dtypes(config.rays)
+    return pd.DataFrame({c: np.asarray(v).astype(types[c], copy=False) for c, v in cols.items()})
 
 
 _INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
@@ -445,7 +421,7 @@ def _check_out(path) -> None:
 def _arrow_table(df: pd.DataFrame, meta: dict | None):
     import pyarrow as pa
 
-    table = pa.Table.from_pandas(df[COLUMNS], preserve_index=False)
+    table = pa.Table.from_pandas(df[columns(frame_rays(df))], preserve_index=False)
     schema_meta = dict(table.schema.metadata or {})
     schema_meta.pop(b"pandas", None)
     if meta is not None:
@@ -459,7 +435,8 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
     _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)
-    missing = [c for c in COLUMNS if c not in df.columns]
+    cols = columns(frame_rays(df))
+    missing = [c for c in cols if c not in df.columns]
     if missing:
         raise DatasetError(f"dataset: missing columns {', '.join(missing)}")
     with AtomicFile(path) as tmp:
@@ -468,7 +445,7 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
 
             pq.write_table(_arrow_table(df, df.attrs.get("gridnav")), tmp)
         else:
-            df[COLUMNS].to_csv(tmp, index=False)
+            df[cols].to_csv(tmp, index=False)
     return path
 
 

@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from .args import (
-    Progress, add_ray_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window, number_in,
-    out_file, register_backends, seed, walls, worlds,
+    Progress, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window,
+    number_in, out_file, policy_rays, register_backends, seed, walls, worlds,
 )
 from .reports import evaluation_report, loop_rule, results_tables
 
@@ -29,6 +29,7 @@ def parser_evaluate(sub):
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", type=out_file, help="markdown report")
     p.add_argument("--json", type=out_file, help="metrics as JSON")
+    add_rays_flag(p, "the backend reads (default: a model's own, else 8)")
     add_ray_flag(p)
 
 
@@ -46,7 +47,7 @@ def cmd_evaluate(args) -> int:
     _refuse_continuous(args.policy)
     policy = load_policy(args.policy, args.seed, args.features)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
-                        loop_window=args.loop_window,
+                        loop_window=args.loop_window, rays=policy_rays(policy, args.rays),
                         physics=_trained_physics(policy) if args.backend == "physics" else None)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     progress = Progress("evaluate", "episode")
@@ -116,9 +117,9 @@ def _rollouts(args):
     from ..world import WorldConfig
 
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
-    worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
     policy = load_policy(args.policy, args.seed)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
+    worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
     progress = Progress("episodes", "episode")
     try:
         episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
@@ -141,9 +142,9 @@ def _track_stream(args, counts):
     from ..world import WorldConfig, generate_world
 
     register_backends()
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal)
-    wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     policy = load_policy(args.policy, args.seed)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
+    wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     chunk = min(RECORD_CHUNK, eval_chunk(wc, args.episodes))
 
     def tracks():
