@@ -6,7 +6,9 @@ that happens inside a ``__del__``, a weakref callback or a library's broad ``exc
 handler installed here records the request before raising, and :func:`check` raises again at
 the places that must not go on after an interrupt (before an output file is committed, between
 chunks of work), so an interrupt is honoured even when its first exception was lost.
-Library code only reads the flag; the command line installs the handler.
+Library code only reads the flag; the command line installs the handler, and sets
+:data:`on_late` once its command is over, so that a later interrupt ends the program at once
+instead of raising where nothing catches it.
 """
 
 from __future__ import annotations
@@ -15,17 +17,26 @@ import signal
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _requested = [0]  # the signal number of the pending request, 0 for none
+on_late = None
+"""When set (a callable without arguments), an interrupt calls it instead of raising: the
+program sets it, by a plain assignment that no signal can cut in half, once its command has
+returned (the program's exit path then stops at once with status 130, see ``gridnav.app.cli``)."""
 
 
 def _handler(signum, frame):
     _requested[0] = signum
+    if on_late is not None:
+        on_late()
     raise KeyboardInterrupt
 
 
 def install() -> dict:
     """Handle SIGINT and SIGTERM by recording the request and raising KeyboardInterrupt;
-    clears any earlier request. Returns the previous handlers (for :func:`restore`)."""
+    clears any earlier request and :data:`on_late`. Returns the previous handlers (for
+    :func:`restore`)."""
+    global on_late
     _requested[0] = 0
+    on_late = None
     return {s: signal.signal(s, _handler) for s in SIGNALS}
 
 

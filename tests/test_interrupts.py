@@ -4,7 +4,12 @@ came after the command committed it); never a temporary.
 
 Each trial is a real ``gridnav`` process in its own session (so that, as with Ctrl-C on a
 terminal, the signal reaches the whole process group: workers too), signalled a seeded random
-delay after its ``main`` started (known from /proc: main installs the SIGTERM handler)."""
+delay after its ``main`` started (known from /proc: main installs the SIGTERM handler).
+
+A signal can only change what a process does while it runs: one that lands once the kernel is
+already tearing the process down (its exit status fixed, /proc shows it exiting) cannot make it
+exit 130. Such a trial must have exited 0 with the complete file; any other status, or a 0 from
+a process that was not already exiting when signalled, fails."""
 
 from __future__ import annotations
 
@@ -36,6 +41,19 @@ def _catches_sigterm(pid: int) -> bool:
     return False
 
 
+PF_EXITING = 0x4
+"""The kernel's "getting shut down" task flag (/proc/PID/stat field 9), set when exit starts."""
+
+
+def _exiting(pid: int) -> bool:
+    """Whether process ``pid`` (not yet reaped) is already exiting: a zombie, or PF_EXITING set."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return True
+    return fields[0] in ("Z", "X", "x") or bool(int(fields[6]) & PF_EXITING)
+
+
 def _child_setup():  # Ctrl-C must reach Python even if our own parent ignores SIGINT
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
@@ -52,8 +70,10 @@ def _trial(argv, delay: float) -> dict:
     time.sleep(delay)
     sent = p.poll() is None
     t0 = time.monotonic()
+    exiting = False
     if sent:
         os.killpg(p.pid, signal.SIGINT)
+        exiting = _exiting(p.pid)  # read at once: only a process already exiting may ignore it
     try:
         out, err = p.communicate(timeout=30)
     except subprocess.TimeoutExpired:
@@ -63,7 +83,8 @@ def _trial(argv, delay: float) -> dict:
     group_left = _group_alive(p.pid, t0 + LATENCY)
     if group_left:
         os.killpg(p.pid, signal.SIGKILL)
-    return {"sent": sent, "latency": latency, "rc": p.returncode, "err": err, "argv": argv, "group_left": group_left}
+    return {"sent": sent, "latency": latency, "rc": p.returncode, "err": err, "argv": argv, "group_left": group_left,
+            "exiting": exiting}
 
 
 def _group_alive(pgid: int, until: float) -> bool:
@@ -103,6 +124,52 @@ def _leftovers(folder: Path, allowed: set[str]) -> list[str]:
     return sorted(n.name for n in folder.iterdir() if n.name not in allowed)
 
 
+_LATE_SIGNAL = """
+import os, signal, sys
+from gridnav.app import cli
+
+def late_signal(sent=[], write=os.write, kill=os.kill, getpid=os.getpid, pid=os.getpid(), sig=signal.SIGINT):
+    # SIGINT to ourselves, once, at the process's last moment (not in a forked worker); all it
+    # uses is bound here, since the teardown may already have cleared this module's globals
+    if not sent and getpid() == pid:
+        sent.append(1)
+        write(2, b"late signal\\n")
+        kill(pid, sig)
+
+class AtTeardown:  # freed with __main__'s globals, in Python's interpreter teardown (if any)
+    def __del__(self, late_signal=late_signal):
+        late_signal()
+
+real_exit = os._exit
+def last_exit(code):  # the program's own last step (if it ends with os._exit)
+    late_signal()
+    real_exit(code)
+
+os._exit = last_exit
+keep = AtTeardown()
+sys.argv = ["gridnav", *sys.argv[1:]]
+cli.main()
+"""
+
+
+@pytest.mark.parametrize("argv", [["generate", "--runs", 2000, "--workers", 2], ["world", "--seed", 3]])
+def test_a_signal_in_the_programs_last_moment_exits_130_with_the_complete_file(tmp_path, argv):
+    # CPython puts SIGINT back to its default action before it destroys modules (_PySignal_Fini in
+    # Py_FinalizeEx): a signal after `main` returned then killed the process (-2) instead of 130.
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "d.parquet"
+    argv = [*argv, "--out", out] if argv[0] == "generate" else argv
+    p = subprocess.run([sys.executable, "-c", _LATE_SIGNAL, *map(str, argv)], cwd=ROOT, capture_output=True,
+                       text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, preexec_fn=_child_setup, timeout=120)
+    assert "late signal" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert p.returncode == 130, (p.returncode, p.stderr)
+    if argv[0] == "generate":  # the output was committed before the signal: it stays, whole
+        assert sorted(n.name for n in tmp_path.iterdir()) == ["d.parquet"]
+        assert pq.read_metadata(out).num_rows > 2000 * 10
+        assert p.stdout.startswith("2000 runs, ")
+
+
 @pytest.mark.stress  # fails about 1 run in 2 when the suite runs beside it (-n 2): a trial of
 # `generate --workers 2` exits -2 or hangs 30 s (issue 11, open); alone it passes. Run: pytest -m stress
 def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
@@ -129,8 +196,11 @@ def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
         where = f"{' '.join(map(str, r['argv']))}: rc={r['rc']} {r['err'][-300:]}"
         assert "Traceback" not in r["err"], where
         folder = out.parent
-        if not r["sent"]:  # finished before the signal
-            assert r["rc"] == 0, where
+        if not r["sent"] or (r["exiting"] and r["rc"] == 0):  # finished before the signal, or its
+            assert r["rc"] == 0, where  # exit was under way when the signal came (see the docstring)
+            assert _leftovers(folder, {out.name}) == [] and out.exists(), where
+            if runs is not None:
+                assert pq.read_metadata(out).num_rows > runs * 10, where
             continue
         assert r["rc"] == 130, where
         assert r["latency"] < LATENCY, f"{where}: exited {r['latency']:.2f} s after the signal"

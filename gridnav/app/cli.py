@@ -10,10 +10,12 @@ command that needs them.
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import os
 import signal
 import sys
+from typing import NoReturn
 
 from .. import interrupts
 from ..errors import ConfigError, GridnavError
@@ -44,14 +46,21 @@ class _OneLine(logging.Handler):
         print(f"gridnav: warning: {record.getMessage()}", file=sys.stderr)
 
 
-def _exit_now(signum=None, frame=None):
-    """Exit with status 130 at once, skipping the interpreter's teardown (seconds on a loaded
-    machine, with numba, pandas and pyarrow loaded): used once files are committed or removed."""
+def _flush() -> bool:
+    """Flush stdout and stderr; False if one could not be written (a closed pipe)."""
+    ok = True
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except Exception:  # a flush interrupted by this very signal, or a closed pipe
-            pass
+        except Exception:  # a closed pipe, or a flush cut by an interrupt
+            ok = False
+    return ok
+
+
+def _exit_now(signum=None, frame=None):
+    """Exit with status 130 at once, skipping the interpreter's teardown (seconds on a loaded
+    machine, with numba, pandas and pyarrow loaded): used once files are committed or removed."""
+    _flush()
     os._exit(130)
 
 
@@ -84,11 +93,9 @@ def _run(argv) -> int:
         return 2
 
 
-def main(argv=None) -> int:
-    """Run the command line ``argv`` (default: sys.argv). SIGINT and SIGTERM stop it with
-    status 130, leaving no partial output (see :mod:`gridnav.interrupts`); run as a program
-    (``argv`` None), an interrupt after the command ends exits 130 at once."""
-    previous = interrupts.install()
+def _command(argv) -> int:
+    """Run the command line ``argv`` with the library's warnings on stderr: its exit status,
+    130 when an interrupt stopped it (its ``with`` blocks have removed any partial output)."""
     handler = _OneLine(logging.WARNING)
     logger = logging.getLogger("gridnav")
     logger.addHandler(handler)
@@ -97,17 +104,66 @@ def main(argv=None) -> int:
             return _run(argv)
         except KeyboardInterrupt:  # also one raised while another error was being reported
             print("gridnav: interrupted", file=sys.stderr)
-            if argv is None:  # a program: partial files are gone (the `with` blocks unwound)
-                _exit_now()
             return 130
     finally:
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, interrupts.SIGNALS)
         logger.removeHandler(handler)
-        if argv is None:
-            for s in interrupts.SIGNALS:
-                signal.signal(s, _exit_now)
-        else:
-            interrupts.restore(previous)
+
+
+def _exit_status(code) -> int:
+    """The status ``sys.exit(code)`` gives: None 0, an int itself, anything else printed and 1."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code & 0xFF
+    print(code, file=sys.stderr)
+    return 1
+
+
+def _program() -> NoReturn:
+    """Run ``sys.argv`` as the program and end the process with its status.
+
+    The end does not go through Python's interpreter teardown: that takes seconds with numba,
+    pandas and pyarrow loaded, and CPython puts SIGINT and SIGTERM back to their default action
+    before it (``_PySignal_Fini``, which ``Py_FinalizeEx`` calls before destroying modules), so an
+    interrupt there killed the process with -2 instead of status 130. Instead, once the command
+    has returned, any interrupt exits 130 at once (``interrupts.on_late``); the registered
+    ``atexit`` functions run as Python's exit would run them, then ``os._exit`` ends the process.
+    An interrupt after the command committed its output thus also exits 130, the file complete."""
+    interrupts.install()
+    try:
+        rc = _command(None)
+        interrupts.on_late = _exit_now  # no call: nothing between the command and this can be lost
+    except KeyboardInterrupt:  # an interrupt between the command's end and the line above
+        interrupts.on_late = _exit_now
+        rc = 130
+    except SystemExit as exc:  # argparse's --help; Python's own rule for the status
+        interrupts.on_late = _exit_now
+        rc = _exit_status(exc.code)
+    except Exception:  # a defect: Python's own report (the traceback) and status 1
+        interrupts.on_late = _exit_now
+        sys.excepthook(*sys.exc_info())
+        rc = 1
+    if rc == 130 or interrupts.requested():
+        _exit_now()
+    atexit._run_exitfuncs()  # logging, multiprocessing, Rerun, ...: an interrupt still exits 130 here
+    if not _flush() and rc == 0:
+        rc = 120  # what Python's own exit reports when stdout cannot be written
+    os._exit(rc)
+
+
+def main(argv=None) -> int:
+    """Run the command line ``argv`` and return its exit status. SIGINT and SIGTERM stop it with
+    status 130, leaving no partial output (see :mod:`gridnav.interrupts`); the caller's signal
+    handlers are put back. With ``argv`` None (the ``gridnav`` program) it does not return: the
+    process exits with the status, 130 for any interrupt after the start of ``main``."""
+    if argv is None:
+        _program()
+    previous = interrupts.install()
+    try:
+        return _command(argv)
+    finally:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, interrupts.SIGNALS)
+        interrupts.restore(previous)
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
