@@ -27,11 +27,9 @@ of workers and :func:`rebuild_world` rebuilds any run's world from (config, run_
 from __future__ import annotations
 
 import json
-import multiprocessing
 import signal
-from collections import deque
 from dataclasses import dataclass, field
-from itertools import islice, tee
+from itertools import tee
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -46,7 +44,9 @@ from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .paper_expert import paper_scratch, paper_search
 from .files import AtomicFile
+from .interrupts import SIGNALS
 from .interrupts import check as check_interrupt
+from .parallel.processes import ProcessPool
 from .sensors import bearing, goal_features, ray_counts
 from .validate import check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
@@ -275,7 +275,6 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     return pd.DataFrame({c: np.asarray(v).astype(DTYPES[c], copy=False) for c, v in cols.items()})
 
 
-_INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
 CHUNK_CELLS = 4_000_000
 """Work per chunk, in grid cells x runs (a run's work grows with its world's cells): about
 0.5 s of one core on a loaded 2-core machine, so interrupts and memory stay bounded whatever
@@ -285,8 +284,8 @@ IN_FLIGHT = 2
 
 
 def _worker_init():
-    # The parent owns interrupts: Ctrl-C reaches it and it terminates the pool (SIGTERM). A
-    # worker whose parent dies (SIGKILL) is sent SIGTERM too (Linux), not left computing.
+    # The parent owns interrupts: Ctrl-C reaches it and it stops the pool (ProcessPool.close). A
+    # worker whose parent dies (SIGKILL) is sent SIGTERM (Linux), not left computing.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
@@ -295,7 +294,7 @@ def _worker_init():
         ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _INTERRUPTS)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
 
 def _chunk_job(job):
@@ -320,23 +319,6 @@ def _chunks(config: DatasetConfig, chunk_runs: int, workers: int | None = None) 
     return ((lo, min(lo + n, config.runs)) for lo in range(0, config.runs, n))
 
 
-def _pool_results(pool, fn, jobs: Iterator, ahead: int) -> Iterator:
-    """``(job, fn(job))`` in job order, at most ``ahead`` jobs submitted and not yet consumed.
-    Waits in short slices, so a signal delivered to another thread is still acted on at once."""
-    pending: deque = deque()
-    for job in islice(jobs, ahead):
-        pending.append((job, pool.apply_async(fn, (job,))))
-    while pending:
-        job, result = pending.popleft()
-        while not result.ready():
-            result.wait(0.1)
-            check_interrupt()  # an interrupt whose KeyboardInterrupt was swallowed must not leave us waiting
-        value = result.get()
-        for nxt in islice(jobs, 1):
-            pending.append((nxt, pool.apply_async(fn, (nxt,))))
-        yield job, value
-
-
 def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
                 progress: ProgressFn | None = None, executor=None) -> Iterator[pd.DataFrame]:
     """The dataset as consecutive frames (chunks of :func:`chunk_runs_for` runs), in run order,
@@ -359,7 +341,15 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
             progress(done, config.runs)
         return frame
 
-    if executor is not None:
+    if executor is None and (config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs)):
+        for job in jobs:
+            yield emit(_chunk_job(job), job[1:])
+        return
+    pool = None
+    if executor is None:  # the local pool: its own module, which stops at once on an interrupt
+        workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
+        pool = executor = ProcessPool(workers, initializer=_worker_init, ahead=IN_FLIGHT)
+    try:
         sent, seen = tee(jobs)  # the executor pulls a bounded window ahead; tee holds only that
         frames = executor.imap(_chunk_job, sent)
         try:
@@ -367,27 +357,9 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
                 yield emit(frame, job[1:])
         finally:
             frames.close()  # stopped early: cancels the chunks in flight
-        return
-    if config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs):
-        for job in jobs:
-            yield emit(_chunk_job(job), job[1:])
-        return
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    # An interrupt that lands while the pool forks can be lost or orphan a worker: hold
-    # interrupts until every worker (and the pool's threads) exists; they are raised inside
-    # `with pool`, which terminates the workers.
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
-    try:
-        workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
-        pool = ctx.Pool(workers, initializer=_worker_init)
-    except BaseException:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
-        raise
-    with pool:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
-        for job, frame in _pool_results(pool, _chunk_job, jobs, IN_FLIGHT * workers):
-            yield emit(frame, job[1:])
+    finally:
+        if pool is not None:
+            pool.close()  # the workers stop now, whatever stopped the run
 
 
 def _metadata(config: DatasetConfig) -> dict:

@@ -17,6 +17,7 @@ import signal
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _requested = [0]  # the signal number of the pending request, 0 for none
+_deferring = [0]  # depth of nested `deferred` sections
 on_late = None
 """When set (a callable without arguments), an interrupt calls it instead of raising: the
 program sets it, by a plain assignment that no signal can cut in half, once its command has
@@ -27,7 +28,22 @@ def _handler(signum, frame):
     _requested[0] = signum
     if on_late is not None:
         on_late()
-    raise KeyboardInterrupt
+    if not _deferring[0]:
+        raise KeyboardInterrupt
+
+
+class deferred:
+    """A section that an interrupt must not cut in the middle (starting or reaping worker
+    processes, which would otherwise be left running or unreaped): an interrupt received
+    inside is recorded and raised when the section ends. Keep such sections short."""
+
+    def __enter__(self):
+        _deferring[0] += 1
+
+    def __exit__(self, *exc):
+        _deferring[0] -= 1
+        check()
+        return False
 
 
 def install() -> dict:
@@ -41,7 +57,11 @@ def install() -> dict:
 
 
 def restore(previous: dict) -> None:
-    """Put back the handlers :func:`install` returned."""
+    """Put back the handlers :func:`install` returned, and forget the request (the caller's
+    code, which runs next, must not see an interrupt that was already honoured)."""
+    global on_late
+    _requested[0] = 0
+    on_late = None
     for s, h in previous.items():
         signal.signal(s, h if h is not None else signal.SIG_DFL)
 

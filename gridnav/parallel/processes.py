@@ -1,0 +1,155 @@
+"""The local process pool: an executor (:mod:`gridnav.parallel`) of forked worker processes.
+
+Each worker has a pipe of its own to the parent and no lock is shared between processes, so
+stopping the pool at any moment (Ctrl-C, SIGTERM, an exception) kills its workers at once and
+can neither deadlock nor lose a result. ``multiprocessing.Pool`` could: its ``terminate()``
+stops the thread that reads results before the workers, so a worker still writing a large
+result (a chunk's frame, megabytes) fills the result pipe while holding the lock that the
+parent then needs to post its own sentinel, and the parent waits forever (CPython issues
+#96995 and #73945, both open; 1 in ~100 interrupted 2-worker ``generate`` runs hung 30 s).
+
+Jobs go to whichever worker has the fewest jobs outstanding; at most ``ahead`` jobs per worker
+are submitted and not yet consumed, so memory is bounded by the work in flight; results come
+back in the order of the jobs, so they never depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+from collections import deque
+from multiprocessing.connection import wait
+from typing import Any, Callable, Iterable, Iterator
+
+from ..interrupts import SIGNALS, deferred
+from ..interrupts import check as check_interrupt
+from . import ExecutorError
+
+POLL_SECONDS = 0.1
+"""How long the parent waits for a result between two checks for an interrupt whose
+KeyboardInterrupt was swallowed (:func:`gridnav.interrupts.check`)."""
+
+
+def _serve(conn, others, initializer) -> None:
+    """A worker's loop: ``(fn, job)`` in, ``(True, fn(job))`` or ``(False, exception)`` out,
+    until ``None`` or the parent's end of the pipe closes."""
+    for c in others:  # the parent's ends of this and earlier workers' pipes: EOF when it exits
+        c.close()
+    if initializer is not None:
+        initializer()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        fn, job = msg
+        try:
+            reply = (True, fn(job))
+        except Exception as exc:  # the parent raises it (a gridnav error stays one line)
+            reply = (False, exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # an unpicklable result or exception
+            conn.send((False, ExecutorError(f"a worker could not send its result: {type(exc).__name__}: {exc}")))
+
+
+class ProcessPool:
+    """``workers`` forked processes (``spawn`` where fork is missing). ``initializer`` runs in
+    each worker first. Use as a context manager, or call :meth:`close`."""
+
+    def __init__(self, workers: int, initializer: Callable[[], None] | None = None, ahead: int = 2):
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        self.parallelism = max(1, int(workers))
+        self.ahead = max(1, int(ahead))
+        self._procs: list = []
+        self._conns: list = []
+        # Interrupts are blocked while the workers fork, so that a worker never starts with the
+        # parent's handler (its KeyboardInterrupt would print a traceback; the initializer
+        # unblocks them). Another thread of the parent can still take the signal, so the forks
+        # are also a `deferred` section: no worker is left unrecorded; an interrupt is raised
+        # after, and an error stops what was started.
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+        try:
+            with deferred():
+                for _ in range(self.parallelism):
+                    parent, child = ctx.Pipe()
+                    self._conns.append(parent)
+                    proc = ctx.Process(target=_serve, args=(child, list(self._conns), initializer), daemon=True)
+                    self._procs.append(proc)
+                    proc.start()
+                    child.close()
+        except BaseException:
+            self.close()
+            raise
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+    def imap(self, fn: Callable[[Any], Any], jobs: Iterable) -> Iterator:
+        """``fn(job)`` for every job, in the order of ``jobs``; a job's exception is raised here.
+        Closing the iterator early leaves the workers to :meth:`close`."""
+        jobs = iter(jobs)
+        queued: list[deque] = [deque() for _ in self._conns]  # job numbers each worker holds
+        done: dict[int, Any] = {}
+        submitted = consumed = 0
+        exhausted = False
+        limit = self.ahead * len(self._conns)
+        while True:
+            while not exhausted and submitted - consumed < limit:
+                job = next(jobs, _END)
+                if job is _END:
+                    exhausted = True
+                    break
+                w = min(range(len(queued)), key=lambda i: len(queued[i]))
+                try:
+                    self._conns[w].send((fn, job))
+                except OSError:  # its end of the pipe is closed: the worker is gone
+                    raise self._died(w) from None
+                queued[w].append(submitted)
+                submitted += 1
+            if consumed == submitted:
+                return
+            while consumed not in done:
+                busy = [self._conns[w] for w in range(len(queued)) if queued[w]]
+                for conn in wait(busy, POLL_SECONDS):
+                    w = self._conns.index(conn)
+                    try:
+                        ok, value = conn.recv()
+                    except (EOFError, OSError):
+                        raise self._died(w) from None
+                    if not ok:
+                        raise value
+                    done[queued[w].popleft()] = value
+                check_interrupt()
+            yield done.pop(consumed)
+            consumed += 1
+
+    def _died(self, w: int) -> ExecutorError:
+        proc = self._procs[w]
+        proc.join(1.0)  # its status, if it is reaped in time
+        return ExecutorError(f"a worker process died (exit status {proc.exitcode})")
+
+    def close(self) -> None:
+        """Stop the workers now (SIGKILL: no lock is shared, so nothing can be left held) and
+        reap them; an interrupt meanwhile is raised once they are all gone."""
+        with deferred():
+            for proc in self._procs:
+                if proc.pid is not None and proc.exitcode is None:
+                    proc.kill()
+            for proc in self._procs:
+                if proc.pid is not None:
+                    proc.join()
+            for conn in self._conns:
+                conn.close()
+            self._procs, self._conns = [], []
+
+    def __enter__(self) -> "ProcessPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+_END = object()
