@@ -42,7 +42,7 @@ from ._rng import fill_random, pcg64_seeded
 from .errors import ConfigError, DatasetError, WorldGenerationError
 from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
-from .paper_expert import paper_scratch, paper_search
+from .paper_expert import paper_clean, paper_scratch, paper_search_optimal
 from .files import AtomicFile
 from .interrupts import SIGNALS
 from .interrupts import check as check_interrupt
@@ -174,8 +174,8 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
     occ = np.empty((size, size), dtype=np.bool_)
     sg = np.empty(4, dtype=np.int64)
     block = np.empty(block_size)
-    sens = np.empty((1, 8), dtype=np.int64)
     cell_g, cell_e, ent, hkey, hidx = paper_scratch(size, size)
+    paper_clean(cell_g)
     rows = 0
     for r in range(lo, hi):
         st = pcg64_seeded(seed, r)
@@ -200,8 +200,8 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
         gx = sg[2]
         gy = sg[3]
         if expert == 0:  # the paper's forward A*
-            n = paper_search(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, px, py,
-                             g, closed)
+            n = paper_search_optimal(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx,
+                                     px, py, g, closed)
         elif expert == 1:  # the bearing-closest optimal move, from the start on
             x = sg[0]
             y = sg[1]
@@ -220,14 +220,13 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             n = trace_path(parent, sg[1] * size + sg[0], size, px, py)
         if rows + n - 1 > cap:
             return r, rows
+        ray_counts(occ, px[:n - 1], py[:n - 1], o_sens[rows:rows + n - 1])
         for k in range(n - 1):
             x = px[k]
             y = py[k]
             o_run[rows] = r
             o_x[rows] = x
             o_y[rows] = y
-            ray_counts(occ, px[k:k + 1], py[k:k + 1], sens)
-            o_sens[rows] = sens[0]
             o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
             for i in range(8):
                 if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:

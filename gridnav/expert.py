@@ -121,6 +121,91 @@ class Workspace:
 
 
 @njit(cache=True)
+def _hypot_table(n):
+    """``math.hypot(dx, dy)`` (numba's, which is not always ``sqrt(dx*dx + dy*dy)``) at
+    ``[dx + n - 1, dy + n - 1]`` for |dx|, |dy| < n."""
+    t = np.empty((2 * n - 1, 2 * n - 1))
+    for i in range(2 * n - 1):
+        for j in range(2 * n - 1):
+            t[i, j] = math.hypot(i - (n - 1), j - (n - 1))
+    return t
+
+
+_HYPOT_N = 64
+_HYPOT = _hypot_table(_HYPOT_N)
+"""The search heuristic's values for offsets below 64 cells, looked up instead of computed
+(the same float64 values, about 1 us less per dataset run on 20x20 grids)."""
+
+
+@njit(cache=True, inline="always")
+def _hyp(dx, dy):
+    if -_HYPOT_N < dx < _HYPOT_N and -_HYPOT_N < dy < _HYPOT_N:
+        return _HYPOT[dx + _HYPOT_N - 1, dy + _HYPOT_N - 1]
+    return math.hypot(dx, dy)
+
+
+@njit(cache=True, inline="always")
+def _first(fa, ga, sa, fb, gb, sb):
+    """Whether key (fa, ga, sa) pops before (fb, gb, sb): smaller f, then larger g, then
+    earlier push."""
+    if fa != fb:
+        return fa < fb
+    if ga != gb:
+        return ga > gb
+    return sa < sb
+
+
+@njit(cache=True, inline="always")
+def _kpush(kf, kg, ks, knode, n, f, gv, sq, v):
+    """Push onto the heap whose slot i holds (kf, kg, ks, knode)[i] (keys inline, hole sift)."""
+    i = n
+    while i > 0:
+        p = (i - 1) >> 1
+        if _first(f, gv, sq, kf[p], kg[p], ks[p]):
+            kf[i] = kf[p]
+            kg[i] = kg[p]
+            ks[i] = ks[p]
+            knode[i] = knode[p]
+            i = p
+        else:
+            break
+    kf[i] = f
+    kg[i] = gv
+    ks[i] = sq
+    knode[i] = v
+    return n + 1
+
+
+@njit(cache=True, inline="always")
+def _kpop(kf, kg, ks, knode, n):
+    """Remove slot 0 (read it first); returns the new size."""
+    n -= 1
+    f = kf[n]
+    gv = kg[n]
+    sq = ks[n]
+    v = knode[n]
+    i = 0
+    while True:
+        j = 2 * i + 1
+        if j >= n:
+            break
+        if j + 1 < n and _first(kf[j + 1], kg[j + 1], ks[j + 1], kf[j], kg[j], ks[j]):
+            j += 1
+        if not _first(kf[j], kg[j], ks[j], f, gv, sq):
+            break
+        kf[i] = kf[j]
+        kg[i] = kg[j]
+        ks[i] = ks[j]
+        knode[i] = knode[j]
+        i = j
+    kf[i] = f
+    kg[i] = gv
+    ks[i] = sq
+    knode[i] = v
+    return n
+
+
+@njit(cache=True)
 def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode, heap):
     """A* from the goal back to the start (heuristic: Euclidean distance to the start).
 
@@ -128,6 +213,9 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
     to the goal along the chosen optimal path and ``g[c]`` (c = y*w + x) is c's exact
     cost-to-go for every closed cell. With ``complete`` the search goes on until every cell with
     f <= cost is closed, so every cell on any optimal path is closed with its exact cost-to-go.
+
+    The heap keeps its keys in place (slot i of ``kf, kg, ks, knode``; ``heap`` is not used):
+    the key (f, -g, push number) is a total order, so the pops are those of any other heap.
     """
     h, w = occ.shape
     ncell = h * w
@@ -138,18 +226,15 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
     s = sy * w + sx
     goal = gy * w + gx
     g[goal] = 0.0
-    kf[0] = math.hypot(gx - sx, gy - sy)
-    kg[0] = 0.0
-    ks[0] = 0
-    knode[0] = goal
-    n = _heap_push(heap, 0, kf, kg, ks, 0)
+    n = _kpush(kf, kg, ks, knode, 0, _hyp(gx - sx, gy - sy), 0.0, 0, goal)
     pushes = 1
     best = np.inf
     while n > 0:
-        e, n = _heap_pop(heap, n, kf, kg, ks)
-        if kf[e] > best + TOL:
+        fu = kf[0]
+        u = knode[0]
+        n = _kpop(kf, kg, ks, knode, n)
+        if fu > best + TOL:
             break
-        u = knode[e]
         if closed[u]:
             continue
         closed[u] = True
@@ -159,6 +244,7 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
                 break
         ux = u % w
         uy = u // w
+        gu = g[u]
         for i in range(8):
             if not legal(occ, ux, uy, i, rule):
                 continue
@@ -167,15 +253,11 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
             v = vy * w + vx
             if closed[v]:
                 continue
-            ng = g[u] + _COST[i]
+            ng = gu + _COST[i]
             if ng < g[v]:
                 g[v] = ng
                 parent[v] = u
-                kf[pushes] = ng + math.hypot(sx - vx, sy - vy)
-                kg[pushes] = ng
-                ks[pushes] = pushes
-                knode[pushes] = v
-                n = _heap_push(heap, n, kf, kg, ks, pushes)
+                n = _kpush(kf, kg, ks, knode, n, ng + _hyp(sx - vx, sy - vy), ng, pushes, v)
                 pushes += 1
     return best
 

@@ -176,6 +176,15 @@ def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, pat
     grid with a blocked border, so that their integer order is the lexicographic order on
     (x, paper_y).
     """
+    _paper_init(occ, cell_g)
+    return _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
+                      dist, exact, False)
+
+
+@njit(cache=True)
+def _paper_init(occ, cell_g):
+    """``cell_g`` for a search without a distance field: -1 on blocked cells and on the border,
+    inf on free cells."""
     h, w = occ.shape
     hp = h + 2
     for k in range(hp * (w + 2)):
@@ -183,6 +192,34 @@ def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, pat
     for y in range(h):
         for x in range(w):
             cell_g[(x + 1) * hp + h - y] = -1.0 if occ[y, x] else np.inf
+
+
+@njit(cache=True)
+def paper_clean(cell_g):
+    """Put ``cell_g`` in the state :func:`paper_search_optimal` starts from and leaves behind:
+    inf everywhere."""
+    cell_g[:] = np.inf
+
+
+@njit(cache=True)
+def paper_search_optimal(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
+                         dist, exact):
+    """:func:`paper_search` with a distance field, for many calls in a row: ``cell_g`` must be
+    inf everywhere on entry (:func:`paper_clean` once), and is left so (only the cells this
+    search touched are reset, instead of every cell being initialised). The moves pushed are
+    the optimal ones, which are legal (in the grid, onto free cells), so blocked cells and the
+    border need no marking."""
+    return _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
+                      dist, exact, True)
+
+
+@njit(cache=True)
+def _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y, dist, exact,
+               reset):
+    """The search of :func:`paper_search` on an initialised ``cell_g``; with ``reset``, the
+    cells it touched (every entry's cell) are put back to inf before it returns."""
+    h, w = occ.shape
+    hp = h + 2
     s = (sx + 1) * hp + h - sy
     goal = (gx + 1) * hp + h - gy
     ent[0, 0] = s
@@ -209,6 +246,9 @@ def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, pat
                 path_y[k] = h - c % hp
                 k -= 1
                 e = ent[e, 1]
+            if reset:
+                for k in range(m):
+                    cell_g[ent[k, 0]] = np.inf
             return length
         ux = u // hp - 1
         uy = h - u % hp
@@ -243,6 +283,9 @@ def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, pat
                 if _path_less(ent, e, ent[b, 1], v):
                     ent[b, 1] = e
                     ent[b, 2] = du
+    if reset:
+        for k in range(m):
+            cell_g[ent[k, 0]] = np.inf
     return -1
 
 
