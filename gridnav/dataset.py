@@ -176,6 +176,7 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
     block = np.empty(block_size)
     cell_g, cell_e, ent, hkey, hidx = paper_scratch(size, size)
     paper_clean(cell_g)
+    pmask = np.empty(size * size, dtype=np.int64)
     rows = 0
     for r in range(lo, hi):
         st = pcg64_seeded(seed, r)
@@ -201,7 +202,7 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
         gy = sg[3]
         if expert == 0:  # the paper's forward A*
             n = paper_search_optimal(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx,
-                                     px, py, g, closed)
+                                     px, py, g, closed, pmask)
         elif expert == 1:  # the bearing-closest optimal move, from the start on
             x = sg[0]
             y = sg[1]
@@ -227,7 +228,10 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             o_run[rows] = r
             o_x[rows] = x
             o_y[rows] = y
-            o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
+            if expert == 0:  # the search computed it (the same function)
+                o_mask[rows] = pmask[y * size + x]
+            else:
+                o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
             for i in range(8):
                 if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
                     o_act[rows] = i

@@ -178,7 +178,7 @@ def paper_search(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, pat
     """
     _paper_init(occ, cell_g)
     return _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
-                      dist, exact, False)
+                      dist, exact, False, None)
 
 
 @njit(cache=True)
@@ -203,21 +203,24 @@ def paper_clean(cell_g):
 
 @njit(cache=True)
 def paper_search_optimal(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
-                         dist, exact):
+                         dist, exact, masks):
     """:func:`paper_search` with a distance field, for many calls in a row: ``cell_g`` must be
     inf everywhere on entry (:func:`paper_clean` once), and is left so (only the cells this
     search touched are reset, instead of every cell being initialised). The moves pushed are
     the optimal ones, which are legal (in the grid, onto free cells), so blocked cells and the
-    border need no marking."""
+    border need no marking. ``masks`` (int64 [h*w], c = y*w + x) receives the optimal-move
+    mask (:func:`gridnav.expert.optimal_mask_at`) of every cell the search expands, which
+    includes every cell of the returned path but the goal."""
     return _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y,
-                      dist, exact, True)
+                      dist, exact, True, masks)
 
 
 @njit(cache=True)
 def _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_x, path_y, dist, exact,
-               reset):
+               reset, masks):
     """The search of :func:`paper_search` on an initialised ``cell_g``; with ``reset``, the
-    cells it touched (every entry's cell) are put back to inf before it returns."""
+    cells it touched (every entry's cell) are put back to inf before it returns; ``masks``
+    (or None) receives each expanded cell's optimal-move mask (with ``dist`` only)."""
     h, w = occ.shape
     hp = h + 2
     s = (sx + 1) * hp + h - sy
@@ -256,6 +259,8 @@ def _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_
         allowed = 0xFF
         if dist is not None:
             allowed = optimal_mask_at(occ, dist, exact, ux, uy, rule)
+            if masks is not None:
+                masks[uy * w + ux] = allowed
         for i in range(8):
             if not (allowed >> i) & 1:
                 continue
