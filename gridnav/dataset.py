@@ -44,7 +44,7 @@ from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .paper_expert import paper_clean, paper_scratch, paper_search_optimal
 from .files import AtomicFile
-from .interrupts import SIGNALS
+from .interrupts import SIGNALS, deferred
 from .interrupts import check as check_interrupt
 from .parallel.processes import ProcessPool
 from .sensors import bearing, goal_features, ray_counts
@@ -349,10 +349,11 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
             yield emit(_chunk_job(job), job[1:])
         return
     pool = None
-    if executor is None:  # the local pool: its own module, which stops at once on an interrupt
-        workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
-        pool = executor = ProcessPool(workers, initializer=_worker_init, ahead=IN_FLIGHT)
     try:
+        if executor is None:  # the local pool (gridnav.parallel.processes): stops at once on an interrupt
+            workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
+            with deferred():  # no interrupt between the workers' start and the name that stops them
+                pool = executor = ProcessPool(workers, initializer=_worker_init, ahead=IN_FLIGHT)
         sent, seen = tee(jobs)  # the executor pulls a bounded window ahead; tee holds only that
         frames = executor.imap(_chunk_job, sent)
         try:

@@ -79,3 +79,34 @@ def _state(pid: int) -> str:
             return fh.read().rsplit(")", 1)[1].split()[0]
     except OSError:
         return "?"
+
+
+def test_an_interrupt_while_the_workers_fork_stops_and_reaps_them(monkeypatch):
+    # The signal lands while the pool forks (SIGINT is blocked then) and is raised when the mask
+    # is put back: raised outside the start's `try`, it left the workers to die unreaped.
+    import signal
+
+    from gridnav import interrupts
+
+    forked = []
+    real_fork = os.fork
+
+    def fork_then_signal():
+        pid = real_fork()
+        if pid:  # the parent: SIGINT to ourselves, pending until the mask is put back
+            forked.append(pid)
+            os.kill(os.getpid(), signal.SIGINT)
+        return pid
+
+    previous = interrupts.install()
+    try:
+        monkeypatch.setattr(os, "fork", fork_then_signal)
+        with pytest.raises(KeyboardInterrupt):
+            ProcessPool(2)
+    finally:
+        monkeypatch.undo()
+        interrupts.restore(previous)
+    assert len(forked) == 2
+    for pid in forked:
+        with pytest.raises(ChildProcessError):  # already reaped by the pool's close
+            os.waitpid(pid, os.WNOHANG)

@@ -69,8 +69,9 @@ class ProcessPool:
         # Interrupts are blocked while the workers fork, so that a worker never starts with the
         # parent's handler (its KeyboardInterrupt would print a traceback; the initializer
         # unblocks them). Another thread of the parent can still take the signal, so the forks
-        # are also a `deferred` section: no worker is left unrecorded; an interrupt is raised
-        # after, and an error stops what was started.
+        # are also a `deferred` section: no worker is left unrecorded. An interrupt received
+        # meanwhile is raised when the mask is put back, inside the `try`, so that the workers
+        # are then stopped and reaped (raised in a `finally`, it left them to die unreaped).
         held = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
         try:
             with deferred():
@@ -81,11 +82,13 @@ class ProcessPool:
                     self._procs.append(proc)
                     proc.start()
                     child.close()
-        except BaseException:
-            self.close()
-            raise
-        finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        except BaseException:
+            try:
+                self.close()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+            raise
 
     def imap(self, fn: Callable[[Any], Any], jobs: Iterable) -> Iterator:
         """``fn(job)`` for every job, in the order of ``jobs``; a job's exception is raised here.
