@@ -170,8 +170,6 @@ def test_a_signal_in_the_programs_last_moment_exits_130_with_the_complete_file(t
         assert p.stdout.startswith("2000 runs, ")
 
 
-@pytest.mark.stress  # fails about 1 run in 2 when the suite runs beside it (-n 2): a trial of
-# `generate --workers 2` exits -2 or hangs 30 s (issue 11, open); alone it passes. Run: pytest -m stress
 def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
     import pyarrow.parquet as pq
 

@@ -1,5 +1,7 @@
 """The executor seam: where gridnav fans work out (chunks of dataset runs, training jobs,
-chunks of evaluation worlds) to something other than its local process pool.
+chunks of evaluation worlds), to its local process pool
+(:class:`gridnav.parallel.processes.ProcessPool`, the datasets' default with several workers)
+or to something else.
 
 An executor is any object with
 
