@@ -58,6 +58,18 @@ def _child_setup():  # Ctrl-C must reach Python even if our own parent ignores S
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _seconds_from_main_to_exit(argv) -> float:
+    """How long an unsignalled run of ``gridnav argv`` takes from its ``main`` to its exit."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", *map(str, argv)], cwd=ROOT, env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_child_setup)
+    while not _catches_sigterm(p.pid) and p.poll() is None:
+        time.sleep(0.005)
+    t0 = time.monotonic()
+    assert p.wait(120) == 0
+    return time.monotonic() - t0
+
+
 def _trial(argv, delay: float) -> dict:
     """Run ``gridnav argv``; ``delay`` s after its main starts, SIGINT its process group."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -174,11 +186,14 @@ def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
     import pyarrow.parquet as pq
 
     rng = random.Random(11)
+    # A short run is signalled anywhere in its life, its end (commit and exit) included: from its
+    # main's start to a little past its duration here and now (which depends on the machine's load)
+    short = 1.1 * _seconds_from_main_to_exit(["generate", "--runs", 6000, "--workers", 2, "--out", tmp_path / "t.parquet"])
     cases, outs = [], []
     for i in range(54):  # generate, 2 workers: long runs (always cut) and short ones (cut anywhere)
         out = tmp_path / f"g{i}" / "d.parquet"
         runs = 200000 if i % 2 else 6000
-        cases.append((["generate", "--runs", runs, "--workers", 2, "--out", out], rng.uniform(0.0, 1.2)))
+        cases.append((["generate", "--runs", runs, "--workers", 2, "--out", out], rng.uniform(0.0, 1.2 if i % 2 else short)))
         outs.append((out, runs))
     for i in range(4):
         out = tmp_path / f"e{i}" / "m.json"
@@ -210,4 +225,4 @@ def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
         else:
             cut += 1
             assert r["err"].splitlines()[-1] == "gridnav: interrupted", where
-    assert cut >= 50, f"only {cut} of {len(cases)} runs were interrupted before their output was written"
+    assert cut >= 50, f"only {cut} of {len(cases)} runs were interrupted before their output was written (short: {short:.2f} s)"
