@@ -20,6 +20,7 @@ from gridnav.backend import Backend
 from gridnav.directions import DX, DY, IS_DIAGONAL, STEP_LENGTH
 from physics import PhysicsConfig, PhysicsWorld, expert_replay, merged_rectangles, replay_path
 from physics.geometry import AGENT_CATEGORY, SENSOR_FILTER
+from worlds import free_cells, random_world
 
 SQRT2 = math.sqrt(2.0)
 
@@ -45,19 +46,6 @@ SQUEEZE = """
 ##.
 S..
 """
-
-
-def random_world(rng, lo=3, hi=13) -> GridWorld:
-    size = int(rng.integers(lo, hi))
-    walls = int(rng.integers(0, 3))
-    cfg = WorldConfig(size=size, obstacle_prob=float(rng.uniform(0.0, 0.45)), wall_count=walls,
-                      wall_min_len=1, wall_max_len=min(size, 5), min_start_goal_distance=1.0)
-    return generate_world(cfg, rng)
-
-
-def free_cells(world) -> np.ndarray:
-    ys, xs = np.nonzero(~world.occupancy)
-    return np.stack([xs, ys], axis=1).astype(np.int64)
 
 
 def corner_model(occ, x, y, i) -> int:

@@ -30,20 +30,9 @@ from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, RandomPolicy
 from gridnav.features import feature_columns, feature_matrix
 from gridnav.sensors import RAYS, lattice_readings, ray_angles, ray_vectors, step_lengths
 from gridnav_reference import ray_walk
+from worlds import free_cells, random_world
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def random_world(rng, lo=3, hi=14) -> GridWorld:
-    size = int(rng.integers(lo, hi))
-    cfg = WorldConfig(size=size, obstacle_prob=float(rng.uniform(0.0, 0.45)), wall_count=int(rng.integers(0, 3)),
-                      wall_min_len=1, wall_max_len=min(size, 5), min_start_goal_distance=1.0)
-    return generate_world(cfg, rng)
-
-
-def free_cells(world) -> np.ndarray:
-    ys, xs = np.nonzero(~world.occupancy)
-    return np.stack([xs, ys], axis=1).astype(np.int64)
 
 
 def reference_reading(occ, x, y, angle) -> float:
@@ -107,7 +96,7 @@ def test_traversal_matches_the_plain_reference_on_random_worlds(n):
     off = [j for j in range(n) if j % (n // 8)]
     checked = 0
     for _ in range(200):
-        w = random_world(rng)
+        w = random_world(rng, hi=14)
         occ = w.occupancy
         cells = free_cells(w)
         cells = cells[rng.choice(len(cells), size=min(len(cells), 6), replace=False)]
@@ -124,7 +113,7 @@ def test_traversal_matches_the_plain_reference_on_random_worlds(n):
 def test_lattice_subset_is_the_eight_ray_sensor():
     rng = np.random.default_rng(7)
     for _ in range(60):
-        w = random_world(rng)
+        w = random_world(rng, hi=14)
         cells = free_cells(w)
         eight = grid_sensors(w.occupancy, cells)
         assert eight.dtype == np.int64
@@ -195,7 +184,7 @@ def test_physics_equals_grid_at_cell_centres(n):
     off = np.array([j % (n // 8) != 0 for j in range(n)])
     total = 0
     for _ in range(40):
-        w = random_world(rng)
+        w = random_world(rng, hi=14)
         cells = free_cells(w)
         r = physics.PhysicsWorld(w, rays=n).read_sensors(cells + 0.5)
         g = grid_sensors(w.occupancy, cells, n)
