@@ -15,7 +15,7 @@ import numpy as np
 import pymunk
 import pytest
 
-from gridnav import ConfigError, GridWorld, MapError, WorldConfig, generate_world, grid_sensors
+from gridnav import ConfigError, GridWorld, MapError, grid_sensors
 from gridnav.backend import Backend
 from gridnav.directions import DX, DY, IS_DIAGONAL, STEP_LENGTH
 from physics import PhysicsConfig, PhysicsWorld, expert_replay, merged_rectangles, replay_path
