@@ -20,13 +20,13 @@ import pyarrow.parquet as pq
 import pytest
 
 from gridnav.app.cli import main
-from gridnav.dataset import COLUMN_RULES, DTYPES, DatasetConfig, generate_dataset, load_dataset, save_dataset
+from gridnav.dataset import COLUMN_RULES, DTYPES, DatasetConfig, load_dataset, save_dataset
 from gridnav.errors import DatasetError, ModelFileError, OutputPathError
-from gridnav.features import feature_matrix
 from gridnav.files import check_out_path
-from gridnav.models import load_model, make_model, save_model
+from gridnav.models import load_model
 from gridnav.models.persist import MANIFEST, _canonical
 from gridnav.world import WorldConfig
+from inputs import write_inputs
 
 SIZE = 12
 CONFIG = DatasetConfig(runs=30, world=WorldConfig(size=SIZE, min_start_goal_distance=5.0), seed=3)
@@ -38,12 +38,7 @@ CONFIG = DatasetConfig(runs=30, world=WorldConfig(size=SIZE, min_start_goal_dist
 def env(tmp_path_factory):
     """A small valid dataset (Parquet and CSV) and a saved model (nb and mlp), read-only inputs."""
     root = tmp_path_factory.mktemp("inputs")
-    df = generate_dataset(CONFIG)
-    save_dataset(df, root / "d.parquet")
-    save_dataset(df, root / "d.csv")
-    X, y = feature_matrix(df, "dist+dir"), np.asarray(df["action"])
-    save_model(make_model("nb").fit(X, y), root / "nb", "dist+dir")
-    save_model(make_model("mlp", max_epochs=2).fit(X, y), root / "mlp", "dist+dir")
+    df = write_inputs(root, CONFIG)
     shutil.copytree(root / "nb", root / "nb+data")  # a model folder that also holds a dataset
     shutil.copy(root / "d.csv", root / "nb+data" / "d.csv")
     return root

@@ -18,15 +18,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gridnav.dataset import (
-    COLUMN_RULES, COLUMNS, DTYPES, MAX_SIZE, DatasetConfig, dataset_config, generate_dataset, load_dataset,
-    save_dataset,
+    COLUMN_RULES, COLUMNS, DTYPES, MAX_SIZE, DatasetConfig, dataset_config, load_dataset,
 )
 from gridnav.errors import GridnavError
-from gridnav.features import feature_matrix
-from gridnav.models import load_model, make_model, save_model
+from gridnav.models import load_model
 from gridnav.models.manifest import check_manifest
 from gridnav.models.persist import MANIFEST, _canonical
 from gridnav.world import WorldConfig
+from inputs import write_inputs
 
 CONFIG = DatasetConfig(runs=12, world=WorldConfig(size=10, min_start_goal_distance=4.0), seed=11)
 FUZZ = settings(max_examples=40, deadline=None, database=None,
@@ -36,12 +35,7 @@ FUZZ = settings(max_examples=40, deadline=None, database=None,
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     root = tmp_path_factory.mktemp("fuzz")
-    df = generate_dataset(CONFIG)
-    save_dataset(df, root / "d.parquet")
-    save_dataset(df, root / "d.csv")
-    X, y = feature_matrix(df, "dist+dir"), np.asarray(df["action"])
-    save_model(make_model("nb").fit(X, y), root / "nb", "dist+dir")
-    save_model(make_model("mlp", max_epochs=2).fit(X, y), root / "mlp", "dist+dir")
+    write_inputs(root, CONFIG)
     return root
 
 
