@@ -26,6 +26,7 @@ def _err(capsys):
     (["--steps", "ten"], "--steps"),
     (["--seed", "-1"], "seed"),
     (["--walls", "-2"], "wall"),
+    (["--rays", "12"], "--rays"),
 ])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, argv, needle):
     out = tmp_path / "pol"
@@ -96,3 +97,18 @@ def test_physics_runs_sac_is_refused_by_evaluate_ppo_runs_on_the_physics_backend
     assert "rl-ppo (physics)" in capsys.readouterr().out
     record = json.loads(js.read_text())
     assert record["backend"] == "physics" and record["episodes"] == 4
+
+
+def test_rays_reach_the_policy_and_its_evaluation(tmp_path, capsys):
+    """`rl --rays 16` trains on 16-ray observations; `evaluate` drives the policy with 16 rays
+    and refuses a --rays that contradicts it."""
+    out = tmp_path / "ppo16"
+    assert main(["rl", "--steps", "256", "--rays", "16", "--out", str(out)]) == 0
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["env_kwargs"]["rays"] == 16 and meta["obs_dim"] == 18
+    capsys.readouterr()
+    js = tmp_path / "eval.json"
+    assert main(["evaluate", "--policy", str(out), "--worlds", "5", "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["episodes"] == 5
+    assert main(["evaluate", "--policy", str(out), "--worlds", "5", "--rays", "8"]) == 2
+    assert "trained on 16 rays" in _err(capsys)

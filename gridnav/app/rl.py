@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .args import Progress, UsageError, add_ray_flag, check_out_folder, executor_from_args, int_in, seed, walls
+from .args import Progress, UsageError, add_ray_flag, add_rays_flag, check_out_folder, executor_from_args, int_in, seed, walls
 
 CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
 
@@ -26,6 +26,7 @@ def parser_rl(sub):
     p.add_argument("--seed", type=seed, default=0, help="network, algorithm and training-env seed (default 0)")
     p.add_argument("--walls", type=walls, default=0, help="walls per world (default 0)")
     p.add_argument("--out", required=True, type=Path, help="folder for policy.json + policy.safetensors + curve.*")
+    add_rays_flag(p, "the policy observes (default 8; `evaluate` then drives it with as many)")
     add_ray_flag(p)
 
 
@@ -52,7 +53,7 @@ def cmd_rl(args) -> int:
     check_algo_env(args.algo, args.env)  # unknown algo / env, or a mismatch: one line, before any work
     check_policy_out(args.out)
     base = default_config(args.algo)
-    env = {**base.env, "walls": args.walls}
+    env = {**base.env, "walls": args.walls, **({} if args.rays is None else {"rays": args.rays})}
     steps = base.steps if args.steps is None else args.steps
     config = RLConfig(**{**base.to_dict(), "hidden": base.hidden, "env": env, "env_id": args.env, "steps": steps,
                          "seed": args.seed})
