@@ -27,7 +27,6 @@ of workers and :func:`rebuild_world` rebuilds any run's world from (config, run_
 from __future__ import annotations
 
 import json
-import signal
 from dataclasses import dataclass, field
 from itertools import tee
 from pathlib import Path
@@ -44,7 +43,7 @@ from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
 from .paper_expert import paper_clean, paper_scratch, paper_search_optimal
 from .files import AtomicFile
-from .interrupts import SIGNALS, deferred
+from .interrupts import deferred
 from .interrupts import check as check_interrupt
 from .parallel.processes import ProcessPool
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
@@ -285,20 +284,6 @@ IN_FLIGHT = 2
 """Chunks submitted ahead per worker (results waiting to be written are bounded by it)."""
 
 
-def _worker_init():
-    # The parent owns interrupts: Ctrl-C reaches it and it stops the pool (ProcessPool.close). A
-    # worker whose parent dies (SIGKILL) is sent SIGTERM (Linux), not left computing.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
-
-
 def _chunk_job(job):
     config, lo, hi = job
     return _chunk_frame(config, lo, hi)
@@ -352,7 +337,7 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
         if executor is None:  # the local pool (gridnav.parallel.processes): stops at once on an interrupt
             workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
             with deferred():  # no interrupt between the workers' start and the name that stops them
-                pool = executor = ProcessPool(workers, initializer=_worker_init, ahead=IN_FLIGHT)
+                pool = executor = ProcessPool(workers, ahead=IN_FLIGHT)
         sent, seen = tee(jobs)  # the executor pulls a bounded window ahead; tee holds only that
         frames = executor.imap(_chunk_job, sent)
         try:

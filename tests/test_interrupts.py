@@ -99,15 +99,23 @@ def _trial(argv, delay: float) -> dict:
             "exiting": exiting}
 
 
-def _group_alive(pgid: int, until: float) -> bool:
-    """Whether a process of group ``pgid`` (a worker) still runs at time ``until``."""
+def _group_alive(pgid: int, until: float) -> list[str]:
+    """The processes of group ``pgid`` (workers) that still run at time ``until``, as
+    "pid (name) state" lines. Zombies do not count: a spawning parent leaves its resource tracker
+    to exit after it, and this container's init may never reap it."""
     while True:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return False
-        if time.monotonic() > until:
-            return True
+        left = []
+        for entry in Path("/proc").iterdir():
+            try:
+                stat = (entry / "stat").read_text()
+            except (OSError, ValueError):
+                continue
+            head, tail = stat.rsplit(")", 1)
+            state, _ppid, group = tail.split()[:3]
+            if int(group) == pgid and state != "Z":
+                left.append(f"{head}) {state}")
+        if not left or time.monotonic() > until:
+            return left
         time.sleep(0.01)
 
 
@@ -226,3 +234,38 @@ def test_sigint_at_random_moments_always_exits_130_leaving_nothing(tmp_path):
             cut += 1
             assert r["err"].splitlines()[-1] == "gridnav: interrupted", where
     assert cut >= 50, f"only {cut} of {len(cases)} runs were interrupted before their output was written (short: {short:.2f} s)"
+
+
+def test_sigint_while_reproduce_trains_in_spawned_workers_exits_130_in_one_line(tmp_path):
+    """The reproduction's training pool (spawned workers) stops at once on Ctrl-C: exit 130, the
+    one line, no worker left, no report. (On multiprocessing.Pool it also printed the resource
+    tracker's 'leaked semaphore' warning, since the program ends with os._exit.)"""
+    out, data = tmp_path / "rep", tmp_path / "data"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    argv = ["reproduce", "table3", "--runs", "300", "--workers", "2", "--models", "svm,mlp",
+            "--out", str(out), "--data-dir", str(data)]
+    p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", *argv], cwd=ROOT, env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, preexec_fn=_child_setup)
+    lines = []
+    for line in p.stderr:  # the first finished job: both workers are up and training
+        lines.append(line.rstrip("\n"))
+        if line.startswith("[ 1/"):
+            break
+    assert p.poll() is None, "\n".join(lines)
+    os.killpg(p.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    try:
+        rest = p.communicate(timeout=30)[1]
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        rest = p.communicate()[1]
+    latency = time.monotonic() - t0
+    group_left = _group_alive(p.pid, t0 + LATENCY)
+    if group_left:
+        os.killpg(p.pid, signal.SIGKILL)
+    where = "\n".join(lines + [rest] + group_left)
+    assert p.returncode == 130 and latency < LATENCY and not group_left, where
+    assert rest.splitlines()[-1] == "gridnav: interrupted", where
+    assert not any(w in rest for w in ("Traceback", "Warning", "leaked")), where
+    assert not out.exists() or list(out.iterdir()) == [], where

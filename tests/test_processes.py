@@ -1,5 +1,6 @@
-"""The local process pool (gridnav.parallel.processes): results in job order, a job's error
-raised as itself, a dead worker reported, and a stop that cannot hang on a worker that is
+"""The local process pool (gridnav.parallel.processes): results in job order (or as they finish,
+a long job holding no other back), forked or spawned workers that leave interrupts to the
+parent, a job's error raised as itself, a dead worker reported, and a stop that cannot hang on a worker that is
 writing a result nobody reads (multiprocessing.Pool.terminate could: issue 11)."""
 
 from __future__ import annotations
@@ -34,6 +35,21 @@ def _dies(x):
     return x
 
 
+def _wait_or_touch(job):
+    """("wait", path): return once path exists (or "timed out" after 30 s); ("touch", path): make
+    it; ("short", path): return at once."""
+    kind, path = job
+    if kind == "touch":
+        open(path, "w").close()
+    if kind != "wait":
+        return kind
+    for _ in range(600):
+        if os.path.exists(path):
+            return kind
+        threading.Event().wait(0.05)
+    return "timed out"
+
+
 def _reaped(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -46,6 +62,27 @@ def test_results_come_in_job_order_whatever_the_worker_count():
     for workers in (1, 2, 3):
         with ProcessPool(workers, ahead=2) as pool:
             assert list(pool.imap(_square, range(40))) == [x * x for x in range(40)]
+
+
+def test_unordered_results_come_as_they_finish_so_a_long_job_holds_none_back(tmp_path):
+    # job 0 waits for a file that only the last job creates: in job order with a bounded window
+    # the last job would never be sent; as they finish, the other worker runs every other job
+    flag = str(tmp_path / "flag")
+    jobs = [("wait", flag)] + [("short", flag)] * 7 + [("touch", flag)]
+    with ProcessPool(2, ahead=1) as pool:
+        got = list(pool.imap(_wait_or_touch, jobs, ordered=False))
+    assert got == ["short"] * 7 + ["touch", "wait"]
+
+
+def test_spawned_workers_compute_in_order_and_ignore_interrupts():
+    import math
+    import signal
+
+    with ProcessPool(2, start="spawn") as pool:
+        assert list(pool.imap(math.factorial, range(12))) == [math.factorial(x) for x in range(12)]
+        assert list(pool.imap(signal.getsignal, [signal.SIGINT] * 4)) == [signal.SIG_IGN] * 4
+    with pytest.raises(ConfigError, match="start"):
+        ProcessPool(1, start="forkserver")
 
 
 def test_a_jobs_error_is_raised_as_itself_and_a_dead_worker_is_reported():

@@ -140,7 +140,8 @@ def _run_job_alone(job: dict) -> dict:
 
 def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn | None = None,
              executor=None) -> list[dict]:
-    """Run ``jobs`` (dicts for :func:`_run_job`) in ``workers`` spawned processes (1: here,
+    """Run ``jobs`` (dicts for :func:`_run_job`) in ``workers`` spawned processes
+    (:class:`~gridnav.parallel.processes.ProcessPool`; 1: here,
     multi-threaded models); results in job order whatever the completion order. ``executor``
     (:mod:`gridnav.parallel`, e.g. Ray) runs them instead, one single-threaded job per task
     (``workers`` is then ignored; the datasets' paths must be readable where the tasks run)."""
@@ -172,11 +173,12 @@ def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn 
         for job in jobs:
             record(_run_job({**job, "n_jobs": 1}))
     else:
-        import multiprocessing
+        from ..parallel.processes import ProcessPool
 
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
-            for res in pool.imap_unordered(_run_job, [{**j, "n_jobs": 1} for j in jobs]):
+        # spawned: the models' OpenMP and torch threads must not be forked; unordered, one job
+        # per worker at a time, so the longest jobs (sorted first by the callers) never wait
+        with ProcessPool(min(workers, len(jobs)), initializer=_init_worker, ahead=1, start="spawn") as pool:
+            for res in pool.imap(_run_job, [{**j, "n_jobs": 1} for j in jobs], ordered=False):
                 record(res)
     return [out[j["id"]] for j in jobs]
 

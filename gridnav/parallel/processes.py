@@ -10,7 +10,12 @@ parent then needs to post its own sentinel, and the parent waits forever (CPytho
 
 Jobs go to whichever worker has the fewest jobs outstanding; at most ``ahead`` jobs per worker
 are submitted and not yet consumed, so memory is bounded by the work in flight; results come
-back in the order of the jobs, so they never depend on the number of workers.
+back in the order of the jobs, so they never depend on the number of workers (``ordered=False``:
+as they finish, for jobs of very different lengths whose caller sorts them itself).
+
+The parent owns interrupts: a worker ignores SIGINT (Ctrl-C reaches the whole process group;
+the parent stops the pool), and on Linux a worker whose parent dies is sent SIGTERM rather than
+left computing.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from collections import deque
 from multiprocessing.connection import wait
 from typing import Any, Callable, Iterable, Iterator
 
+from ..errors import ConfigError
 from ..interrupts import SIGNALS, deferred
 from ..interrupts import check as check_interrupt
 from . import ExecutorError
@@ -30,11 +36,24 @@ POLL_SECONDS = 0.1
 KeyboardInterrupt was swallowed (:func:`gridnav.interrupts.check`)."""
 
 
+def _worker_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)  # blocked by the parent while it started us
+
+
 def _serve(conn, others, initializer) -> None:
     """A worker's loop: ``(fn, job)`` in, ``(True, fn(job))`` or ``(False, exception)`` out,
     until ``None`` or the parent's end of the pipe closes."""
     for c in others:  # the parent's ends of this and earlier workers' pipes: EOF when it exits
         c.close()
+    _worker_signals()
     if initializer is not None:
         initializer()
     while True:
@@ -56,12 +75,17 @@ def _serve(conn, others, initializer) -> None:
 
 
 class ProcessPool:
-    """``workers`` forked processes (``spawn`` where fork is missing). ``initializer`` runs in
-    each worker first. Use as a context manager, or call :meth:`close`."""
+    """``workers`` forked processes (``start="spawn"``: fresh interpreters, for work such as
+    torch or OpenMP models that must not inherit the parent's threads; spawn also where fork is
+    missing). ``initializer`` runs in each worker first. Use as a context manager, or call
+    :meth:`close`."""
 
-    def __init__(self, workers: int, initializer: Callable[[], None] | None = None, ahead: int = 2):
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    def __init__(self, workers: int, initializer: Callable[[], None] | None = None, ahead: int = 2,
+                 start: str = "fork"):
+        if start not in ("fork", "spawn"):
+            raise ConfigError("start", start, "'fork' or 'spawn'")
+        fork = start == "fork" and "fork" in multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if fork else "spawn")
         self.parallelism = max(1, int(workers))
         self.ahead = max(1, int(ahead))
         self._procs: list = []
@@ -78,7 +102,8 @@ class ProcessPool:
                 for _ in range(self.parallelism):
                     parent, child = ctx.Pipe()
                     self._conns.append(parent)
-                    proc = ctx.Process(target=_serve, args=(child, list(self._conns), initializer), daemon=True)
+                    others = list(self._conns) if fork else []  # a spawned worker inherits no fds
+                    proc = ctx.Process(target=_serve, args=(child, others, initializer), daemon=True)
                     self._procs.append(proc)
                     proc.start()
                     child.close()
@@ -90,9 +115,11 @@ class ProcessPool:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)
             raise
 
-    def imap(self, fn: Callable[[Any], Any], jobs: Iterable) -> Iterator:
-        """``fn(job)`` for every job, in the order of ``jobs``; a job's exception is raised here.
-        Closing the iterator early leaves the workers to :meth:`close`."""
+    def imap(self, fn: Callable[[Any], Any], jobs: Iterable, ordered: bool = True) -> Iterator:
+        """``fn(job)`` for every job, in the order of ``jobs`` (``ordered=False``: in the order
+        they finish, each worker holding at most ``ahead`` jobs, so a long job never holds the
+        others back); a job's exception is raised here. Closing the iterator early leaves the
+        workers to :meth:`close`."""
         jobs = iter(jobs)
         queued: list[deque] = [deque() for _ in self._conns]  # job numbers each worker holds
         done: dict[int, Any] = {}
@@ -100,7 +127,7 @@ class ProcessPool:
         exhausted = False
         limit = self.ahead * len(self._conns)
         while True:
-            while not exhausted and submitted - consumed < limit:
+            while not exhausted and submitted - (consumed if ordered else consumed + len(done)) < limit:
                 job = next(jobs, _END)
                 if job is _END:
                     exhausted = True
@@ -114,7 +141,7 @@ class ProcessPool:
                 submitted += 1
             if consumed == submitted:
                 return
-            while consumed not in done:
+            while (consumed not in done) if ordered else not done:
                 busy = [self._conns[w] for w in range(len(queued)) if queued[w]]
                 for conn in wait(busy, POLL_SECONDS):
                     w = self._conns.index(conn)
@@ -126,7 +153,7 @@ class ProcessPool:
                         raise value
                     done[queued[w].popleft()] = value
                 check_interrupt()
-            yield done.pop(consumed)
+            yield done.pop(consumed if ordered else next(iter(done)))
             consumed += 1
 
     def _died(self, w: int) -> ExecutorError:
