@@ -5,7 +5,9 @@ that happens inside a ``__del__``, a weakref callback or a library's broad ``exc
 ``KeyboardInterrupt`` is swallowed ("Exception ignored in ...") and the program carries on. The
 handler installed here records the request before raising, and :func:`check` raises again at
 the places that must not go on after an interrupt (before an output file is committed, between
-chunks of work), so an interrupt is honoured even when its first exception was lost.
+chunks of work), so an interrupt is honoured even when its first exception was lost; the
+"Exception ignored" report of such a swallowed interrupt is not printed (it is not an error:
+the interrupt is honoured next).
 Library code only reads the flag; the command line installs the handler, and sets
 :data:`on_late` once its command is over, so that a later interrupt ends the program at once
 instead of raising where nothing catches it.
@@ -14,6 +16,7 @@ instead of raising where nothing catches it.
 from __future__ import annotations
 
 import signal
+import sys
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _requested = [0]  # the signal number of the pending request, 0 for none
@@ -32,6 +35,17 @@ def _handler(signum, frame):
         raise KeyboardInterrupt
 
 
+def _unraisable(report) -> None:
+    """``sys.unraisablehook`` while installed: drops the report of an interrupt that Python
+    swallowed (recorded, so :func:`check` raises it again), passes every other one on."""
+    if isinstance(report.exc_value, KeyboardInterrupt) and _requested[0]:
+        return
+    _hook[0](report)
+
+
+_hook = [sys.unraisablehook]  # the hook that _unraisable passes reports on to
+
+
 class deferred:
     """A section that an interrupt must not cut in the middle (starting or reaping worker
     processes, which would otherwise be left running or unreaped): an interrupt received
@@ -47,13 +61,18 @@ class deferred:
 
 
 def install() -> dict:
-    """Handle SIGINT and SIGTERM by recording the request and raising KeyboardInterrupt;
-    clears any earlier request and :data:`on_late`. Returns the previous handlers (for
-    :func:`restore`)."""
+    """Handle SIGINT and SIGTERM by recording the request and raising KeyboardInterrupt, and
+    silence the reports of swallowed ones; clears any earlier request and :data:`on_late`.
+    Returns the previous handlers and unraisable hook (for :func:`restore`)."""
     global on_late
     _requested[0] = 0
     on_late = None
-    return {s: signal.signal(s, _handler) for s in SIGNALS}
+    previous = {s: signal.signal(s, _handler) for s in SIGNALS}
+    previous["unraisablehook"] = sys.unraisablehook
+    if sys.unraisablehook is not _unraisable:
+        _hook[0] = sys.unraisablehook
+    sys.unraisablehook = _unraisable
+    return previous
 
 
 def restore(previous: dict) -> None:
@@ -63,7 +82,10 @@ def restore(previous: dict) -> None:
     _requested[0] = 0
     on_late = None
     for s, h in previous.items():
-        signal.signal(s, h if h is not None else signal.SIG_DFL)
+        if s == "unraisablehook":
+            sys.unraisablehook = h
+        else:
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
 
 
 def requested() -> int:

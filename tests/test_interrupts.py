@@ -269,3 +269,37 @@ def test_sigint_while_reproduce_trains_in_spawned_workers_exits_130_in_one_line(
     assert rest.splitlines()[-1] == "gridnav: interrupted", where
     assert not any(w in rest for w in ("Traceback", "Warning", "leaked")), where
     assert not out.exists() or list(out.iterdir()) == [], where
+
+
+def test_an_interrupt_swallowed_in_a_finaliser_is_honoured_without_a_report(monkeypatch):
+    """A signal that lands in a __del__ (or a weakref callback of the garbage collector) raises
+    there, where Python can only print "Exception ignored in ..." (seen under `gridnav eda`):
+    the report is dropped, the interrupt is still honoured by check(), and any other unraisable
+    exception still reaches the hook that was there before."""
+    from gridnav import interrupts
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda report: seen.append(report.exc_type))
+
+    class SignalsInDel:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here, inside the finaliser
+
+    class FailsInDel:
+        def __del__(self):
+            raise ValueError("a real error")
+
+    previous = interrupts.install()
+    try:
+        SignalsInDel()
+        assert interrupts.requested() == signal.SIGINT
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.check()
+        FailsInDel()
+    finally:
+        interrupts.restore(previous)
+    assert seen == [ValueError]
+    SignalsInDel.__del__ = lambda self: (_ for _ in ()).throw(KeyboardInterrupt())
+    SignalsInDel()  # restored: the hook from before sees an interrupt's report again
+    assert seen == [ValueError, KeyboardInterrupt]
