@@ -264,3 +264,28 @@ def atomic_folder(path):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+@contextmanager
+def file_set(folder):
+    """A hidden staging folder inside ``folder`` for files that belong together (a report, its
+    tables and figures): on success they all move into ``folder`` at once (renames that an
+    interrupt cannot cut in the middle: a :class:`gridnav.interrupts.deferred` section), each
+    replacing the file of its name; on any failure or interrupt the staging folder is removed
+    and ``folder`` keeps what it had."""
+    from .interrupts import check, deferred
+
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputPathError(f"out: {str(folder)!r} is not a folder (a file is in the way)") from None
+    tmp = Path(tempfile.mkdtemp(prefix=f".files.{os.getpid()}.", suffix=".part", dir=folder))
+    try:
+        yield tmp
+        check()
+        with deferred():
+            for f in sorted(tmp.iterdir()):
+                os.replace(f, folder / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

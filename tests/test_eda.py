@@ -122,3 +122,29 @@ def test_cli_eda_bad_input(df, tmp_path, capsys):
     assert not (tmp_path / "r2").exists()
     rc = main(["eda", "--data", str(tmp_path / "missing.parquet"), "--out", str(tmp_path / "r3")])
     assert rc == 2 and "no such file" in capsys.readouterr().err
+
+
+def test_a_report_that_fails_half_way_leaves_the_folder_as_it_was(df, tmp_path, monkeypatch):
+    """The figures and tables appear together (gridnav.files.file_set) or not at all: a failure
+    after two figures were drawn leaves the earlier report and a user's own file untouched."""
+    import gridnav.experiments.eda as eda
+
+    out = tmp_path / "eda"
+    out.mkdir()
+    (out / "eda.md").write_text("the earlier report")
+    (out / "notes.txt").write_text("mine")
+
+    def fails(*args, **kwargs):
+        raise RuntimeError("the LDA figure failed")
+
+    monkeypatch.setattr(eda, "figure_lda", fails)
+    with pytest.raises(RuntimeError, match="LDA figure"):
+        eda.eda_report(df, out)
+    assert sorted(p.name for p in out.iterdir()) == ["eda.md", "notes.txt"]  # nothing hidden left either
+    assert (out / "eda.md").read_text() == "the earlier report"
+    monkeypatch.undo()
+    res = eda.eda_report(df, out)
+    assert sorted(p.name for p in out.iterdir()) == ["eda.json", "eda.md", "fig1_distributions.png", "fig2_run_means.png",
+                                                     "fig3_lda_without_direction.png", "fig4_lda_with_direction.png",
+                                                     "notes.txt"]
+    assert res["paths"]["md"] == out / "eda.md" and "Exploratory analysis" in (out / "eda.md").read_text()

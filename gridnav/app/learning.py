@@ -11,7 +11,7 @@ from .args import (
     UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_out_folder, executor_from_args, int_in,
     model_params, number_in, out_file, register_backends, runs, trainable_split, walls, workers, worlds,
 )
-from .reports import dagger_report, plot_dagger
+from .reports import dagger_report, write_dagger_report
 
 
 def parser_train(sub):
@@ -135,7 +135,6 @@ def cmd_dagger(args) -> int:
     from ..dataset import DatasetConfig
     from ..evaluate import EvalConfig, ModelPolicy, evaluate
     from ..features import check_feature_set
-    from ..files import write_text_atomic
     from ..models import check_model_name, make_model, save_model
     from ..world import WorldConfig
 
@@ -189,9 +188,7 @@ def cmd_dagger(args) -> int:
         print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
     result = {"model": args.model, "features": args.features, "backend": args.backend, "runs": args.runs,
               "walls": args.walls, "iterations": rows, "full_coverage": full}
-    write_text_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
-    plot_dagger(rows, full, args.out / "success.png")
-    write_text_atomic(args.out / "report.md", dagger_report(rows, full, args.model, args.features, args.backend))
+    write_dagger_report(args.out, result, dagger_report(rows, full, args.model, args.features, args.backend))
     print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
     return 0
 
@@ -216,7 +213,6 @@ def _memory_dagger(args) -> int:
     import json
 
     from ..features import check_feature_set
-    from ..files import write_text_atomic
     from ..models import check_model_name, make_model, save_model
     from ..policies.imitation import ClassifierLearner, GRULearner, memory_dagger
 
@@ -255,8 +251,6 @@ def _memory_dagger(args) -> int:
     memory_dagger(learner, config, args.expert, on_iteration=done)
     result = {"model": args.model, "features": features, "expert": args.expert, "backend": args.backend,
               "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": None}
-    write_text_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
-    plot_dagger(rows, None, args.out / "success.png")
-    write_text_atomic(args.out / "report.md", dagger_report(rows, None, args.model, features, args.backend))
+    write_dagger_report(args.out, result, dagger_report(rows, None, args.model, features, args.backend))
     print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
     return 0

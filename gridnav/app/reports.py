@@ -86,6 +86,19 @@ def dagger_report(rows: list[dict], full: dict | None, model: str, features: str
             + "\n\n![success vs iteration](success.png)\n")
 
 
+def write_dagger_report(folder: Path, result: dict, report: str) -> None:
+    """metrics.json (``result``), success.png and report.md (``report``) of `gridnav dagger`
+    into ``folder``, all together (:func:`gridnav.files.file_set`)."""
+    import json
+
+    from ..files import file_set, write_text_atomic
+
+    with file_set(folder) as tmp:
+        write_text_atomic(tmp / "metrics.json", json.dumps(result, indent=2))
+        plot_dagger(result["iterations"], result["full_coverage"], tmp / "success.png")
+        write_text_atomic(tmp / "report.md", report)
+
+
 def plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:
     """Success rate (95% CI band) per DAgger iteration, the full-coverage line, as a PNG."""
     from ..plots import new_figure, save_png

@@ -233,12 +233,20 @@ def _conflict_rows(name, c, paper=None):
 
 
 def eda_report(table, out_dir, label: str = "dataset") -> dict:
-    """Compute everything, write fig1..fig4 PNGs, eda.md and eda.json into ``out_dir``; returns
-    the numbers (JSON-able) and the paths."""
-    from ..files import write_text_atomic
+    """Compute everything, write fig1..fig4 PNGs, eda.md and eda.json into ``out_dir`` (all
+    together, :func:`gridnav.files.file_set`); returns the numbers (JSON-able) and the paths."""
+    from ..files import file_set
 
     _check(table)
     out = Path(out_dir)
+    with file_set(out) as tmp:
+        numbers, paths = _write_eda(table, tmp, label)
+    return {"numbers": numbers, "paths": {k: out / p.name for k, p in paths.items()}}
+
+
+def _write_eda(table, out: Path, label: str) -> tuple[dict, dict]:
+    from ..files import write_text_atomic
+
     conf = conflict_analysis(table)
     means = run_statistics(table)
     summary = run_summary(means)
@@ -300,4 +308,4 @@ def eda_report(table, out_dir, label: str = "dataset") -> dict:
           "direction lead with it (its code read sensors in an order transposed from its actions; ours do not).", ""]
     paths["md"] = write_text_atomic(out / "eda.md", "\n".join(L))
     paths["json"] = write_text_atomic(out / "eda.json", json.dumps(numbers, indent=1) + "\n")
-    return {"numbers": numbers, "paths": paths}
+    return numbers, paths

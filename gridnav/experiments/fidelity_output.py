@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from gridnav.directions import NAMES
-from gridnav.files import AtomicFile, jsonable
+from gridnav.files import AtomicFile, file_set, jsonable
 
 from .fidelity_samples import CAUSES, KINDS, RULES, SAMPLE_SETS
 
@@ -246,15 +246,10 @@ def _figures(summary: dict) -> dict[str, bytes]:
     return out
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    with AtomicFile(path) as tmp:
-        tmp.write_bytes(data)
-
-
 def write_report(result, out_dir, json_path=None, summary: dict | None = None) -> list[Path]:
     """Write report.md, figures.csv, confusion.csv, fidelity.json and the PNGs into
-    ``out_dir`` (and the JSON also to ``json_path``). Every file is rendered in memory first and
-    written through a temporary file renamed into place. Returns the paths written."""
+    ``out_dir``, all together (:func:`gridnav.files.file_set`; and the JSON also to
+    ``json_path``, through a temporary renamed into place). Returns the paths written."""
     out_dir = Path(out_dir)
     summary = result.summary() if summary is None else summary
     text = json.dumps(jsonable(summary), indent=2).encode()
@@ -265,12 +260,13 @@ def write_report(result, out_dir, json_path=None, summary: dict | None = None) -
         "fidelity.json": text,
         **_figures(summary),
     }
-    written = []
-    for name, data in files.items():
-        _write_atomic(out_dir / name, data)
-        written.append(out_dir / name)
+    with file_set(out_dir) as tmp:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+    written = [out_dir / name for name in files]
     if json_path is not None:
-        _write_atomic(Path(json_path), text)
+        with AtomicFile(json_path) as tmp:
+            tmp.write_bytes(text)
         written.append(Path(json_path))
     return written
 
