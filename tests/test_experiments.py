@@ -397,3 +397,22 @@ def test_example_runs_headless_in_seconds(tmp_path):
                           env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 0, proc.stderr
     assert "world split" in proc.stdout and "reloaded model predicts identically: True" in proc.stdout
+
+
+def test_flush_denormals_makes_subnormals_zero_inside_only():
+    """The paper's MLP trains inside flush_denormals (its dead units decay into subnormals,
+    which made the wide nets' epochs several times slower): inside, arithmetic that would give
+    a subnormal gives 0, and after it the thread computes as before."""
+    pytest.importorskip("torch")
+    from gridnav.experiments.training import flush_denormals
+
+    tiny = np.array([np.finfo(np.float64).tiny])
+    assert (tiny / 4)[0] > 0  # a subnormal
+    with flush_denormals():
+        assert (tiny / 4)[0] == 0 and (tiny * 0.5)[0] == 0
+        assert (tiny * 2)[0] == 2 * np.finfo(np.float64).tiny  # normal numbers are untouched
+    assert (tiny / 4)[0] > 0
+    with pytest.raises(RuntimeError):
+        with flush_denormals():
+            raise RuntimeError("a failed fit")
+    assert (tiny / 4)[0] > 0  # restored on failure too

@@ -96,14 +96,16 @@ def _run_job(job: dict) -> dict:
 
     from sklearn.exceptions import ConvergenceWarning
 
-    from .training import TrainConfig, paper_mlp, train_and_score
+    from contextlib import nullcontext
+
+    from .training import TrainConfig, flush_denormals, paper_mlp, train_and_score
 
     table = _load(job["data"])
     params = job.get("params", {})
-    model = None
+    model, numerics = None, nullcontext()
     if job.get("protocol") == "paper" and job["model"] == "mlp":
         model = paper_mlp(params.get("hidden_layers", (100, 50)), job["seed"], params.get("max_iter", 500))
-        params = {}
+        params, numerics = {}, flush_denormals()
     config = TrainConfig(model=job["model"], features=job["features"], split=job["split"], seed=job["seed"],
                          params=params, scale=job.get("scale"))
     labels = job.get("labels")
@@ -112,7 +114,7 @@ def _run_job(job: dict) -> dict:
 
         table = table.copy()
         table["action"] = goal_closest_labels(table).astype(table["action"].dtype)
-    with warnings.catch_warnings():  # the paper's MLP may stop at max_iter: that is its protocol
+    with warnings.catch_warnings(), numerics:  # the paper's MLP may stop at max_iter: that is its protocol
         warnings.simplefilter("ignore", ConvergenceWarning)
         result = train_and_score(table, config, n_jobs=job.get("n_jobs", 1), model=model,
                                  split=_split(job["data"], job["split"], job.get("split_seed", job["seed"])))

@@ -17,6 +17,7 @@ precision / recall / support, and the 8x8 confusion matrix (rows: the expert's m
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -195,6 +196,28 @@ def paper_mlp(hidden_layers=(100, 50), seed: int = 42, max_iter: int = PAPER_MLP
                                            max_iter=int(max_iter), random_state=seed))])
 
 
+@contextmanager
+def flush_denormals():
+    """Subnormal floats count as zero in this thread while inside (x86 FTZ/DAZ, through
+    ``torch.set_flush_denormal``; elsewhere, or without torch, nothing changes). For the
+    paper's scikit-learn MLP: trained without early stopping, its dead units' weights and Adam
+    moments decay into the subnormal range, where each arithmetic operation costs the CPU
+    ~100 times more, so its epochs grow slower and slower ([256, 128, 64]: 1.2 s at the start,
+    3.6 s by epoch 60). Its results do not change: subnormals are below the last bit of every
+    sum they enter (``benchmarks/bench_paper_mlp.py`` measures both and compares the nets)."""
+    try:
+        import torch
+    except ImportError:  # pragma: no cover
+        yield
+        return
+    on = torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        if on:
+            torch.set_flush_denormal(False)
+
+
 def train_and_score(table, config: TrainConfig, n_jobs: int | None = None, split=None, model=None) -> TrainResult:
     """Split ``table``, fit ``config.model`` on the training rows, score it on the test rows
     (``n_jobs`` threads for the models that use them, default 1).
@@ -237,5 +260,5 @@ def goal_closest_labels(table) -> np.ndarray:
 
 
 __all__ = ["SPLITS", "TrainConfig", "TrainResult", "split_indices", "score_predictions", "optimal_hits",
-           "train_and_score", "check_columns", "goal_closest_labels", "paper_mlp", "PAPER_MLP_MAX_ITER",
+           "train_and_score", "check_columns", "goal_closest_labels", "paper_mlp", "PAPER_MLP_MAX_ITER", "flush_denormals",
            "FEATURE_SETS"]
