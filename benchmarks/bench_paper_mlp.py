@@ -6,9 +6,8 @@ flushing subnormal floats to zero (gridnav.experiments.training.flush_denormals)
 Trains the same net on paper-10k-3walls' row split (seed 42) for ``--epochs`` epochs twice, one
 BLAS thread, and prints for each the CPU seconds per epoch (first and last tenth of the epochs,
 and overall), the subnormal values left in the weights and Adam's first moments, whether the
-two trained nets are bit-identical once the plain net's subnormal weights are read as 0 (the
-flush only drops values below the last bit of every sum they enter), and how often they
-predict the same move on the test rows. CPU time of this process is measured, so other load on the
+two trained nets are bit-identical once the plain net's subnormal weights are read as 0, how
+many weights differ and by how much, and how often they predict the same move on the test rows. CPU time of this process is measured, so other load on the
 machine inflates it less than wall time; the load average is printed beside.
 """
 
@@ -92,12 +91,17 @@ def main() -> None:
               f"{r['subnormal_weights']} weights, {r['subnormal_moments']} Adam moments")
     a, b = runs[False]["model"], runs[True]["model"]
     tiny = np.finfo(np.float64).tiny
-    same = all(np.array_equal(np.where(np.abs(p) < tiny, 0.0, p), q)
-               for p, q in zip(a.coefs_ + a.intercepts_, b.coefs_ + b.intercepts_))
+    pairs = list(zip(a.coefs_ + a.intercepts_, b.coefs_ + b.intercepts_))
+    same = all(np.array_equal(np.where(np.abs(p) < tiny, 0.0, p), q) for p, q in pairs)
+    differ = sum(int(np.count_nonzero(np.where(np.abs(p) < tiny, 0.0, p) != q)) for p, q in pairs)
+    largest = max(float(np.max(np.abs(p - q))) for p, q in pairs)
+    scale = max(float(np.max(np.abs(p))) for p, _ in pairs)
     Xt = runs[False]["scaler"].transform(feature_matrix(table, TABLE4_COLUMN.features)[te])
     agree = float(np.mean(a.predict(Xt) == b.predict(Xt)))
     print(f"speed-up {runs[False]['total'] / runs[True]['total']:.2f}x (last tenth {runs[False]['last'] / runs[True]['last']:.2f}x); "
-          f"nets bit-identical once the plain net's subnormals read as 0: {same}; the same prediction on "
+          f"nets bit-identical once the plain net's subnormals read as 0: {same} ({differ} of "
+          f"{sum(p.size for p, _ in pairs):,} weights differ, by at most {largest:.1e}; largest weight {scale:.2f}); "
+          f"the same prediction on "
           f"{agree:.2%} of the {len(te):,} test rows; final loss {a.loss_:.12f} / {b.loss_:.12f}; load {os.getloadavg()[0]:.2f}")
 
 

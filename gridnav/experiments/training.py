@@ -203,8 +203,9 @@ def flush_denormals():
     paper's scikit-learn MLP: trained without early stopping, its dead units' weights and Adam
     moments decay into the subnormal range, where each arithmetic operation costs the CPU
     ~100 times more, so its epochs grow slower and slower ([256, 128, 64]: 1.2 s at the start,
-    3.6 s by epoch 60). Its results do not change: subnormals are below the last bit of every
-    sum they enter (``benchmarks/bench_paper_mlp.py`` measures both and compares the nets)."""
+    3.6 s by epoch 60). Its results stay the same: every cell of Tables 3 and 4 (accuracy,
+    epochs, confusion matrix) came out identical with and without it; the nets differ only in
+    weights below 1e-298 in magnitude (``benchmarks/bench_paper_mlp.py`` measures both)."""
     try:
         import torch
     except ImportError:  # pragma: no cover
