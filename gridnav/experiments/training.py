@@ -204,8 +204,8 @@ def flush_denormals():
     moments decay into the subnormal range, where each arithmetic operation costs the CPU
     ~100 times more, so its epochs grow slower and slower ([256, 128, 64]: 1.2 s at the start,
     3.6 s by epoch 60). Its results stay the same: every cell of Tables 3 and 4 (accuracy,
-    epochs, confusion matrix) came out identical with and without it; the nets differ only in
-    weights below 1e-298 in magnitude (``benchmarks/bench_paper_mlp.py`` measures both)."""
+    epochs, confusion matrix) came out identical with and without it; the nets' weights differ
+    by at most 1e-298 (``benchmarks/bench_paper_mlp.py`` measures both)."""
     try:
         import torch
     except ImportError:  # pragma: no cover
