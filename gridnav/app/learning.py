@@ -129,8 +129,6 @@ def parser_dagger(sub):
 
 
 def cmd_dagger(args) -> int:
-    import json
-
     from ..dagger import DaggerConfig, dagger, fit, full_coverage_dataset
     from ..dataset import DatasetConfig
     from ..evaluate import EvalConfig, ModelPolicy, evaluate
@@ -210,8 +208,6 @@ def _dagger_config(args):
 def _memory_dagger(args) -> int:
     """``dagger`` for memory policies (gru, egomap) or with the mapping expert
     (:func:`gridnav.policies.imitation.memory_dagger`): iteration_0 is behaviour cloning."""
-    import json
-
     from ..features import check_feature_set
     from ..models import check_model_name, make_model, save_model
     from ..policies.imitation import ClassifierLearner, GRULearner, memory_dagger
