@@ -91,12 +91,12 @@ def write_dagger_report(folder: Path, result: dict, report: str) -> None:
     into ``folder``, all together (:func:`gridnav.files.file_set`)."""
     import json
 
-    from ..files import file_set, write_text_atomic
+    from ..files import file_set
 
     with file_set(folder) as tmp:
-        write_text_atomic(tmp / "metrics.json", json.dumps(result, indent=2))
+        (tmp / "metrics.json").write_text(json.dumps(result, indent=2))
         plot_dagger(result["iterations"], result["full_coverage"], tmp / "success.png")
-        write_text_atomic(tmp / "report.md", report)
+        (tmp / "report.md").write_text(report)
 
 
 def plot_dagger(rows: list[dict], full: dict | None, path: Path) -> None:

@@ -245,8 +245,7 @@ def eda_report(table, out_dir, label: str = "dataset") -> dict:
 
 
 def _write_eda(table, out: Path, label: str) -> tuple[dict, dict]:
-    from ..files import write_text_atomic
-
+    """The report's files, written into ``out`` (the staging folder of :func:`eda_report`)."""
     conf = conflict_analysis(table)
     means = run_statistics(table)
     summary = run_summary(means)
@@ -306,6 +305,8 @@ def _write_eda(table, out: Path, label: str) -> tuple[dict, dict]:
           f"{lda_dir['dominant_feature']}; LDA's held-out accuracy goes from {lda_no['heldout_accuracy']:.3f} to "
           f"{lda_dir['heldout_accuracy']:.3f}. The paper saw its sensor 6 lead without goal direction and goal "
           "direction lead with it (its code read sensors in an order transposed from its actions; ours do not).", ""]
-    paths["md"] = write_text_atomic(out / "eda.md", "\n".join(L))
-    paths["json"] = write_text_atomic(out / "eda.json", json.dumps(numbers, indent=1) + "\n")
+    paths["md"] = out / "eda.md"
+    paths["md"].write_text("\n".join(L))
+    paths["json"] = out / "eda.json"
+    paths["json"].write_text(json.dumps(numbers, indent=1) + "\n")
     return numbers, paths

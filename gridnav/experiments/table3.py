@@ -286,7 +286,7 @@ def table3_chart(result: dict, path: Path) -> Path:
 def write_table3(result: dict, out_dir="reports", merge: bool = True) -> dict:
     """Write table3.md, table3.csv, table3.json and table3.png into ``out_dir`` (merging with an
     earlier table3.json there, so a row run and a world run end up in one report)."""
-    from ..files import file_set, write_text_atomic
+    from ..files import file_set
 
     out = Path(out_dir)
     jpath = out / "table3.json"
@@ -296,9 +296,9 @@ def write_table3(result: dict, out_dir="reports", merge: bool = True) -> dict:
         except (OSError, json.JSONDecodeError, KeyError):
             pass
     with file_set(out) as tmp:
-        write_text_atomic(tmp / jpath.name, json.dumps(result, indent=1) + "\n")
-        write_text_atomic(tmp / "table3.csv", csv_text(table3_rows(result)))
+        (tmp / jpath.name).write_text(json.dumps(result, indent=1) + "\n")
+        (tmp / "table3.csv").write_text(csv_text(table3_rows(result)))
         table3_chart(result, tmp / "table3.png")
-        write_text_atomic(tmp / "table3.md", table3_markdown(result))
+        (tmp / "table3.md").write_text(table3_markdown(result))
     paths = {"json": jpath, "csv": out / "table3.csv", "png": out / "table3.png", "md": out / "table3.md"}
     return {"result": result, "paths": paths}

@@ -282,7 +282,7 @@ def table4_chart(result: dict, path: Path) -> Path:
 
 def write_table4(result: dict, out_dir="reports", merge: bool = True) -> dict:
     """Write table4.md, table4.csv, table4.json and table4.png into ``out_dir``."""
-    from ..files import file_set, write_text_atomic
+    from ..files import file_set
 
     out = Path(out_dir)
     jpath = out / "table4.json"
@@ -309,9 +309,9 @@ def write_table4(result: dict, out_dir="reports", merge: bool = True) -> dict:
                              "fit_cpu_seconds": round(r.get("fit_cpu_seconds", float("nan")), 2),
                              "n_train": r["n_train"], "n_test": r["n_test"]})
     with file_set(out) as tmp:
-        write_text_atomic(tmp / jpath.name, json.dumps(result, indent=1) + "\n")
-        write_text_atomic(tmp / "table4.csv", csv_text(rows))
+        (tmp / jpath.name).write_text(json.dumps(result, indent=1) + "\n")
+        (tmp / "table4.csv").write_text(csv_text(rows))
         table4_chart(result, tmp / "table4.png")
-        write_text_atomic(tmp / "table4.md", table4_markdown(result))
+        (tmp / "table4.md").write_text(table4_markdown(result))
     paths = {"json": jpath, "csv": out / "table4.csv", "png": out / "table4.png", "md": out / "table4.md"}
     return {"result": result, "paths": paths}
