@@ -120,19 +120,26 @@ class Workspace:
         return self.g, self.closed, self.kf, self.kg, self.ks, self.knode, self.heap
 
 
+@njit(cache=True, inline="always")
+def _dist(dx, dy):
+    """The Euclidean length of the integer offset (dx, dy): the correctly rounded square root
+    of the exact ``dx*dx + dy*dy``, the same bits on every machine (libm's ``hypot`` is not
+    correctly rounded and differs between versions)."""
+    return math.sqrt(float(dx * dx + dy * dy))
+
+
 @njit(cache=True)
-def _hypot_table(n):
-    """``math.hypot(dx, dy)`` (numba's, which is not always ``sqrt(dx*dx + dy*dy)``) at
-    ``[dx + n - 1, dy + n - 1]`` for |dx|, |dy| < n."""
+def _dist_table(n):
+    """:func:`_dist` at ``[dx + n - 1, dy + n - 1]`` for |dx|, |dy| < n."""
     t = np.empty((2 * n - 1, 2 * n - 1))
     for i in range(2 * n - 1):
         for j in range(2 * n - 1):
-            t[i, j] = math.hypot(i - (n - 1), j - (n - 1))
+            t[i, j] = _dist(i - (n - 1), j - (n - 1))
     return t
 
 
 _HYPOT_N = 64
-_HYPOT = _hypot_table(_HYPOT_N)
+_HYPOT = _dist_table(_HYPOT_N)
 """The search heuristic's values for offsets below 64 cells, looked up instead of computed
 (the same float64 values, about 1 us less per dataset run on 20x20 grids)."""
 
@@ -141,7 +148,7 @@ _HYPOT = _hypot_table(_HYPOT_N)
 def _hyp(dx, dy):
     if -_HYPOT_N < dx < _HYPOT_N and -_HYPOT_N < dy < _HYPOT_N:
         return _HYPOT[dx + _HYPOT_N - 1, dy + _HYPOT_N - 1]
-    return math.hypot(dx, dy)
+    return _dist(dx, dy)
 
 
 @njit(cache=True, inline="always")

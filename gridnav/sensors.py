@@ -33,6 +33,7 @@ from numba import njit
 
 from .directions import DX, DY
 from .errors import ConfigError
+from .portable import TAN_SIXTEENTHS, bearings, norm
 from .validate import check_choice
 
 _DX = DX.copy()
@@ -58,10 +59,16 @@ def ray_angles(n: int = 8) -> np.ndarray:
 def ray_vectors(n: int = 8) -> np.ndarray:
     """(n, 2) step vectors (x east, y north) of the n rays: the ray's direction scaled so that
     its larger component has magnitude 1 (length L = 1 / max(|sin|, |cos|), world units). The
-    8 lattice rays get the exact (dx, dy) of :mod:`gridnav.directions`."""
-    a = ray_angles(n)
-    v = np.stack([np.sin(a), np.cos(a)], axis=1)
-    v /= np.abs(v).max(axis=1, keepdims=True)
+    smaller component is the tangent of the ray's angle from the nearest axis, a multiple of
+    pi/16, from the correctly rounded :data:`gridnav.portable.TAN_SIXTEENTHS` (the same bits on
+    every machine); the 8 lattice rays get the exact (dx, dy) of :mod:`gridnav.directions`."""
+    n = check_rays(n)
+    t = TAN_SIXTEENTHS
+    v = np.empty((n, 2))
+    for j in range(n):
+        octant, o = divmod(j * (32 // n), 4)  # the bearing is (4 octant + o) * pi/16
+        a, b = t[o], t[4 - o]  # tan of the angle past the octant's start, and before its end
+        v[j] = ((a, 1), (1, b), (1, -a), (b, -1), (-a, -1), (-1, -b), (-1, a), (-b, 1))[octant]
     lattice = np.arange(0, n, n // 8)
     v[lattice, 0] = DX
     v[lattice, 1] = DY
@@ -71,7 +78,7 @@ def ray_vectors(n: int = 8) -> np.ndarray:
 def step_lengths(n: int = 8) -> np.ndarray:
     """(n,) L of each ray: 1 on the axes, sqrt(2) on the diagonals (world units per step)."""
     v = ray_vectors(n)
-    return np.hypot(v[:, 0], v[:, 1])
+    return norm(v[:, 0], v[:, 1])
 
 
 def sensor_columns(n: int = 8) -> list[str]:
@@ -206,10 +213,11 @@ def goal_features(x, y, goal_x, goal_y) -> tuple[np.ndarray, np.ndarray]:
     or scalars, broadcast): (distance_to_goal, goal_direction), both float64. The distance is
     Euclidean between cell centres, in cells; the direction the bearing to the goal in radians
     clockwise from north, in [0, 2*pi). The one place these features are computed: datasets,
-    DAgger labels and live observations all call it."""
+    DAgger labels and live observations all call it. Both are computed with correctly rounded
+    operations only (:mod:`gridnav.portable`), so they are the same bits on every machine."""
     dx = np.asarray(goal_x, dtype=np.float64) - np.asarray(x, dtype=np.float64)
     dy = np.asarray(goal_y, dtype=np.float64) - np.asarray(y, dtype=np.float64)
-    return np.hypot(dx, dy), bearing(dx, dy)
+    return norm(dx, dy), bearings(dx, dy)
 
 
 def distance_to_goal(positions, goal) -> np.ndarray:
@@ -225,7 +233,6 @@ def goal_direction(positions, goal) -> np.ndarray:
 
 
 def bearing(dx, dy) -> np.ndarray:
-    """Clockwise-from-north angle of the vector (dx, dy), in [0, 2*pi)."""
-    a = np.arctan2(np.asarray(dx, dtype=np.float64), np.asarray(dy, dtype=np.float64))
-    a = np.where(a < 0.0, a + 2.0 * math.pi, a)
-    return np.where(a >= 2.0 * math.pi, 0.0, a)
+    """Clockwise-from-north angle of the vector (dx, dy), in [0, 2*pi) (0 for (0, 0)):
+    :func:`gridnav.portable.bearings`, bit-identical on every machine."""
+    return bearings(dx, dy)

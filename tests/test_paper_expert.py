@@ -52,6 +52,7 @@ GOLDEN = {
 }
 
 
+@pytest.mark.golden
 @pytest.mark.parametrize("name", list(GOLDEN))
 def test_golden_paths_on_hand_drawn_maps(name):
     text, expected = GOLDEN[name]
@@ -62,6 +63,7 @@ def test_golden_paths_on_hand_drawn_maps(name):
     assert paper_reference_path(w.occupancy, w.start, w.goal) == expected
 
 
+@pytest.mark.golden
 def test_golden_float_sums_are_as_the_comments_say():
     d, o = np.sqrt(2.0), 1.0
     ddo, dod, odd = (float(np.float64(a) + b + c) for a, b, c in ((d, d, o), (d, o, d), (o, d, d)))

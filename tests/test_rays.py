@@ -127,13 +127,17 @@ def test_lattice_subset_is_the_eight_ray_sensor():
 
 def _eight_ray_figures() -> dict:
     """Figures of every 8-ray path; EIGHT_RAY_FIGURES holds them as computed by the code before
-    rays became a parameter (main at c868aa7, running this function's body there)."""
+    rays became a parameter (main at c868aa7, running this function's body there). The dataset
+    figure leaves out ``goal_direction``, which changed on purpose with the portable bearing
+    (issue 20; tests/test_portable.py checks it against an independent recomputation); the
+    environments' figure was split then into the grid's (exact) and the physics' (4 decimals),
+    both from the same observations as before."""
     def h(a):
         return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
 
     out = {}
     df = generate_dataset(DatasetConfig(runs=200, world=WorldConfig(wall_count=3), expert="paper"))
-    out["dataset"] = h(np.concatenate([df[c].to_numpy().astype(np.float64) for c in df.columns]))
+    out["dataset"] = h(np.concatenate([df[c].to_numpy().astype(np.float64) for c in df.columns if c != "goal_direction"]))
     out["meta"] = json.dumps(df.attrs["gridnav"]["config"], sort_keys=True)
     g, p = [], []
     for s in range(20):
@@ -148,28 +152,32 @@ def _eight_ray_figures() -> dict:
     out["eval_grid"] = [s["success_rate"], s["spl"], s["collision_rate"]]
     s, _ = evaluate(ExpertPolicy(), WorldConfig(wall_count=3, diagonal="no-corner-cut"), 8, 0, EvalConfig(backend="physics"))
     out["eval_physics"] = [s["success_rate"], s["spl"]]
-    obs = []
+    obs = {}
     for env_id in ("gridnav/GridNav-v0", "gridnav/PhysicsNav-v0"):
         e = gym.make(env_id, walls=3)
         o, _ = e.reset(seed=5)
-        obs.append(o)
+        obs[env_id] = [o]
         for a in [2, 1, 0, 3, 2, 2]:
             o, *_ = e.step(a)
-            obs.append(o)
-    out["envs"] = h(np.concatenate(obs))
+            obs[env_id].append(o)
+    out["envs"] = h(np.concatenate(obs["gridnav/GridNav-v0"]))
+    # physics observations come from pymunk positions (floats of a C library whose last bits a
+    # compiler may change): pinned to 4 decimals
+    out["envs_physics"] = h(np.round(np.concatenate(obs["gridnav/PhysicsNav-v0"]).astype(np.float64), 4) + 0.0)
     return out
 
 
 EIGHT_RAY_FIGURES = {
-    "dataset": "1507277ca21826f4",
+    "dataset": "b4b24551f2ee33cb",
     "meta": '{"expert": "paper", "runs": 200, "seed": 0, "workers": 1, "world": {"diagonal": "free", '
             '"max_attempts": 100, "min_start_goal_distance": 8.0, "obstacle_prob": 0.1, "size": 20, '
             '"wall_count": 3, "wall_max_len": 10, "wall_min_len": 3}}',
     "grid": "65c72a53b3da5cae", "physics": "32879976cdbe62b5", "eval_grid": [0.0, 0.0, 1.0],
-    "eval_physics": [1.0, 1.0], "envs": "3cffe6d44497f668",
+    "eval_physics": [1.0, 1.0], "envs": "66274e4d3e5bc9a8", "envs_physics": "a045682fe475f677",
 }
 
 
+@pytest.mark.golden
 def test_eight_rays_are_bit_identical_to_the_code_before_rays():
     assert _eight_ray_figures() == EIGHT_RAY_FIGURES
 

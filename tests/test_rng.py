@@ -9,6 +9,8 @@ import pytest
 
 from gridnav._rng import child_state, fill_random, pcg64_seeded
 
+pytestmark = pytest.mark.golden
+
 DRAWS = {
     (0, 0): [
         0.9429375528828794, 0.3163371523854981, 0.7223425886498254, 0.12560308543269327,

@@ -21,7 +21,7 @@ import numpy as np
 from ..evaluate import EVAL_STREAM
 from ..expert import distance_field, optimal_moves
 from ..features import FEATURE_SETS, SENSORS, feature_matrix
-from ..sensors import bearing, grid_sensors
+from ..sensors import goal_features, grid_sensors
 from ..world import GridWorld, WorldConfig, generate_world
 
 ENV_STREAM = 0x656E7673  # "envs"
@@ -147,8 +147,7 @@ def goal_table(size: int, features: str) -> np.ndarray:
         off = np.arange(-(size - 1), size)
         dy, dx = np.meshgrid(off, off, indexing="ij")
         cols = {s: np.zeros(dx.size) for s in SENSORS}
-        cols["distance_to_goal"] = np.hypot(dx, dy).ravel().astype(np.float64)
-        cols["goal_direction"] = bearing(dx.ravel(), dy.ravel())
+        cols["distance_to_goal"], cols["goal_direction"] = goal_features(0, 0, dx.ravel(), dy.ravel())
         table = feature_matrix(cols, features)[:, 8:].reshape(2 * size - 1, 2 * size - 1, -1)
         table.setflags(write=False)
         _GOAL_TABLES[key] = table

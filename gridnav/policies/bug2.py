@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..directions import DX, DY, closest_to_bearing, from_delta, rule_code
+from ..sensors import bearing
 from .beliefs import goal_cells, readings
 from .mapping import free_neighbour_mask
 
@@ -167,7 +168,7 @@ class _Bug:
         heads closer to the goal's bearing (ties clockwise); 1 when ``choose_side`` is off."""
         if not self.choose_side:
             return 1
-        goal = np.arctan2(self.goal[0] - cell[0], self.goal[1] - cell[1])
+        goal = float(bearing(self.goal[0] - cell[0], self.goal[1] - cell[1]))
         gaps = []
         for turn in (1, -1):
             d = self._first_free(legal, turn)
