@@ -20,6 +20,7 @@ from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
 from .expert import distance_field, optimal_moves
+from .portable import norm
 from .sensors import check_rays, goal_features
 from .validate import check_choice, check_int, check_number
 from .world import GridWorld, WorldConfig, generate_world
@@ -237,7 +238,7 @@ def path_deviation(path, start, goal) -> float:
     p = np.asarray(path, dtype=np.float64)
     s = np.asarray(start, dtype=np.float64)
     d = np.asarray(goal, dtype=np.float64) - s
-    n = math.hypot(*d)
+    n = float(norm(d[0], d[1]))
     if n == 0:
         return 0.0
     return float(np.max(np.abs(d[0] * (p[:, 1] - s[1]) - d[1] * (p[:, 0] - s[0])) / n))

@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..directions import DX, DY, closest_to_bearing, from_delta, rule_code
+from ..portable import norm
 from ..sensors import bearing
 from .beliefs import goal_cells, readings
 from .mapping import free_neighbour_mask
@@ -79,7 +80,7 @@ class _Bug:
         self.reversed = False
         self.start = np.asarray(start, dtype=np.float64)
         d = np.asarray(goal, dtype=np.float64) - self.start
-        self.length = float(np.hypot(*d))
+        self.length = float(norm(d[0], d[1]))
         self.unit = d / self.length if self.length > 0 else np.array([0.0, 1.0])
         self.half_width = 0.5 * (abs(self.unit[0]) + abs(self.unit[1])) if rehit else 0.5
         self.goal = tuple(int(v) for v in goal)
@@ -101,11 +102,11 @@ class _Bug:
     def line_move(self, cell) -> int:
         """The m-line move from ``cell``: of the neighbours closer to the goal, the one nearest
         the line (then the one furthest along it, then the lower index)."""
-        here = np.hypot(self.goal[0] - cell[0], self.goal[1] - cell[1])
+        here = norm(self.goal[0] - cell[0], self.goal[1] - cell[1])
         best, key = -1, None
         for d in range(8):
             n = (cell[0] + int(DX[d]), cell[1] + int(DY[d]))
-            if np.hypot(self.goal[0] - n[0], self.goal[1] - n[1]) >= here - 1e-12:
+            if norm(self.goal[0] - n[0], self.goal[1] - n[1]) >= here - 1e-12:
                 continue
             k = (round(abs(self.side(n)), 9), -round(self.progress(n), 9), d)
             if key is None or k < key:
