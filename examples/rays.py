@@ -21,7 +21,7 @@ from gridnav.models import fit_model, load_model, make_model, save_model
 from gridnav.sensors import ray_angles
 
 p = argparse.ArgumentParser()
-p.add_argument("--runs", type=int, default=300, help="training worlds (the README's figures use 10,000)")
+p.add_argument("--runs", type=int, default=300, help="training worlds (docs/memory-and-maps.md's figures use 10,000)")
 p.add_argument("--worlds", type=int, default=200, help="evaluation worlds")
 p.add_argument("--walls", type=int, default=3)
 args = p.parse_args()

@@ -505,8 +505,8 @@ def test_column_rules_cover_every_column():
 
 
 def test_readme_states_the_column_rules():
-    """The README's table is COLUMN_RULES (dtype and range per column), so the docs cannot drift."""
-    text = (Path(__file__).parent.parent / "README.md").read_text()
+    """docs/datasets.md's table is COLUMN_RULES (dtype and range per column), so the docs cannot drift."""
+    text = (Path(__file__).parent.parent / "docs" / "datasets.md").read_text()
     rows = {}
     for line in text.splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]

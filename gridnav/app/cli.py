@@ -86,7 +86,7 @@ def _run(argv) -> int:
         print(f"gridnav: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError:
-        print("gridnav: error: out of memory (ask for less: see Limits in the README)", file=sys.stderr)
+        print("gridnav: error: out of memory (ask for less: see docs/reliability.md)", file=sys.stderr)
         return 2
     except OSError as exc:  # e.g. permission denied, read-only, disk full: one line, not a traceback
         print(f"gridnav: error: {_os_error(exc)}", file=sys.stderr)

@@ -58,7 +58,7 @@ def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
 
 def _default_env() -> dict:
     # No shaping: with end-on-collision, phi = 0 at every terminal state makes a crash cancel the
-    # progress bonus banked before it, so shaping adds variance and no signal (see the README).
+    # progress bonus banked before it, so shaping adds variance and no signal (see docs/rl.md).
     return {"features": "dist+dir", "walls": 0}
 
 
