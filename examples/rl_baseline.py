@@ -15,7 +15,8 @@ import tempfile
 
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
 from gridnav.evaluate import EvalConfig, evaluate
-from gridnav.rl import RLPolicy, default_config, evaluate_continuous, train
+from gridnav.rl import RLPolicy, default_config, train
+from physics.continuous import evaluate_continuous
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--algo", default="ppo")

@@ -6,12 +6,13 @@ A backend holds one world and an agent in it: ``reset(cell)`` puts the agent on 
 unit (free cells). Evaluation, recording and video take any backend, so "grid vs physics" is
 one argument.
 
-Backends are reached by name through a registry: :func:`register_backend` stores a factory,
-called as ``factory(world, config, seed, index) -> Backend`` (``config`` an
-:class:`gridnav.evaluate.EvalConfig`, ``seed`` the evaluation seed, ``index`` the world's index,
-so a backend can derive its own random streams from them), and :func:`make_backend` calls it.
-"grid" is built in; ``import physics`` registers "physics" (:class:`physics.PhysicsWorld`). The
-core never imports a backend package itself (docs/design.md).
+Backends are reached by name through a registry: :func:`register_backend` stores a
+:class:`BackendSpec` (its factory, called as ``factory(world, config, seed, index) -> Backend``
+with ``config`` an :class:`gridnav.evaluate.EvalConfig`, ``seed`` the evaluation seed and
+``index`` the world's index, so a backend can derive its own random streams from them; the
+diagonal rule its expert needs; the type of options it takes), and :func:`make_backend` calls
+it. "grid" is built in; a backend package registers its own on import. The core never imports
+a backend package itself, nor names one (docs/design.md).
 """
 
 from __future__ import annotations
@@ -134,40 +135,67 @@ class GridBackend:
 BackendFactory = Callable[[GridWorld, object, int, int], Backend]
 """``factory(world, config, seed, index) -> Backend``; ``config`` is an EvalConfig."""
 
-_FACTORIES: dict[str, BackendFactory] = {}
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """What the core knows of a registered backend, so that it names none."""
+
+    name: str
+    factory: BackendFactory
+    diagonal: str | None = None
+    """The diagonal rule its expert's optimum and labels use (None: the EvalConfig's own)."""
+    options: type | None = None
+    """The type of ``EvalConfig.options`` it accepts (None: it takes no options)."""
 
 
-def register_backend(name: str, factory: BackendFactory) -> None:
-    """Make ``make_backend(name, ...)`` call ``factory``. Registering a name again replaces its
-    factory (so re-importing a backend package is harmless)."""
+_SPECS: dict[str, BackendSpec] = {}
+
+
+def register_backend(name: str, factory: BackendFactory, *, diagonal: str | None = None,
+                     options: type | None = None) -> BackendSpec:
+    """Make ``make_backend(name, ...)`` call ``factory`` (see :class:`BackendSpec` for the
+    rest). Registering a name again replaces its spec (so re-importing a backend package is
+    harmless)."""
     if not isinstance(name, str) or not name:
         raise ConfigError("name", name, "a non-empty string")
     if not callable(factory):
         raise ConfigError("factory", factory, "a callable (world, config, seed, index) -> Backend")
-    _FACTORIES[name] = factory
+    if diagonal is not None:
+        rule_code(diagonal)
+    if options is not None and not isinstance(options, type):
+        raise ConfigError("options", options, "None or a type")
+    spec = _SPECS[name] = BackendSpec(name, factory, diagonal, options)
+    return spec
+
+
+def ensure_registered(spec: BackendSpec) -> None:
+    """Register ``spec`` unless its name is registered already (a worker process that received
+    it with its work)."""
+    if spec.name not in _SPECS:
+        register_backend(spec.name, spec.factory, diagonal=spec.diagonal, options=spec.options)
 
 
 def backend_names() -> tuple[str, ...]:
     """The registered backend names, in registration order ("grid" first)."""
-    return tuple(_FACTORIES)
+    return tuple(_SPECS)
 
 
-def backend_factory(name: str) -> BackendFactory:
-    """The factory registered as ``name`` (ConfigError naming the registered ones otherwise)."""
-    factory = _FACTORIES.get(name)
-    if factory is None:
-        raise ConfigError("backend", name, "a registered backend: " + ", ".join(_FACTORIES)
-                          + " (physics registers itself on `import physics`)")
-    return factory
+def backend_spec(name: str) -> BackendSpec:
+    """The spec registered as ``name`` (ConfigError naming the registered ones otherwise)."""
+    spec = _SPECS.get(name) if isinstance(name, str) else None
+    if spec is None:
+        raise ConfigError("backend", name, "a registered backend: " + ", ".join(_SPECS)
+                          + " (a backend package registers its own when imported)")
+    return spec
 
 
 def make_backend(name: str, world: GridWorld, config, seed: int = 0, index: int = 0) -> Backend:
     """A new backend ``name`` holding ``world``, built by its registered factory."""
-    return backend_factory(name)(world, config, seed, index)
+    return backend_spec(name).factory(world, config, seed, index)
 
 
 def _grid_factory(world: GridWorld, config, seed: int, index: int) -> GridBackend:
-    return GridBackend(world, config.diagonal, getattr(config, "rays", 8))
+    return GridBackend(world, config.diagonal, config.rays)
 
 
 register_backend("grid", _grid_factory)

@@ -25,7 +25,7 @@ import pandas as pd
 from .dataset import DTYPES, DatasetConfig, columns, dtypes, generate_dataset, rebuild_world
 from .directions import closest_to_bearing
 from .errors import ConfigError
-from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate, run_episodes
+from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes
 from .expert import optimal_moves
 from .features import feature_matrix
 from .sensors import goal_features, grid_sensors
@@ -75,7 +75,7 @@ class DaggerConfig:
         return 0.0 if i == 0 else self.beta * self.decay ** (i - 1)
 
 
-class MixturePolicy:
+class MixturePolicy(Policy):
     """The expert's move with probability beta, else the learner's; each episode has its own
     random stream."""
 
@@ -87,8 +87,8 @@ class MixturePolicy:
         self.name = f"mixture({beta:g})"
 
     def reset(self, worlds, diagonal, first_index: int = 0):
-        self.expert.reset(worlds, diagonal)
-        self.learner.reset(worlds, diagonal)
+        self.expert.reset(worlds, diagonal, first_index)
+        self.learner.reset(worlds, diagonal, first_index)
         self._rngs = [np.random.default_rng([self.seed, first_index + i]) for i in range(len(worlds))]
 
     def act(self, obs, episodes):
@@ -166,7 +166,7 @@ def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig
     data = generate_dataset(train, executor=executor)
     worlds = [rebuild_world(train, r) for r in range(train.runs)]
     collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
-                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, physics=config.eval.physics,
+                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, options=config.eval.options,
                          rays=train.rays)
     scoring = replace(config.eval, rays=train.rays)  # the learner reads the training data's rays
     out = []

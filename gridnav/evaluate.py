@@ -9,13 +9,13 @@ no evaluation world can repeat a training world's draws.
 
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
+from .backend import backend_spec, ensure_registered
 from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
@@ -26,7 +26,6 @@ from .validate import check_choice, check_int, check_number
 from .world import GridWorld, WorldConfig, generate_world
 
 EVAL_STREAM = 0x6576616C  # "eval"
-BACKENDS = ("grid", "physics")  # the names EvalConfig accepts; physics registers its own on import
 OUTCOMES = ("success", "collision", "loop", "timeout")
 ON_COLLISION = ("end", "stay")
 DEVIATION_BUCKETS = ("0-1", "2-3", "4+")
@@ -44,11 +43,13 @@ def eval_worlds(config: WorldConfig, n: int, seed: int, stream: int = EVAL_STREA
 
 # ----------------------------------------------------------------------------- policies
 
-class Policy(Protocol):
-    """A batch of observations -> a batch of moves."""
+class Policy:
+    """A batch of observations -> a batch of moves: the base of every policy evaluation drives
+    (subclasses set ``name`` and ``memoryless``, override :meth:`act` and, if they keep
+    per-episode state, :meth:`reset`)."""
 
-    name: str
-    memoryless: bool
+    name: str = "policy"
+    memoryless: bool = False
     """True only when the move is a deterministic function of the current observation (no
     state carried between steps, no random draws). On the grid such a policy that re-enters a
     cell repeats itself for ever, so the loop rule (:attr:`EvalConfig.loop_window`) may end its
@@ -56,17 +57,18 @@ class Policy(Protocol):
     policy without the attribute counts as not memoryless (:func:`is_memoryless`): the safe
     default, since the rule can then never end an episode that could still succeed."""
 
-    def reset(self, worlds: Sequence[GridWorld], diagonal: str) -> None:
-        """Called once before the episodes start; ``worlds[i]`` is episode i's world. A policy
-        whose moves depend on the episode's index (its own random stream per episode) also
-        takes ``first_index``, the index of ``worlds[0]`` among all the evaluation's worlds
-        (non-zero when the worlds run in chunks), and keys its streams on first_index + i."""
+    def reset(self, worlds: Sequence[GridWorld], diagonal: str, first_index: int = 0) -> None:
+        """Called once before the episodes start; ``worlds[i]`` is episode i's world under the
+        expert's ``diagonal`` rule, and ``first_index`` the index of ``worlds[0]`` among all the
+        evaluation's worlds (non-zero when the worlds run in chunks): a policy whose moves depend
+        on the episode (its own random stream per episode) keys them on first_index + i."""
 
     def act(self, obs: dict[str, np.ndarray], episodes: np.ndarray) -> np.ndarray:
         """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
+        raise NotImplementedError
 
 
-class ExpertPolicy:
+class ExpertPolicy(Policy):
     """The A* expert: at every cell, an optimal move from the goal distance field (the one
     closest in bearing to the goal, ties to the lower index) under the backend's rule.
 
@@ -76,7 +78,7 @@ class ExpertPolicy:
     name = "expert"
     memoryless = True
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         self._moves = [optimal_moves(w.occupancy, w.goal, diagonal) for w in worlds]
 
     def act(self, obs, episodes):
@@ -85,7 +87,7 @@ class ExpertPolicy:
         return closest_to_bearing(masks, obs["goal_direction"]).astype(np.int64)
 
 
-class RandomPolicy:
+class RandomPolicy(Policy):
     """Uniform random moves; episode i draws from its own stream, so batching cannot change it.
 
     Not memoryless in the loop rule's sense: the move is a fresh draw, not a function of the
@@ -105,7 +107,7 @@ class RandomPolicy:
         return np.array([self._rngs[e].integers(8) for e in episodes], dtype=np.int64)
 
 
-class ModelPolicy:
+class ModelPolicy(Policy):
     """A fitted classifier with its feature set: one ``predict`` per step for all rows.
     Memoryless (the feature sets of :mod:`gridnav.features` are functions of the current
     observation; the history-based ``egomap`` runs in :class:`gridnav.mapfeatures.MapFeaturePolicy`)."""
@@ -116,9 +118,6 @@ class ModelPolicy:
         self.model = model
         self.feature_set = feature_set or model.feature_set
         self.name = name or getattr(model, "model_name", "model")
-
-    def reset(self, worlds, diagonal):
-        pass
 
     def act(self, obs, episodes):
         from .features import feature_matrix
@@ -135,32 +134,35 @@ class EvalConfig:
     """How episodes run and end."""
 
     backend: str = "grid"
-    """``grid`` or ``physics``."""
+    """A registered backend (:mod:`gridnav.backend`): ``grid`` is built in, a backend package
+    registers its own on import."""
     diagonal: str = "free"
-    """Diagonal rule of the grid backend and of the expert (physics worlds use no-corner-cut
-    for the expert's optimum, since a circle cannot squeeze past a corner)."""
+    """Diagonal rule of the grid backend and of the expert, unless the backend's spec sets the
+    expert's (:attr:`expert_rule`)."""
     on_collision: str = "end"
     """``end`` the episode on a collision (the paper's simulator) or ``stay`` and go on."""
     loop_window: int = 5
     """The loop rule, for memoryless policies only (:func:`is_memoryless`): an arrival on a cell
     among the last this many positions (the start included) ends the episode as a loop (0
     disables). For a deterministic memoryless policy on the grid the same cell means the same
-    observation and the same move, so a revisit is proof of an endless cycle (in physics, where
-    readings carry noise and the body may sit off its cell centre, it is the paper's heuristic).
+    observation and the same move, so a revisit is proof of an endless cycle (on a simulated backend,
+    where readings carry noise and the body may sit off its cell centre, it is the paper's heuristic).
     A policy with memory (bug2, mapping, the GRU, the egomap model) or a random one may re-enter
     a cell on its way to the goal (backing out of a dead end), so for those the rule is off and
     the step cap ends wandering; :attr:`Episode.loop_window` records the window applied."""
     step_cap_factor: float = 3.0
     """Step cap = ceil(factor x the optimal path's number of moves)."""
-    physics: object = None
-    """A physics.PhysicsConfig for the physics backend (None: its defaults)."""
+    options: object = None
+    """The backend's options, an instance of its spec's ``options`` type (None: its defaults)."""
     rays: int = 8
     """Range sensors the backend reads (gridnav.sensors.RAYS: 8, 16 or 32): observations hold
     sensor_0 .. sensor_{rays-1}."""
 
     def __post_init__(self):
-        if self.backend not in BACKENDS:
-            raise ConfigError("backend", self.backend, "one of " + ", ".join(BACKENDS))
+        spec = backend_spec(self.backend)
+        if self.options is not None and (spec.options is None or not isinstance(self.options, spec.options)):
+            want = "None" if spec.options is None else f"None or a {spec.options.__name__}"
+            raise ConfigError("options", type(self.options).__name__, f"{want} for backend {self.backend}")
         check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
         check_choice("on_collision", self.on_collision, ON_COLLISION)
         check_int("loop_window", self.loop_window, 0)
@@ -169,7 +171,8 @@ class EvalConfig:
 
     @property
     def expert_rule(self) -> str:
-        return "no-corner-cut" if self.backend == "physics" else self.diagonal
+        """The diagonal rule of the expert's optimum: the backend's own, else ``diagonal``."""
+        return backend_spec(self.backend).diagonal or self.diagonal
 
 
 @dataclass
@@ -194,9 +197,9 @@ class Episode:
     sensors: list = field(default_factory=list)
     """Per step: the backend's readings the policy saw (EvalConfig.rays of them)."""
     trajectory: list = field(default_factory=list)
-    """Per step: (K, 2) sub-step centres (physics; empty on the grid)."""
+    """Per step: (K, 2) sub-step centres (a continuous backend's; empty on the grid)."""
     contacts: list = field(default_factory=list)
-    """Per step: the contacts the backend's outcome reported (physics: its ``contacts``, each with
+    """Per step: the contacts the backend's outcome reported (its ``contacts``, each with
     ``point``, ``impulse`` and ``time``; empty on the grid)."""
     sim_time: list = field(default_factory=list)
     outcome: str = "timeout"
@@ -229,7 +232,7 @@ def loop_window_for(policy, config: EvalConfig) -> int:
 
 def make_backend(world: GridWorld, config: EvalConfig, seed: int = 0, index: int = 0):
     """The backend named by ``config.backend`` for evaluation world ``index`` of ``seed``, from
-    the registry of :mod:`gridnav.backend` ("physics" is there once ``physics`` is imported)."""
+    the registry of :mod:`gridnav.backend`."""
     return _make_backend(config.backend, world, config, seed, index)
 
 
@@ -270,27 +273,19 @@ def observe(backends, goals, rays: int = 8) -> dict[str, np.ndarray]:
     return obs
 
 
-def _reset(policy: Policy, worlds, rule: str, first_index: int) -> None:
-    """``policy.reset``, handing it ``first_index`` where it takes it (see :class:`Policy`)."""
-    if first_index and "first_index" in inspect.signature(policy.reset).parameters:
-        policy.reset(worlds, rule, first_index=first_index)
-    else:
-        policy.reset(worlds, rule)
-
-
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
                  lockstep: bool = True, progress: Callable[[int, int], None] | None = None,
                  seed: int = 0, executor=None, first_index: int = 0) -> list[Episode]:
     """Drive ``policy`` from start toward goal in every world. ``lockstep`` steps all episodes
     together (one policy call per step); otherwise one episode at a time, one call per step
     (the slow reference that must give the same episodes). ``seed`` and the world's index
-    (``first_index`` + its position in ``worlds``) are handed to the backend factory (physics
-    derives its sensor noise from them) and ``first_index`` to the policy (see :class:`Policy`).
+    (``first_index`` + its position in ``worlds``) are handed to the backend factory (a
+    backend may derive its noise from them) and ``first_index`` to the policy (see :class:`Policy`).
     ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the worlds in chunks, each chunk in
     lockstep; the episodes are the same."""
     if executor is not None:
         return _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index)
-    _reset(policy, worlds, config.expert_rule, first_index)
+    policy.reset(worlds, config.expert_rule, first_index)
     if lockstep:
         groups = [list(range(len(worlds)))]
     else:
@@ -307,24 +302,20 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
 
 
 def _episodes_job(job) -> list[Episode]:
-    """One chunk of worlds, run where an executor puts it (the backend's factory travels with
-    it, so a fresh worker process needs no import of the backend's package)."""
-    from .backend import backend_names, register_backend
-
-    policy, worlds, config, lockstep, seed, first_index, factories = job
-    for name, factory in factories.items():
-        if name not in backend_names():
-            register_backend(name, factory)
+    """One chunk of worlds, run where an executor puts it. The backend's spec travels with it
+    (unpickling its factory imports the backend's package), so a worker knows the backend even
+    if nothing registered it there."""
+    policy, worlds, config, lockstep, seed, first_index, spec = job
+    ensure_registered(spec)
     return run_episodes(policy, worlds, config, lockstep, seed=seed, first_index=first_index)
 
 
 def _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index) -> list[Episode]:
-    from .backend import backend_factory
     from .parallel import chunk_bounds
 
-    factories = {config.backend: backend_factory(config.backend)}
+    spec = backend_spec(config.backend)
     bounds = chunk_bounds(len(worlds), executor.parallelism, minimum=32)
-    jobs = [(policy, list(worlds[lo:hi]), config, lockstep, seed, first_index + lo, factories) for lo, hi in bounds]
+    jobs = [(policy, list(worlds[lo:hi]), config, lockstep, seed, first_index + lo, spec) for lo, hi in bounds]
     episodes: list[Episode] = []
     results = executor.imap(_episodes_job, jobs)
     try:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .evaluate import Policy
 from .features import FEATURE_SETS, feature_matrix
 from .policies.beliefs import BeliefMaps, egocentric_crops
 
@@ -42,7 +43,7 @@ class MapTracker:
         return feature_matrix(self.columns(obs, episodes), EGOMAP)
 
 
-class MapFeaturePolicy:
+class MapFeaturePolicy(Policy):
     """A classifier on the robot's own egocentric map (feature set ``egomap``).
 
     ``mask_blocked``: the most probable move among those the rays show free (invalid-action
@@ -54,7 +55,7 @@ class MapFeaturePolicy:
         self.model, self.mask_blocked = model, mask_blocked
         self.name = name or f"{getattr(model, 'model_name', 'model')}+egomap"
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         from .directions import rule_code
 
         self._rule = rule_code(diagonal)

@@ -19,14 +19,15 @@ from .world import NOISE_STREAM, DriveResult, PhysicsOutcome, PhysicsWorld, nois
 
 def make_backend(world, config, seed: int, index: int) -> PhysicsWorld:
     """The backend registry's factory: world ``index`` of an evaluation with seed ``seed``, under
-    ``config.physics`` (an EvalConfig's; None: the defaults), with its sensor and actuation noise
-    streams from :func:`noise_streams` (seed, index), with ``config.rays`` range sensors."""
+    ``config.options`` (an EvalConfig's PhysicsConfig; None: the defaults), with its sensor and
+    actuation noise streams from :func:`noise_streams` (seed, index), with ``config.rays`` range
+    sensors."""
     sensor_rng, actuation_rng = noise_streams(seed, index)
-    return PhysicsWorld(world, getattr(config, "physics", None), rng=sensor_rng, actuation_rng=actuation_rng,
-                        rays=getattr(config, "rays", 8))
+    return PhysicsWorld(world, config.options, rng=sensor_rng, actuation_rng=actuation_rng, rays=config.rays)
 
 
-register_backend("physics", make_backend)
+# a circle cannot squeeze past a corner, so the expert's optimum (and labels) in physics forbid it
+register_backend("physics", make_backend, diagonal="no-corner-cut", options=PhysicsConfig)
 
 __all__ = [
     "PhysicsConfig", "PhysicsWorld", "SensorRays", "merged_rectangles", "AGENT_CATEGORY", "SENSOR_FILTER",

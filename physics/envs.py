@@ -25,6 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from gridnav.errors import ConfigError
+from gridnav.envs import CONTINUOUS_ENV_ID, PHYSICS_ENV_ID
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.grid_vector import reset_args
@@ -37,8 +38,6 @@ from gridnav.validate import check_int, check_number
 from .config import PhysicsConfig
 from .world import PhysicsWorld, noise_streams
 
-PHYSICS_ENV_ID = "gridnav/PhysicsNav-v0"
-CONTINUOUS_ENV_ID = "gridnav/PhysicsNavContinuous-v0"
 CONTINUOUS_FIELDS = ("control_period", "goal_radius", "progress_scale")
 """Keyword arguments only the continuous environment takes."""
 NOISE_KEYS = 2 ** 62
@@ -175,6 +174,11 @@ class PhysicsNavEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
     continuous = False
+
+    @classmethod
+    def check_kwargs(cls, kwargs: dict) -> None:
+        """ConfigError for bad keyword arguments, without building a world."""
+        PhysicsNavConfig.from_kwargs(dict(kwargs), cls.continuous)
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         self.config = PhysicsNavConfig.from_kwargs(kwargs, self.continuous)

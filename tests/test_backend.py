@@ -3,6 +3,7 @@ place) and the registry of backends by name (physics registers itself on import)
 
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -177,7 +178,7 @@ def test_reset_and_step_validation(world):
 @pytest.fixture
 def registry(monkeypatch):
     """A copy of the registry for one test, so a probe backend does not outlive it."""
-    monkeypatch.setattr(backend_mod, "_FACTORIES", dict(backend_mod._FACTORIES))
+    monkeypatch.setattr(backend_mod, "_SPECS", dict(backend_mod._SPECS))
 
 
 def test_a_registered_factory_is_called_with_world_config_seed_and_index(world, registry):
@@ -214,7 +215,39 @@ def test_unknown_backend_names_the_registered_ones(world, registry):
     with pytest.raises(ConfigError) as info:
         make_backend("gazebo", world, EvalConfig(), 0, 0)
     assert info.value.field == "backend" and info.value.value == "gazebo"
-    assert "grid" in str(info.value) and "probe" in str(info.value) and "import physics" in str(info.value)
+    assert "grid" in str(info.value) and "probe" in str(info.value) and "registers its own" in str(info.value)
+    with pytest.raises(ConfigError, match="gazebo"):
+        EvalConfig(backend="gazebo")
+
+
+def test_any_registered_backend_is_an_eval_config_backend_and_the_expert_succeeds_on_it(registry):
+    """A backend registered by a test, with its own expert rule and options type: EvalConfig
+    takes it by name, hands it its options, and the expert reaches every goal through it."""
+    from gridnav.evaluate import EvalConfig, ExpertPolicy, eval_worlds, run_episodes
+
+    @dataclass(frozen=True)
+    class ProbeOptions:
+        rule: str = "no-corner-cut"
+
+    built = []
+
+    def probe(w, config, seed, index):
+        built.append((config.options, index))
+        return GridBackend(w, config.options.rule, config.rays)
+
+    register_backend("probe", probe, diagonal="no-corner-cut", options=ProbeOptions)
+    config = EvalConfig(backend="probe", options=ProbeOptions())
+    assert config.expert_rule == "no-corner-cut" and EvalConfig(backend="probe").expert_rule == "no-corner-cut"
+    assert EvalConfig(backend="grid", diagonal="no-corner-cut").expert_rule == "no-corner-cut"
+    assert EvalConfig(backend="grid").expert_rule == "free"
+    worlds = eval_worlds(WorldConfig(wall_count=3, diagonal="no-corner-cut"), 20, seed=4)
+    episodes = run_episodes(ExpertPolicy(), worlds, config)
+    assert [e.outcome for e in episodes] == ["success"] * 20
+    assert built == [(ProbeOptions(), i) for i in range(20)]
+    with pytest.raises(ConfigError, match="ProbeOptions"):
+        EvalConfig(backend="probe", options="fast")
+    with pytest.raises(ConfigError, match="options"):
+        EvalConfig(backend="grid", options=ProbeOptions())  # grid takes none
 
 
 @pytest.mark.parametrize("name, factory", [("", lambda *a: None), (3, lambda *a: None), ("x", "not callable")])
@@ -226,7 +259,8 @@ def test_register_backend_validation(name, factory, registry):
 
 def test_physics_is_registered_by_importing_physics():
     """In a fresh interpreter: the core alone knows only "grid", and asking for physics says how
-    to get it; after ``import physics`` the same call builds a PhysicsWorld."""
+    to get it; after ``import physics`` the same config builds a PhysicsWorld whose expert
+    uses no-corner-cut (the physics spec's rule)."""
     code = """
 import sys
 import gridnav, gridnav.evaluate as ev
@@ -235,15 +269,16 @@ from gridnav.errors import ConfigError
 assert "physics" not in sys.modules, "the core imported physics"
 assert backend_names() == ("grid",), backend_names()
 world = gridnav.GridWorld.from_ascii("S..\\n...\\n..G\\n")
-config = ev.EvalConfig(backend="physics")   # validated before physics is imported
 try:
-    ev.make_backend(world, config, 0, 0)
+    ev.EvalConfig(backend="physics")
 except ConfigError as exc:
-    assert "import physics" in str(exc), exc
+    assert "registers its own when imported" in str(exc), exc
 else:
-    raise AssertionError("an unregistered backend was built")
+    raise AssertionError("an unregistered backend was accepted")
 import physics
 assert backend_names() == ("grid", "physics"), backend_names()
+config = ev.EvalConfig(backend="physics")
+assert config.expert_rule == "no-corner-cut"
 assert type(ev.make_backend(world, config, 0, 0)) is physics.PhysicsWorld
 print("ok")
 """
@@ -257,7 +292,7 @@ def test_physics_noise_comes_from_its_own_seed_and_index_stream():
     from gridnav.evaluate import EvalConfig, eval_rng
 
     world = GridWorld.from_ascii(MAP)
-    noisy = EvalConfig(backend="physics", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    noisy = EvalConfig(backend="physics", options=physics.PhysicsConfig(sensor_noise_std=0.2))
     draws = {}
     for seed, index in [(0, 0), (0, 1), (5, 0)]:
         b = make_backend("physics", world, noisy, seed, index)
@@ -277,7 +312,7 @@ def test_episode_noise_follows_the_evaluation_seed_and_nothing_else_does():
     clean = EvalConfig(backend="physics")
     a, b = (sensors(run_episodes(ExpertPolicy(), worlds, clean, seed=s)) for s in (0, 9))
     assert all(np.array_equal(x, y) for x, y in zip(a, b))  # no noise: the seed changes nothing
-    noisy = EvalConfig(backend="physics", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    noisy = EvalConfig(backend="physics", options=physics.PhysicsConfig(sensor_noise_std=0.2))
     a, a2, b = (sensors(run_episodes(ExpertPolicy(), worlds, noisy, seed=s)) for s in (0, 0, 9))
     assert all(np.array_equal(x, y) for x, y in zip(a, a2))
     assert not all(x.shape == y.shape and np.array_equal(x, y) for x, y in zip(a, b))

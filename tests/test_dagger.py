@@ -102,7 +102,7 @@ class _Contrary:
     def __init__(self):
         self.expert = ExpertPolicy()
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         self.expert.reset(worlds, diagonal)
 
     def act(self, obs, episodes):

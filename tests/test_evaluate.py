@@ -7,19 +7,16 @@ import pytest
 
 from gridnav import ConfigError, GridWorld, WorldConfig
 from gridnav.evaluate import (
-    EvalConfig, Episode, ExpertPolicy, ModelPolicy, RandomPolicy, deviation_bucket, eval_worlds,
+    EvalConfig, Episode, ExpertPolicy, ModelPolicy, Policy, RandomPolicy, deviation_bucket, eval_worlds,
     evaluate, path_deviation, run_episodes, summarize,
 )
 from gridnav_reference import cost_to_go, reference_episode, reference_expert_move
 
 
-class NearestObstacle:
+class NearestObstacle(Policy):
     """Always steps toward the closest reading (ties: lower index): it must crash."""
 
     name = "nearest-obstacle"
-
-    def reset(self, worlds, diagonal):
-        pass
 
     def act(self, obs, episodes):
         return np.argmin(np.column_stack([obs[f"sensor_{i}"] for i in range(8)]), axis=1)
@@ -59,14 +56,11 @@ CORRIDOR = """
 """
 
 
-class EastWest:
+class EastWest(Policy):
     """East on an even column, west on an odd one: a function of the observation alone."""
 
     name = "east-west"
     memoryless = True
-
-    def reset(self, worlds, diagonal):
-        pass
 
     def act(self, obs, episodes):
         return np.where(np.asarray(obs["cell_x"]) % 2 == 0, 2, 6)
@@ -85,14 +79,14 @@ def test_the_loop_rule_skips_a_policy_with_memory():
     class Counting(EastWest):  # the same moves, from a step counter: state, not the observation
         memoryless = False
 
-        def reset(self, worlds, diagonal):
+        def reset(self, worlds, diagonal, first_index=0):
             self.t = 0
 
         def act(self, obs, episodes):
             self.t += 1
             return np.full(len(episodes), 2 if self.t % 2 else 6)
 
-    class Undeclared:  # no attribute: treated as having memory (the safe default)
+    class Undeclared(Policy):  # declares nothing: the base's default, not memoryless (the safe one)
         name = "undeclared"
         reset, act = Counting.reset, Counting.act
 
@@ -293,7 +287,7 @@ def test_expert_is_perfect_in_physics():
 def test_noisy_physics_sensors_are_reproducible():
     import physics
 
-    config = EvalConfig(backend="physics", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    config = EvalConfig(backend="physics", options=physics.PhysicsConfig(sensor_noise_std=0.2))
     worlds = eval_worlds(WorldConfig(diagonal="no-corner-cut"), 5, seed=2)
     a, b = (run_episodes(ExpertPolicy(), worlds, config) for _ in range(2))
     assert all(np.array_equal(np.array(x.sensors), np.array(y.sensors)) for x, y in zip(a, b))

@@ -321,7 +321,7 @@ def test_noise_streams_depend_on_seed_and_index():
     w = GridWorld.from_ascii(CORRIDOR)
     from gridnav.evaluate import EvalConfig
 
-    ev = EvalConfig(backend="physics", physics=PhysicsConfig(sensor_noise_std=0.1, heading_noise_std=0.1))
+    ev = EvalConfig(backend="physics", options=PhysicsConfig(sensor_noise_std=0.1, heading_noise_std=0.1))
     a, b, c = make_backend(w, ev, 7, 3), make_backend(w, ev, 7, 3), make_backend(w, ev, 8, 3)
     ra, rb, rc = a.read_sensors(), b.read_sensors(), c.read_sensors()
     assert np.array_equal(ra, rb) and not np.array_equal(ra, rc)

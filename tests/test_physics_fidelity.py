@@ -228,7 +228,7 @@ def test_closed_loop_study_on_the_three_settings():
                                                     "collision_rate": 0.0}
     # the physics column is the noiseless world, whatever noise the study's config carries
     ref, _ = evaluate(ExpertPolicy(), replace(wc, diagonal="no-corner-cut"), 6, 5,
-                      EvalConfig(backend="physics", diagonal="no-corner-cut", physics=PhysicsConfig()))
+                      EvalConfig(backend="physics", diagonal="no-corner-cut", options=PhysicsConfig()))
     assert ref["success_rate"] == r["policies"]["expert"]["physics"]["success_rate"]
     noisy = cfg.noisy(PhysicsConfig())
     assert (noisy.sensor_noise_std, noisy.speed_noise_std, noisy.heading_noise_std) == (0.05, 0.1, 0.05)

@@ -100,7 +100,7 @@ def test_physics_evaluation_through_ray_equals_local(cluster):
     import physics
 
     _, executor = cluster
-    config = EvalConfig(backend="physics", diagonal="no-corner-cut", physics=physics.PhysicsConfig(sensor_noise_std=0.2))
+    config = EvalConfig(backend="physics", diagonal="no-corner-cut", options=physics.PhysicsConfig(sensor_noise_std=0.2))
     from gridnav.world import WorldConfig
 
     world = WorldConfig(size=12, diagonal="no-corner-cut", min_start_goal_distance=5.0)

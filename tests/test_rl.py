@@ -222,7 +222,7 @@ def test_physics_train_save_reload_acts_identically(tmp_path, algo, env_id):
         assert np.abs(got).max() <= 1.0 and np.unique(got[:, 0]).size > 10
         with pytest.raises(ConfigError, match="moves"):
             RLPolicy.load(out)
-        from gridnav.rl import evaluate_continuous
+        from physics.continuous import evaluate_continuous
 
         s1, e1 = evaluate_continuous(out, n_worlds=4, seed=3, batch=3)
         s2, e2 = evaluate_continuous(net, n_worlds=4, seed=3, env_kwargs=env)
@@ -241,7 +241,7 @@ def test_physics_evaluation_drives_the_body_the_policy_was_trained_with(tmp_path
     env = {"features": "dist+dir", "max_episode_steps": 25, "physics": phys}
     res = train(RLConfig(algo="ppo", env_id=PHYS, env=env, steps=256, n_envs=2, n_steps=128, batch_size=64, n_epochs=1))
     out = res.save(tmp_path / "pol")
-    assert RLPolicy.load(out).physics == phys
+    assert RLPolicy.load(out).env_extras["physics"] == phys
     assert main(["evaluate", "--policy", str(out), "--backend", "physics", "--worlds", "8", "--seed", "1",
                  "--json", str(tmp_path / "m.json")]) == 0
     got = json.loads((tmp_path / "m.json").read_text())
@@ -249,7 +249,7 @@ def test_physics_evaluation_drives_the_body_the_policy_was_trained_with(tmp_path
     world = WorldConfig(diagonal="no-corner-cut")
 
     def summary(**physics_kw):
-        cfg = EvalConfig(backend="physics", physics=physics.PhysicsConfig(**physics_kw))
+        cfg = EvalConfig(backend="physics", options=physics.PhysicsConfig(**physics_kw))
         return evaluate(RLPolicy.load(out), world, worlds=8, seed=1, config=cfg)[0]
 
     trained, default = summary(**phys), summary()

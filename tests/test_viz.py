@@ -450,7 +450,7 @@ def test_sphere_radius_is_the_physics_agent_radius(world):
     ep = run_episodes(ExpertPolicy(), [world], cfg)
     (plain,) = build_tracks(ep, cfg, with_physics=False)
     assert plain.radius == physics.PhysicsConfig().agent_radius
-    small = EvalConfig(backend="physics", physics=physics.PhysicsConfig(agent_radius=0.2))
+    small = EvalConfig(backend="physics", options=physics.PhysicsConfig(agent_radius=0.2))
     (t,) = build_tracks(run_episodes(ExpertPolicy(), [world], small), small)
     assert t.radius == 0.2
 
@@ -606,7 +606,7 @@ class _North:
 
     name = "north"
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         pass
 
     def act(self, obs, episodes):

@@ -369,10 +369,10 @@ def build_track(episode, backend: str = "grid", expert_rule: str = "free", physi
 
 def build_tracks(episodes, config=None, with_physics: bool = True, disagree_tol: float = DISAGREE_TOL) -> list[Track]:
     """:func:`build_track` for episodes run under ``config`` (a gridnav.evaluate.EvalConfig;
-    None: its defaults), which names the backend, the expert's rule and the physics config."""
+    None: its defaults), which names the backend, the expert's rule and the backend's options."""
     if config is None:
         from gridnav.evaluate import EvalConfig
 
         config = EvalConfig()
-    return [build_track(e, config.backend, config.expert_rule, config.physics, with_physics, disagree_tol)
+    return [build_track(e, config.backend, config.expert_rule, config.options, with_physics, disagree_tol)
             for e in episodes]

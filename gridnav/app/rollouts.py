@@ -48,7 +48,7 @@ def cmd_evaluate(args) -> int:
     policy = load_policy(args.policy, args.seed, args.features)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
                         loop_window=args.loop_window, rays=policy_rays(policy, args.rays),
-                        physics=_trained_physics(policy) if args.backend == "physics" else None)
+                        options=_trained_physics(policy) if args.backend == "physics" else None)
     world = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     progress = Progress("evaluate", "episode")
     try:
@@ -72,7 +72,7 @@ def cmd_evaluate(args) -> int:
 def _trained_physics(policy):
     """The physics.PhysicsConfig a policy was trained in (an RL policy of a physics env with
     non-default ``physics`` settings), so the evaluation drives the same body; None: the defaults."""
-    settings = getattr(policy, "physics", None)
+    settings = getattr(policy, "env_extras", {}).get("physics")
     if settings is None:
         return None
     from physics import PhysicsConfig
@@ -92,7 +92,7 @@ def _refuse_continuous(spec: str) -> None:
         return
     if isinstance(meta, dict) and meta.get("format") == "gridnav-rl-policy" and meta.get("kind") == "box":
         raise UsageError(f"--policy: {spec!r} is a continuous-command policy ({meta.get('env')}); evaluate's closed "
-                         "loop takes the 8 moves: score it with gridnav.rl.evaluate_continuous")
+                         "loop takes the 8 moves: score it with physics.continuous.evaluate_continuous")
 
 
 def _rollout_flags(p, episodes: int, most: int = 10**5):

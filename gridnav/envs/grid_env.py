@@ -104,6 +104,11 @@ class GridNavEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
+    @classmethod
+    def check_kwargs(cls, kwargs: dict) -> None:
+        """ConfigError for bad keyword arguments, without building a world."""
+        GridNavConfig(**kwargs)
+
     def __init__(self, render_mode: str | None = None, **kwargs):
         self.config = GridNavConfig(**kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

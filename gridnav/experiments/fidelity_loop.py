@@ -96,8 +96,8 @@ def closed_loop_study(config: ClosedLoopConfig, physics: PhysicsConfig, world: W
         model = fit(lambda: make_model(name, random_state=seed), config.features, data)
         policies.append(ModelPolicy(model, config.features, name))
     evals = {"grid": EvalConfig(backend="grid", diagonal=RULE),
-             "physics": EvalConfig(backend="physics", diagonal=RULE, physics=config.quiet(physics)),
-             "physics+noise": EvalConfig(backend="physics", diagonal=RULE, physics=config.noisy(physics))}
+             "physics": EvalConfig(backend="physics", diagonal=RULE, options=config.quiet(physics)),
+             "physics+noise": EvalConfig(backend="physics", diagonal=RULE, options=config.noisy(physics))}
     table, total, done = {}, len(policies) * len(SETTINGS), 0
     for policy in policies:
         row = table.setdefault(policy.name, {})

@@ -65,31 +65,55 @@ def _pct(v) -> str:
 
 def markdown_report(summary: dict) -> str:
     """The report as markdown."""
+    lines = ["# Grid vs physics fidelity", ""]
+    lines += _setup_lines(summary)
+    lines += _headline_lines(summary)
+    lines += _sensor_lines(summary)
+    lines += _cause_lines(summary)
+    lines += _confusion_lines(summary)
+    lines += _expert_lines(summary)
+    lines += _dynamics_lines(summary)
+    lines += closed_loop_lines(summary.get("closed_loop"))
+    lines += _label_lines(summary)
+    lines += _files_lines()
+    return "\n".join(lines)
+
+
+def _setup_lines(summary: dict) -> list[str]:
+    """The source and physics setup paragraphs."""
     src = summary["source"]
     p = summary["physics"]
-    lines = ["# Grid vs physics fidelity", ""]
     what = src.get("label") or src.get("kind", "?")
-    lines.append(f"Source: {what}; {summary['runs']} runs, {summary['states']} labelled states, "
-                 f"{summary['trajectory_samples']} trajectory samples ({summary['samples_per_move']} per arrived move), "
-                 f"seed {summary['seed']}.")
-    lines.append(f"Physics: a dynamic body of radius {p['agent_radius']:g} and mass {p.get('mass', float('nan')):g}, "
-                 f"friction {p.get('friction', float('nan')):g}; dt {p['dt']:g} s x {p['substeps']} sub-steps, "
-                 f"max speed {p['max_speed']:g} cells/s, max acceleration {p.get('max_accel', float('nan')):g} "
-                 f"cells/s^2; sensor range "
-                 f"{'unlimited' if p['sensor_range'] is None else format(p['sensor_range'], 'g')}, "
-                 f"ray radius {p['ray_radius']:g}; noise std: sensors {p['sensor_noise_std']:g} cells, "
-                 f"speed {p.get('speed_noise_std', 0.0):g}, heading {p.get('heading_noise_std', 0.0):g} rad.")
-    lines += ["", "## Headline", "", "| | axis rays | diagonal rays |", "| --- | --- | --- |",
-              f"| exact agreement at labelled states | {_pct(summary['axis_agreement'])} | {_pct(summary['diagonal_agreement'])} |",
-              f"| exact agreement along trajectories | {_pct(summary['trajectory_axis_agreement'])} | "
-              f"{_pct(summary['trajectory_diagonal_agreement'])} |", ""]
+    return [f"Source: {what}; {summary['runs']} runs, {summary['states']} labelled states, "
+            f"{summary['trajectory_samples']} trajectory samples ({summary['samples_per_move']} per arrived move), "
+            f"seed {summary['seed']}.",
+            f"Physics: a dynamic body of radius {p['agent_radius']:g} and mass {p.get('mass', float('nan')):g}, "
+            f"friction {p.get('friction', float('nan')):g}; dt {p['dt']:g} s x {p['substeps']} sub-steps, "
+            f"max speed {p['max_speed']:g} cells/s, max acceleration {p.get('max_accel', float('nan')):g} "
+            f"cells/s^2; sensor range "
+            f"{'unlimited' if p['sensor_range'] is None else format(p['sensor_range'], 'g')}, "
+            f"ray radius {p['ray_radius']:g}; noise std: sensors {p['sensor_noise_std']:g} cells, "
+            f"speed {p.get('speed_noise_std', 0.0):g}, heading {p.get('heading_noise_std', 0.0):g} rad."]
+
+
+def _headline_lines(summary: dict) -> list[str]:
+    """The headline section: agreement table, expert completion and changed labels."""
     ec = summary["expert_completion"]
     lab = summary["labels"]
-    lines += [f"Expert collision-free completion in physics: free {_pct(ec['free'])}, "
-              f"no-corner-cut {_pct(ec['no-corner-cut'])}.",
-              f"Labels of the free expert that are not optimal under no-corner-cut: {lab['changed']} of "
-              f"{lab['rows']} ({_pct(lab['changed_fraction'])}); {lab['illegal']} of them are squeezes that collide.",
-              ""]
+    return ["", "## Headline", "", "| | axis rays | diagonal rays |", "| --- | --- | --- |",
+            f"| exact agreement at labelled states | {_pct(summary['axis_agreement'])} | {_pct(summary['diagonal_agreement'])} |",
+            f"| exact agreement along trajectories | {_pct(summary['trajectory_axis_agreement'])} | "
+            f"{_pct(summary['trajectory_diagonal_agreement'])} |", "",
+            f"Expert collision-free completion in physics: free {_pct(ec['free'])}, "
+            f"no-corner-cut {_pct(ec['no-corner-cut'])}.",
+            f"Labels of the free expert that are not optimal under no-corner-cut: {lab['changed']} of "
+            f"{lab['rows']} ({_pct(lab['changed_fraction'])}); {lab['illegal']} of them are squeezes that collide.",
+            ""]
+
+
+def _sensor_lines(summary: dict) -> list[str]:
+    """One sensor agreement table per sample set, by ray direction."""
+    lines = []
     for s in SAMPLE_SETS:
         title = "labelled states (cell centres)" if s == "states" else "trajectory samples (between centres)"
         lines += [f"## Sensors at {title}", "",
@@ -100,20 +124,36 @@ def markdown_report(summary: dict) -> str:
             lines.append(f"| {group} | {st['n']} | {_pct(st['agreement'])} | {_pct(st['rounded_agreement'])} | "
                          f"{st['mean_abs_diff']:.4f} | {st['mean_diff']:+.4f} |")
         lines.append("")
-    lines += ["## Causes of disagreement", "", "| samples | kind | " + " | ".join(CAUSES) + " |",
-              "|" + " --- |" * (2 + len(CAUSES))]
+    return lines
+
+
+def _cause_lines(summary: dict) -> list[str]:
+    """The table of disagreement causes by sample set and ray kind."""
+    lines = ["## Causes of disagreement", "", "| samples | kind | " + " | ".join(CAUSES) + " |",
+             "|" + " --- |" * (2 + len(CAUSES))]
     for s in SAMPLE_SETS:
         for kind in KINDS:
             c = summary["causes"][s][kind]
             lines.append(f"| {s} | {kind} | " + " | ".join(str(c[x]) for x in CAUSES) + " |")
+    return lines
+
+
+def _confusion_lines(summary: dict) -> list[str]:
+    """The reading confusion matrix of diagonal rays at labelled states."""
     k = len(summary["confusion"]["states"]["diagonal"]) - 1
-    lines += ["", f"## Reading confusion, diagonal rays at labelled states (rows grid, columns physics; {k} = '>= {k}')", "",
-              "| grid \\ physics | " + " | ".join(str(j) for j in range(k + 1)) + " |", "|" + " --- |" * (k + 2)]
+    lines = ["", f"## Reading confusion, diagonal rays at labelled states (rows grid, columns physics; {k} = '>= {k}')", "",
+             "| grid \\ physics | " + " | ".join(str(j) for j in range(k + 1)) + " |", "|" + " --- |" * (k + 2)]
     for gi, row in enumerate(summary["confusion"]["states"]["diagonal"]):
         lines.append(f"| {gi} | " + " | ".join(str(v) for v in row) + " |")
-    lines += ["", "## The expert in physics", "",
-              "| rule | episodes | completed | completion | no path | moves | collisions | squeeze collisions | timeouts | unexpected |",
-              "|" + " --- |" * 10]
+    return lines
+
+
+def _expert_lines(summary: dict) -> list[str]:
+    """The expert replay table, one row per diagonal rule."""
+    ec = summary["expert_completion"]
+    lines = ["", "## The expert in physics", "",
+             "| rule | episodes | completed | completion | no path | moves | collisions | squeeze collisions | timeouts | unexpected |",
+             "|" + " --- |" * 10]
     for rule in RULES:
         e = summary["expert"][rule]
         lines.append(f"| {rule} | {e['episodes']} | {e['completed']} | {_pct(ec[rule])} | {e['no_path']} | {e['moves']} | "
@@ -121,37 +161,52 @@ def markdown_report(summary: dict) -> str:
     lines += ["", "Completion = episodes whose every move arrived / episodes with a path under the rule. A replay "
               "stops at its first failed move. 'unexpected' counts failures that are not squeezes plus squeezes "
               "that arrived (0 when the physics matches the no-corner-cut rule).", ""]
+    return lines
+
+
+def _dynamics_lines(summary: dict) -> list[str]:
+    """The expert's dynamics table (empty when the summary has none)."""
     dyn = summary.get("dynamics", {})
-    if dyn:
-        lines += ["## Dynamics of the expert in physics", "",
-                  f"The agent is a dynamic body (mass {p.get('mass', float('nan')):g}, max acceleration "
-                  f"{p.get('max_accel', float('nan')):g} cells/s^2); a move arrives when it settles within "
-                  f"{p.get('settle_tolerance', float('nan')):g} cells of the target centre.", "",
-                  "| rule | episodes | success | SPL | s per axis move | s per diagonal move | overshoot mean / max | "
-                  "settling error mean / max | contacts per episode |", "|" + " --- |" * 9]
-        for rule in RULES:
-            d = dyn[rule]
-            lines.append(f"| {rule} | {d['episodes']} | {_pct(d['success'])} | {d['spl']:.4f} | "
-                         f"{d['time_per_move_axis']:.3f} | {d['time_per_move_diagonal']:.3f} | "
-                         f"{d['overshoot_mean']:.4f} / {d['overshoot_max']:.4f} | "
-                         f"{d['settle_error_mean']:.4f} / {d['settle_error_max']:.4f} | {d['contacts_per_episode']:.3f} |")
-        lines += ["", "SPL = success x optimal length / max(travelled, optimal), travelled along the continuous "
-                  "trajectory (the returns after a collision included). Overshoot and settling error are in cells, "
-                  "over arrived moves; times in simulated seconds.", ""]
-    lines += closed_loop_lines(summary.get("closed_loop"))
-    lines += [
-              "## Labels: free vs no-corner-cut", "",
-              "| figure | value |", "| --- | --- |",
-              f"| labelled states of the free expert | {lab['rows']} |",
-              f"| label not optimal under no-corner-cut | {lab['changed']} ({_pct(lab['changed_fraction'])}) |",
-              f"| label is a squeeze (collides in physics) | {lab['illegal']} |",
-              f"| (cell, move) of the free path absent from the no-corner-cut path | {lab['path_rows_changed']} |",
-              f"| runs whose no-corner-cut path differs | {lab['runs_path_changed']} of {lab['runs']} |",
-              f"| runs with no no-corner-cut path | {lab['runs_no_path_no_corner_cut']} |",
-              "", "## Files", "",
-              "`figures.csv` (every figure above, long format), `confusion.csv` (all four confusion matrices), "
-              "`fidelity.json`, `agreement.png`, `causes.png`, `confusion.png`, `expert.png`.", ""]
-    return "\n".join(lines)
+    if not dyn:
+        return []
+    p = summary["physics"]
+    lines = ["## Dynamics of the expert in physics", "",
+             f"The agent is a dynamic body (mass {p.get('mass', float('nan')):g}, max acceleration "
+             f"{p.get('max_accel', float('nan')):g} cells/s^2); a move arrives when it settles within "
+             f"{p.get('settle_tolerance', float('nan')):g} cells of the target centre.", "",
+             "| rule | episodes | success | SPL | s per axis move | s per diagonal move | overshoot mean / max | "
+             "settling error mean / max | contacts per episode |", "|" + " --- |" * 9]
+    for rule in RULES:
+        d = dyn[rule]
+        lines.append(f"| {rule} | {d['episodes']} | {_pct(d['success'])} | {d['spl']:.4f} | "
+                     f"{d['time_per_move_axis']:.3f} | {d['time_per_move_diagonal']:.3f} | "
+                     f"{d['overshoot_mean']:.4f} / {d['overshoot_max']:.4f} | "
+                     f"{d['settle_error_mean']:.4f} / {d['settle_error_max']:.4f} | {d['contacts_per_episode']:.3f} |")
+    lines += ["", "SPL = success x optimal length / max(travelled, optimal), travelled along the continuous "
+              "trajectory (the returns after a collision included). Overshoot and settling error are in cells, "
+              "over arrived moves; times in simulated seconds.", ""]
+    return lines
+
+
+def _label_lines(summary: dict) -> list[str]:
+    """The table of free vs no-corner-cut label differences."""
+    lab = summary["labels"]
+    return ["## Labels: free vs no-corner-cut", "",
+            "| figure | value |", "| --- | --- |",
+            f"| labelled states of the free expert | {lab['rows']} |",
+            f"| label not optimal under no-corner-cut | {lab['changed']} ({_pct(lab['changed_fraction'])}) |",
+            f"| label is a squeeze (collides in physics) | {lab['illegal']} |",
+            f"| (cell, move) of the free path absent from the no-corner-cut path | {lab['path_rows_changed']} |",
+            f"| runs whose no-corner-cut path differs | {lab['runs_path_changed']} of {lab['runs']} |",
+            f"| runs with no no-corner-cut path | {lab['runs_no_path_no_corner_cut']} |",
+            ""]
+
+
+def _files_lines() -> list[str]:
+    """The closing list of the report's files."""
+    return ["## Files", "",
+            "`figures.csv` (every figure above, long format), `confusion.csv` (all four confusion matrices), "
+            "`fidelity.json`, `agreement.png`, `causes.png`, `confusion.png`, `expert.png`.", ""]
 
 
 def closed_loop_lines(cl: dict | None) -> list[str]:

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelFileError
+from ..evaluate import Policy
 from ..sensors import lattice_readings
 from ..validate import check_int, check_number
 
@@ -216,7 +217,7 @@ def mask_illegal(scores: np.ndarray, obs, rule: int) -> np.ndarray:
     return np.where(ok | ~ok.any(axis=1, keepdims=True), scores, -np.inf)
 
 
-class GRUPolicy:
+class GRUPolicy(Policy):
     """A GRU driving every episode of a batch; episode i keeps its own hidden state, first cell
     and previous move, so lockstep and one-at-a-time evaluation give the same moves."""
 
@@ -229,7 +230,7 @@ class GRUPolicy:
         invalid-action masking), else the argmax."""
         self.model, self.name, self.mask_blocked = model, name, mask_blocked
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         from ..directions import rule_code
 
         self._rule = rule_code(diagonal)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..directions import DX, DY, closest_to_bearing, from_delta, rule_code
+from ..evaluate import Policy
 from ..portable import norm
 from ..sensors import bearing
 from .beliefs import goal_cells, readings
@@ -192,7 +193,7 @@ class _Bug:
         return -1
 
 
-class Bug2Policy:
+class Bug2Policy(Policy):
     """Bug2 for every episode of a batch (one small state machine each); ``choose_side``,
     ``rehit`` and ``reverse_at_edge`` as in the module's text (off: the earlier version)."""
 
@@ -202,7 +203,7 @@ class Bug2Policy:
     def __init__(self, choose_side: bool = True, rehit: bool = True, reverse_at_edge: bool = True):
         self.choose_side, self.rehit, self.reverse_at_edge = choose_side, rehit, reverse_at_edge
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         self._rule = rule_code(diagonal)
         self._size = worlds[0].size if len(worlds) else 0
         self._bugs: list[_Bug | None] = [None] * len(worlds)

@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import ConfigError
-from ..evaluate import EvalConfig, ExpertPolicy, ModelPolicy, evaluate, run_episodes
+from ..evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes
 from .mapping import MappingPolicy
 
 EXPERTS = ("astar", "mapping")
@@ -51,7 +51,7 @@ class EpisodeLog:
                 np.array(self.executed, dtype=np.int64), np.array(self.labels, dtype=np.int64))
 
 
-class Recorder:
+class Recorder(Policy):
     """A Policy that drives the mixture of ``expert`` (share ``beta``) and ``learner`` (None:
     the expert alone) and logs every step with the expert's label."""
 
@@ -61,10 +61,10 @@ class Recorder:
         self.expert, self.learner, self.beta, self.seed = expert, learner, beta, seed
         self.name = "recorder"
 
-    def reset(self, worlds, diagonal):
-        self.expert.reset(worlds, diagonal)
+    def reset(self, worlds, diagonal, first_index=0):
+        self.expert.reset(worlds, diagonal, first_index)
         if self.learner is not None:
-            self.learner.reset(worlds, diagonal)
+            self.learner.reset(worlds, diagonal, first_index)
         self._rngs = [np.random.default_rng([self.seed, i]) for i in range(len(worlds))]
         self.logs = [EpisodeLog() for _ in worlds]
 
@@ -196,7 +196,7 @@ def memory_dagger(learner, config, expert: str = "astar",
         worlds = [rebuild_world(train, r) for r in range(train.runs)]
     size = worlds[0].size
     collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
-                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, physics=config.eval.physics)
+                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, options=config.eval.options)
     logs: list[EpisodeLog] = []
     out, model = [], None
     for i in range(config.iterations + 1):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..directions import closest_to_bearing, from_delta, rule_code
+from ..evaluate import Policy
 from ..expert import Workspace, search_kernel
 from .beliefs import BeliefMaps, goal_cells, readings
 
@@ -33,7 +34,7 @@ def free_neighbour_mask(reads: np.ndarray, rule: int) -> np.ndarray:
     return (ok * (1 << np.arange(8))).sum(axis=1)
 
 
-class MappingPolicy:
+class MappingPolicy(Policy):
     """A* on the robot's own optimistic occupancy map, replanned at every step.
 
     ``avoid_recent``: the robot's last this many cells (before the current one) are treated as
@@ -48,7 +49,7 @@ class MappingPolicy:
     def __init__(self, avoid_recent: int = 4):
         self.avoid_recent = int(avoid_recent)
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         self._recent = [[] for _ in worlds]
         self._rule = rule_code(diagonal)
         self._size = worlds[0].size if len(worlds) else 1

@@ -2,14 +2,13 @@
 
 ``train(RLConfig(...))`` -> TrainResult (a PolicyNet, the learning curve); ``result.save(dir)``
 writes safetensors + JSON; ``RLPolicy.load(dir)`` is a gridnav.evaluate Policy (the 8 moves);
-a continuous policy (SAC on gridnav/PhysicsNavContinuous-v0) is scored by ``evaluate_continuous``. Importing this
-package imports torch (it is not imported by ``import gridnav``).
+a continuous policy (SAC on gridnav/PhysicsNavContinuous-v0) is scored by the physics layer's
+``physics.continuous.evaluate_continuous``. Importing this package imports torch (it is not imported by ``import gridnav``).
 """
 
-from .continuous import evaluate_continuous
 from .config import ALGOS, RLConfig, check_algo_env, default_config
 from .policy import PolicyNet, RLPolicy, load_policy, save_policy
 from .train import LearningCurve, TrainResult, train
 
 __all__ = ["ALGOS", "RLConfig", "check_algo_env", "default_config", "PolicyNet", "RLPolicy", "load_policy", "save_policy", "LearningCurve",
-           "TrainResult", "train", "evaluate_continuous"]
+           "TrainResult", "train"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID
 from ..errors import ConfigError
 from ..validate import check_choice, check_int, check_number
 
@@ -18,8 +19,7 @@ ACTION_KINDS = {"ppo": ("discrete", "box"), "dqn": ("discrete",), "sac": ("box",
 TRAINABLE = {"discrete": ("ppo", "dqn"), "box": ("ppo", "sac")}
 """What :func:`gridnav.rl.train` trains, by action kind."""
 
-ENV_ACTIONS = {"gridnav/GridNav-v0": "discrete", "gridnav/PhysicsNav-v0": "discrete",
-               "gridnav/PhysicsNavContinuous-v0": "box"}
+ENV_ACTIONS = {GRID_ENV_ID: "discrete", PHYSICS_ENV_ID: "discrete", CONTINUOUS_ENV_ID: "box"}
 """Action kind of each gridnav environment ID (the physics ones are registered by ``physics``)."""
 
 
@@ -41,19 +41,15 @@ def check_algo_env(algo: str, env_id: str) -> str:
 
 
 def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
-    """ConfigError now for bad keyword arguments of ``env_id``: GridNavConfig's for the grid;
-    the physics envs are constructed through Gymnasium (configuration only: no world is built)."""
-    from ..envs.config import GridNavConfig
-
-    if env_id == "gridnav/GridNav-v0":
-        GridNavConfig(**kwargs)
-        return
+    """ConfigError now for bad keyword arguments of ``env_id``, by the ``check_kwargs`` of the
+    class Gymnasium's registry names for it (the layer that owns the env; no world is built)."""
     import gymnasium
+    from gymnasium.envs.registration import load_env_creator
 
     from ..envs import register_envs
 
     register_envs()
-    gymnasium.make(env_id, **kwargs).close()
+    load_env_creator(gymnasium.spec(env_id).entry_point).check_kwargs(dict(kwargs))
 
 
 def _default_env() -> dict:
@@ -71,7 +67,7 @@ class RLConfig:
     env: dict = field(default_factory=_default_env)
     """Keyword arguments of the environment (gridnav.envs.config.GridNavConfig's; the physics
     envs add ``physics`` and, continuous, ``control_period``, ``goal_radius``, ``progress_scale``)."""
-    env_id: str = "gridnav/GridNav-v0"
+    env_id: str = GRID_ENV_ID
     """Gymnasium ID of the environment."""
     steps: int = 200_000
     """Environment steps of training (summed over the parallel envs)."""
@@ -163,7 +159,7 @@ class RLConfig:
         return cls(**d)
 
 
-SAC_DEFAULTS = dict(env_id="gridnav/PhysicsNavContinuous-v0", steps=50_000, n_envs=1, learning_rate=3e-4,
+SAC_DEFAULTS = dict(env_id=CONTINUOUS_ENV_ID, steps=50_000, n_envs=1, learning_rate=3e-4,
                     batch_size=256, buffer_size=100_000, learning_starts=1000, train_freq=1, gradient_steps=1,
                     hidden=(64, 64))
 """The SAC settings of ``default_config("sac")`` (its env: the continuous physics one; one env, so

@@ -10,10 +10,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..envs import GRID_ENV_ID
 from ..envs.config import GridNavConfig, split_env_kwargs
 from ..envs.grid_env import observe
 from ..envs.worlds import world_tables
 from ..errors import ConfigError, ModelFileError
+from ..evaluate import Policy
 from ..features import feature_matrix
 from ..files import write_text_atomic
 from .preprocess import ObsTransform
@@ -107,7 +109,7 @@ def from_sb3(model, algo: str) -> PolicyNet:
 
 
 def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = None,
-                env_id: str = "gridnav/GridNav-v0") -> Path:
+                env_id: str = GRID_ENV_ID) -> Path:
     """Write ``policy.safetensors`` (the state dict: the linear layers) and ``policy.json``
     (format, architecture, the observation transform, env ID and kwargs, what trained
     it) into ``out_dir``; returns the directory. The JSON's float lists hold the float32
@@ -156,7 +158,7 @@ def load_policy(path) -> tuple[PolicyNet, dict]:
     return net.eval(), meta
 
 
-class RLPolicy:
+class RLPolicy(Policy):
     """A loaded RL policy as a gridnav.evaluate Policy: builds the env's observation from the
     evaluation's columns (feature sets) or from the world around the cell (``patch``)."""
 
@@ -165,13 +167,13 @@ class RLPolicy:
     def __init__(self, net: PolicyNet, env_kwargs: dict, name: str = "rl"):
         if net.kind != "discrete":
             raise ConfigError("policy", f"a {net.kind} policy",
-                              "a policy of the 8 moves (a continuous one runs in gridnav.rl.evaluate_continuous)")
+                              "a policy of the 8 moves (a continuous one runs in physics.continuous.evaluate_continuous)")
         self.net = net
         grid_kwargs, extras = split_env_kwargs(env_kwargs)
         self.env_config = GridNavConfig(**grid_kwargs)
-        # the physics env's ``physics`` argument it was trained with (a dict of PhysicsConfig's
-        # fields; None: the defaults): what `gridnav evaluate --backend physics` drives
-        self.physics = extras.get("physics")
+        # the env's keyword arguments beyond the grid's (a backend's settings it was trained
+        # with), for the layer that drives it to read
+        self.env_extras = extras
         self.name = name
 
     @classmethod
@@ -179,7 +181,7 @@ class RLPolicy:
         net, meta = load_policy(path)
         return cls(net, meta["env_kwargs"], name or f"rl-{meta['info'].get('algo', 'policy')}")
 
-    def reset(self, worlds, diagonal):
+    def reset(self, worlds, diagonal, first_index=0):
         if self.env_config.features == "patch":
             self._tables = [world_tables(w, diagonal) for w in worlds]
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from ..envs import GRID_ENV_ID
+
 
 class NativeVecEnv(VecEnv):
     """An SB3 VecEnv of ``num_envs`` ``env_id`` envs (default gridnav/GridNav-v0) with keyword
@@ -24,7 +26,7 @@ class NativeVecEnv(VecEnv):
     ``terminal_observation``.
     """
 
-    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0, env_id: str = "gridnav/GridNav-v0"):
+    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID):
         import gymnasium
 
         from ..envs import register_envs

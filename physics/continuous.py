@@ -2,8 +2,8 @@
 ``gridnav/PhysicsNavContinuous-v0``) in fresh evaluation worlds, through the environment itself.
 
 gridnav.evaluate's closed loop asks a policy for one of the 8 moves; a velocity command has no
-place there, so these episodes run in the continuous env (made by its Gymnasium ID: the core
-does not import physics) on the evaluation worlds of :func:`gridnav.evaluate.eval_worlds`, world
+place there, so these episodes run in the continuous env (:class:`physics.envs.PhysicsNavContinuousEnv`)
+on the evaluation worlds of :func:`gridnav.evaluate.eval_worlds`, world
 ``i`` with the physics noise streams ``noise_streams(seed, i)`` that the evaluation's physics
 backend gives world ``i``. The policy is asked row by row: a batched float32 matmul can differ
 in the last bit with the batch size, and the dynamics would amplify it, so the episodes do not
@@ -23,12 +23,14 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..evaluate import eval_worlds
-from ..expert import astar_with_cost
-from ..validate import check_int
+from gridnav.envs import CONTINUOUS_ENV_ID
+from gridnav.errors import ConfigError
+from gridnav.evaluate import eval_worlds
+from gridnav.expert import astar_with_cost
+from gridnav.rl.policy import PolicyNet, load_policy
+from gridnav.validate import check_int
 
-CONTINUOUS_ENV_ID = "gridnav/PhysicsNavContinuous-v0"
+from .envs import PhysicsNavContinuousEnv
 
 
 def evaluate_continuous(policy, n_worlds: int = 1000, seed: int = 0, env_kwargs: dict | None = None,
@@ -41,11 +43,6 @@ def evaluate_continuous(policy, n_worlds: int = 1000, seed: int = 0, env_kwargs:
     ``timeout_rate``, ``mean_steps``, ``mean_path_length`` (world units); each episode dict
     success, spl, collision, timeout, steps, path_length, optimal_cost.
     """
-    import gymnasium
-
-    from ..envs import register_envs
-    from .policy import PolicyNet, load_policy
-
     check_int("n_worlds", n_worlds, 1)
     check_int("batch", batch, 1)
     kwargs = {}
@@ -57,11 +54,10 @@ def evaluate_continuous(policy, n_worlds: int = 1000, seed: int = 0, env_kwargs:
     if policy.kind != "box":
         raise ConfigError("policy", "a policy of the 8 moves", "a continuous (box) policy; use gridnav.evaluate")
     kwargs.update(env_kwargs or {})
-    register_envs()
-    first = gymnasium.make(CONTINUOUS_ENV_ID, **kwargs).unwrapped
+    first = PhysicsNavContinuousEnv(**kwargs)
     worlds = eval_worlds(first.config.grid.world_config, n_worlds, seed)
     episodes: list[dict] = []
-    envs = [first] + [gymnasium.make(CONTINUOUS_ENV_ID, **kwargs).unwrapped for _ in range(min(batch, n_worlds) - 1)]
+    envs = [first] + [PhysicsNavContinuousEnv(**kwargs) for _ in range(min(batch, n_worlds) - 1)]
     for lo in range(0, n_worlds, batch):
         ids = list(range(lo, min(lo + batch, n_worlds)))
         obs = np.stack([envs[k].reset(seed=seed, options={"world": worlds[i], "noise": (seed, i)})[0]
