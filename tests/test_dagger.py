@@ -70,6 +70,41 @@ def test_dagger_dataset_grows_and_every_iteration_is_scored():
     assert [it.summary["episodes"] for it in its] == [20, 20, 20]
 
 
+class SpyExecutor:
+    """An executor (gridnav.parallel's protocol) that runs every job here and counts them."""
+
+    parallelism = 2
+
+    def __init__(self):
+        self.tasks = 0
+
+    def imap(self, fn, jobs):
+        for job in jobs:
+            self.tasks += 1
+            yield fn(job)
+
+
+def test_a_classifier_dagger_runs_its_work_on_the_executor_with_the_local_result():
+    config = DaggerConfig(train=DatasetConfig(runs=60, seed=1), iterations=1, eval_worlds=20)
+    spy = SpyExecutor()
+    there = dagger(small_rf, "dist+dir", config, executor=spy)
+    here = dagger(small_rf, "dist+dir", config)
+    assert spy.tasks >= 4  # the dataset, then each iteration's collection and scoring, in chunks
+    assert [(i.rows, i.summary) for i in there] == [(i.rows, i.summary) for i in here]
+
+
+@pytest.mark.parametrize("learner", [["--model", "gru"], ["--model", "rf", "--features", "egomap"],
+                                     ["--model", "rf", "--expert", "mapping"]])
+def test_a_memory_dagger_refuses_ray_up_front_in_one_line(tmp_path, capsys, learner):
+    from gridnav.app.cli import main
+
+    out = tmp_path / "x"
+    assert main(["dagger", *learner, "--walls", "3", "--ray", "127.0.0.1:1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gridnav: error: --ray:") and "memory learners" in err[0]
+    assert not out.exists()
+
+
 # DAgger against behaviour cloning, fixed setting: a 10-tree forest, 60 training runs, three
 # iterations (beta 0.5, 0.25, 0.125), 300 evaluation worlds, seed 0. Measured: behaviour cloning
 # (iteration 0, 699 rows) succeeds in 0.630 of the worlds, DAgger's iteration 3 (2844 rows) in

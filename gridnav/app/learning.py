@@ -149,6 +149,9 @@ def cmd_dagger(args) -> int:
         if args.rays not in (None, 8):
             raise UsageError(f"--rays: {args.rays}, but the memory learners (gru, egomap, --expert mapping) read "
                              "the 8 lattice rays; --rays is for a classifier with --expert astar")
+        if getattr(args, "ray", None) is not None:
+            raise UsageError("--ray: the memory learners (gru, egomap, --expert mapping) collect and train in this "
+                             "process; drop --ray, or use a classifier with --expert astar")
         return _memory_dagger(args)
     check_model_name(args.model)
     check_feature_set(args.features)
