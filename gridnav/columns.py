@@ -13,6 +13,7 @@ import numpy as np
 
 from .errors import ConfigError, DatasetError
 from .sensors import check_rays, sensor_columns
+from .validate import MAX_RUNS, MAX_SIZE
 
 SENSOR_COLUMNS = [f"sensor_{i}" for i in range(8)]
 PAPER_COLUMNS = ["timestamp", "run_id", "position_x", "position_y", *SENSOR_COLUMNS,
@@ -21,8 +22,6 @@ COLUMNS = PAPER_COLUMNS + ["optimal_actions"]
 DTYPES = {"timestamp": "int64", "run_id": "int64", "position_x": "int16", "position_y": "int16",
           **{c: "int16" for c in SENSOR_COLUMNS}, "distance_to_goal": "float64",
           "goal_direction": "float64", "action": "int8", "optimal_actions": "uint8"}
-MAX_SIZE = 1000
-"""The largest grid side WorldConfig allows; bounds the cell columns of a file without metadata."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +35,7 @@ class ColumnRule:
     lo: float
     hi: float | str
 
-    def bounds(self, size: int = MAX_SIZE, runs: int = 2**40) -> tuple[float, float, bool]:
+    def bounds(self, size: int = MAX_SIZE, runs: int = MAX_RUNS) -> tuple[float, float, bool]:
         """(lo, hi, hi_open) for a file of grid side ``size`` with ``runs`` runs."""
         hi = {"size-1": size - 1, "diagonal": (size - 1) * 2**0.5, "runs-1": runs - 1,
               "2pi": 2 * np.pi}.get(self.hi, self.hi) if isinstance(self.hi, str) else self.hi

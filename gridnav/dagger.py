@@ -29,7 +29,7 @@ from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, r
 from .expert import optimal_moves
 from .features import feature_matrix
 from .sensors import goal_features, grid_sensors
-from .validate import check_int, check_number
+from .validate import MAX_SEED, check_int, check_number
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class DaggerConfig:
         check_number("beta", self.beta, 0.0, 1.0)
         check_number("decay", self.decay, 0.0, 1.0)
         check_int("eval_worlds", self.eval_worlds, 1)
-        check_int("seed", self.seed, 0, 2**63 - 1)
+        check_int("seed", self.seed, 0, MAX_SEED)
         if not isinstance(self.train, DatasetConfig):
             raise ConfigError("train", self.train, "a DatasetConfig")
         if not isinstance(self.eval, EvalConfig):

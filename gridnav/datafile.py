@@ -209,7 +209,8 @@ def check_frame(df: pd.DataFrame, where: _Where, size: int, runs: int) -> pd.Dat
 def read_dataset(path: Path) -> pd.DataFrame:
     """The checked frame of the file at ``path`` (Parquet, or CSV by its suffix), with the
     validated metadata in ``attrs['gridnav']``; DatasetError if anything is off."""
-    from .dataset import MAX_SIZE, METADATA_KEY
+    from .dataset import METADATA_KEY
+    from .validate import MAX_RUNS, MAX_SIZE
 
     csv = path.suffix.lower() == ".csv"
     where = _Where(path, csv)
@@ -229,7 +230,7 @@ def read_dataset(path: Path) -> pd.DataFrame:
         raise
     except Exception as exc:  # any reader failure means: not a dataset we can read
         raise DatasetError(f"data: {str(path)!r} is not a readable gridnav dataset ({type(exc).__name__})") from None
-    size, runs = MAX_SIZE, 2**40
+    size, runs = MAX_SIZE, MAX_RUNS
     if meta is not None:
         size, runs = meta["config"]["world"]["size"], meta["config"]["runs"]
     out = check_frame(df, where, size, runs)

@@ -22,10 +22,10 @@ from .errors import ConfigError
 from .expert import distance_field, optimal_moves
 from .portable import norm
 from .sensors import check_rays, goal_features
+from .streams import EVAL_STREAM
 from .validate import check_choice, check_int, check_number
 from .world import GridWorld, WorldConfig, generate_world
 
-EVAL_STREAM = 0x6576616C  # "eval"
 OUTCOMES = ("success", "collision", "loop", "timeout")
 ON_COLLISION = ("end", "stay")
 DEVIATION_BUCKETS = ("0-1", "2-3", "4+")

@@ -8,6 +8,17 @@ from numbers import Integral, Real
 
 from .errors import ConfigError
 
+MAX_SIZE = 1000
+"""The largest grid side (WorldConfig, the environments, the CLI); bounds the cell columns of a
+dataset file without metadata."""
+MAX_RUNS = 2**40
+"""The most runs a DatasetConfig (and so a dataset file) holds."""
+MAX_SEED = 2**63 - 1
+"""The largest root seed (a SeedSequence entropy) of datasets, evaluations and DAgger."""
+MAX_MODEL_SEED = 2**32 - 1
+"""The largest seed of a model's fit (scikit-learn's random_state), so of ``train``, ``dagger``
+and the experiments, which seed their models with it."""
+
 
 def _interval(lo, hi, lo_open: bool, hi_open: bool) -> str:
     def fmt(v):

@@ -15,7 +15,7 @@ from numba import njit
 from .directions import DIAGONAL_RULES, rule_code
 from .errors import ConfigError, MapError, WorldGenerationError
 from .expert import Workspace, search_kernel
-from .validate import check_choice, check_int, check_number
+from .validate import MAX_SIZE, check_choice, check_int, check_number
 
 PAIR_CANDIDATES = 16
 """Start/goal candidate pairs drawn per attempt (rejection sampling on one world)."""
@@ -48,7 +48,7 @@ class WorldConfig:
     """Worlds drawn before giving up with WorldGenerationError."""
 
     def __post_init__(self):
-        check_int("size", self.size, 2, 1000)
+        check_int("size", self.size, 2, MAX_SIZE)
         check_number("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
         check_int("wall_count", self.wall_count, 0)
         check_int("wall_min_len", self.wall_min_len, 1)

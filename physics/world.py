@@ -45,6 +45,7 @@ import pymunk
 from gridnav.backend import Outcome
 from gridnav.directions import DX, DY
 from gridnav.errors import ConfigError
+from gridnav.streams import NOISE_STREAM
 from gridnav.validate import check_number
 from gridnav.world import GridWorld
 
@@ -91,7 +92,6 @@ class DriveResult:
     """Contacts still open at the end."""
 
 
-NOISE_STREAM = 0x6E6F6973  # "nois"
 
 
 def noise_streams(seed: int, index: int) -> tuple[np.random.Generator, np.random.Generator]:

@@ -115,3 +115,10 @@ def test_a_stream_continues_across_fills():
     fill_random(st, a)
     fill_random(st, b)
     assert np.array_equal(np.concatenate([a, b]), _numpy_generator(5, 3).random(20))
+
+
+def test_stream_words_are_distinct_and_spell_their_names():
+    from gridnav.streams import STREAMS
+
+    assert len(set(STREAMS.values())) == len(STREAMS)
+    assert {int.from_bytes(name.encode(), "big"): name for name in STREAMS} == {v: k for k, v in STREAMS.items()}

@@ -12,6 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import GridnavError
+from ..validate import MAX_MODEL_SEED, MAX_SEED, MAX_SIZE
 
 
 class UsageError(GridnavError):
@@ -29,8 +30,6 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-SEED_MAX = 2**63 - 1
-"""Largest seed any command takes (a SeedSequence entropy; train's is 2**32 - 1, scikit-learn's)."""
 
 
 def _parse_int(text: str) -> int:
@@ -89,12 +88,14 @@ LOOP_WINDOW_MAX = 10**6
 runs = int_in(1, RUNS_MAX, "runs")
 worlds = int_in(1, WORLDS_MAX, "worlds")
 walls = int_in(0, WALLS_MAX, "wall_count")
-size = int_in(2, 1000, "size")
+size = int_in(2, MAX_SIZE, "size")
 workers = int_in(1, WORKERS_MAX, "workers")
 loop_window = int_in(0, LOOP_WINDOW_MAX, "loop_window")
 probability = number_in(0.0, 1.0, field="obstacle_prob")
-seed = int_in(0, SEED_MAX, "seed")
-"""An argparse type: a seed, 0 <= seed <= 2**63 - 1."""
+seed = int_in(0, MAX_SEED, "seed")
+"""An argparse type: a root seed, 0 <= seed <= MAX_SEED (2**63 - 1)."""
+model_seed = int_in(0, MAX_MODEL_SEED)
+"""An argparse type: the seed of a model's fit, 0 <= seed <= MAX_MODEL_SEED (2**32 - 1)."""
 
 def rays(text: str) -> int:
     """An argparse type: a ray count of :data:`gridnav.sensors.RAYS` (8, 16 or 32)."""

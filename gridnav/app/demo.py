@@ -10,7 +10,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from .args import check_out_folder, dataset_config_from_args, int_in, register_backends, runs, worlds
+from .args import check_out_folder, dataset_config_from_args, int_in, model_seed, register_backends, runs, worlds
 from .reports import demo_results, describe_dataset, results_tables
 
 
@@ -21,7 +21,7 @@ def parser_demo(sub):
     p.add_argument("--models", default="rf,mlp", help="comma-separated models to train (default rf,mlp)")
     p.add_argument("--worlds", type=worlds, default=300, help="evaluation worlds per backend")
     p.add_argument("--episodes", type=int_in(1, 1000), default=3, help="episodes in the recording and the video")
-    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
+    p.add_argument("--seed", type=model_seed, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/demo"))
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .args import (
     UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_out_folder, executor_from_args, int_in,
-    model_params, number_in, out_file, register_backends, runs, trainable_split, walls, workers, worlds,
+    model_params, model_seed, number_in, out_file, register_backends, runs, trainable_split, walls, workers, worlds,
 )
 from .reports import dagger_report, write_dagger_report
 
@@ -20,7 +20,7 @@ def parser_train(sub):
     p.add_argument("--model", required=True, help="rf, xgb, logreg, svm, nb, knn or mlp")
     p.add_argument("--features", default="dist+dir", help="dist, dist+dir (default) or dist+dir-sincos")
     p.add_argument("--split", default="row", help="row (the paper's protocol, default) or world (by run_id)")
-    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=42, help="split and model seed (default 42, the paper's)")
+    p.add_argument("--seed", type=model_seed, default=42, help="split and model seed (default 42, the paper's)")
     p.add_argument("--test-size", type=number_in(0.0, 1.0, True, True), default=0.2)
     p.add_argument("--stratify", action="store_true", help="row split stratified by action (the paper's text)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="model parameter, e.g. hidden_layers=[64,32]")
@@ -121,7 +121,7 @@ def parser_dagger(sub):
     p.add_argument("--beta", type=number_in(0.0, 1.0), default=0.5, help="expert share of the mixture in iteration 1")
     p.add_argument("--decay", type=number_in(0.0, 1.0), default=0.5, help="beta's factor per iteration")
     p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
-    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
+    p.add_argument("--seed", type=model_seed, default=0)
     p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
     add_rays_flag(p, "of the classifier's data and rollouts (default 8; the memory learners read the 8 lattice rays)")
     add_ray_flag(p)

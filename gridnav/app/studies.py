@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .args import (
     Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
-    executor_from_args, int_in, number_in, out_file, runs, seed, workers,
+    executor_from_args, int_in, model_seed, number_in, out_file, runs, seed, workers,
 )
 
 
@@ -155,7 +155,7 @@ def parser_reproduce(sub):
     p.add_argument("--split", help="row (the paper's protocol, default), world (the honest table) or both; "
                                    "a later run merges into the same report")
     p.add_argument("--models", help="comma-separated subset of rf,xgb,logreg,svm,nb,knn,mlp (table3)")
-    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=42)
+    p.add_argument("--seed", type=model_seed, default=42)
     p.add_argument("--workers", type=workers, help="worker processes (default: all cores)")
     p.add_argument("--runs", type=runs, help="shrink every dataset to this many runs (a smoke test)")
     p.add_argument("--overfit-check", action="store_true",

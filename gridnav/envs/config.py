@@ -12,7 +12,7 @@ from ..directions import DIAGONAL_RULES
 from ..errors import ConfigError
 from ..features import FEATURE_SETS, feature_columns
 from ..sensors import check_rays
-from ..validate import check_choice, check_int, check_number
+from ..validate import MAX_SIZE, check_choice, check_int, check_number
 from ..world import WorldConfig
 
 OBSERVATIONS = tuple(FEATURE_SETS) + ("patch",)
@@ -70,7 +70,7 @@ class GridNavConfig:
     observation starts with that many readings (16 or 32: float readings, not counts)."""
 
     def __post_init__(self):
-        check_int("size", self.size, 2, 1000)
+        check_int("size", self.size, 2, MAX_SIZE)
         check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
         check_choice("features", self.features, OBSERVATIONS)
         check_int("patch_size", self.patch_size, 3, 2 * self.size + 1)

@@ -18,15 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..evaluate import EVAL_STREAM
+from ..streams import ENV_STREAM
 from ..expert import distance_field, optimal_moves
 from ..features import FEATURE_SETS, SENSORS, feature_matrix
 from ..sensors import goal_features, grid_sensors
 from ..world import GridWorld, WorldConfig, generate_world
 
-ENV_STREAM = 0x656E7673  # "envs"
-"""First spawn-key word of environment worlds (evaluation uses EVAL_STREAM = "eval")."""
-assert ENV_STREAM != EVAL_STREAM
 
 FRESH_KEYS = 2 ** 62
 """World indices a ``num_worlds=0`` environment draws from (a collision is negligible)."""

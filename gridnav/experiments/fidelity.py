@@ -49,6 +49,7 @@ from gridnav.dataset import DatasetConfig, dataset_config, generate_dataset
 from gridnav.directions import STEP_LENGTH
 from gridnav.errors import ConfigError, NoPathError
 from gridnav.sensors import grid_sensors
+from gridnav.streams import ACTUATION_STREAM
 from gridnav.world import GridWorld
 
 from physics.config import PhysicsConfig
@@ -68,7 +69,6 @@ __all__ = ["FidelityConfig", "FidelityResult", "compute_fidelity", "run_fidelity
            "confusion_table", "ClosedLoopConfig", "RULES", "SAMPLE_SETS", "KINDS", "CAUSES"]
 
 ProgressFn = Callable[[int, int], None]
-ACTUATION_STREAM = 0x616374  # "act": spawn key of the replays' actuation noise stream
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from ..directions import NAMES, closest_to_bearing
 from ..errors import ConfigError, DatasetError
 from ..features import FEATURE_SETS, NEEDED_COLUMNS, check_feature_set, feature_matrix
 from ..models import check_model_name, fit_model, make_model, predict_model
+from ..validate import MAX_MODEL_SEED, check_int
 
 SPLITS: tuple[str, ...] = ("row", "world")
 ProgressFn = Callable[[int, int, str], None]
@@ -59,8 +60,7 @@ class TrainConfig:
         check_feature_set(self.features)
         if self.split not in SPLITS:
             raise ConfigError("split", self.split, "one of " + ", ".join(SPLITS))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 2**32:
-            raise ConfigError("seed", self.seed, "an integer in [0, 2**32 - 1]")
+        check_int("seed", self.seed, 0, MAX_MODEL_SEED)
         if isinstance(self.test_size, bool) or not isinstance(self.test_size, (int, float)) or not 0.0 < self.test_size < 1.0:
             raise ConfigError("test_size", self.test_size, "a number in (0, 1)")
         if self.stratify and self.split != "row":

@@ -39,6 +39,52 @@ def _seed_from(random_state) -> int:
     raise ValueError(f"random_state: {random_state!r} is not None, an int or a numpy Generator")
 
 
+def _init_linears(torch, sizes, seed) -> list:
+    """Linear layers ``sizes[i] -> sizes[i + 1]``, torch's default init drawn from a generator seeded ``seed``."""
+    gen = torch.Generator(device="cpu").manual_seed(seed)
+    linears = []
+    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        lin = torch.nn.utils.skip_init(torch.nn.Linear, fan_in, fan_out)  # no draw from torch's global RNG
+        bound = 1.0 / np.sqrt(fan_in)  # the bounds of torch's default Linear init, drawn from our generator
+        with torch.no_grad():
+            lin.weight.copy_(torch.empty(fan_out, fan_in).uniform_(-bound, bound, generator=gen))
+            lin.bias.copy_(torch.empty(fan_out).uniform_(-bound, bound, generator=gen))
+        linears.append(lin)
+    return linears
+
+
+def _stack(torch, linears):
+    """The network: ``linears`` in order with a ReLU between consecutive layers."""
+    mods = []
+    for i, lin in enumerate(linears):
+        mods.append(lin)
+        if i < len(linears) - 1:
+            mods.append(torch.nn.ReLU())
+    return torch.nn.Sequential(*mods)
+
+
+def _as_tensors(torch, X, y_idx, idx, device) -> tuple:
+    """Rows ``idx`` of ``X`` and of the class indices ``y_idx`` as tensors on ``device``."""
+    return (torch.from_numpy(np.ascontiguousarray(X[idx])).to(device),
+            torch.from_numpy(y_idx[idx].astype(np.int64)).to(device))
+
+
+def _train_epoch(torch, net, opt, loss_fn, Xt, yt, rng, bs, device) -> float:
+    """One pass over (Xt, yt) in minibatches of ``bs`` shuffled by ``rng``; returns the summed loss."""
+    net.train()
+    n_tr = Xt.shape[0]
+    perm = torch.from_numpy(rng.permutation(n_tr)).to(device)
+    total = torch.zeros((), device=device)
+    for start in range(0, n_tr, bs):
+        idx = perm[start:start + bs]
+        opt.zero_grad(set_to_none=True)
+        loss = loss_fn(net(Xt[idx]), yt[idx])
+        loss.backward()
+        opt.step()
+        total += loss.detach() * len(idx)
+    return float(total)
+
+
 class TorchMLPClassifier(ClassifierMixin, BaseEstimator):
     """ReLU MLP classifier trained with Adam and early stopping (scikit-learn estimator).
 
@@ -140,67 +186,57 @@ class TorchMLPClassifier(ClassifierMixin, BaseEstimator):
             torch.set_num_threads(threads)
 
     def _fit(self, torch, layers, X, y):
+        """Fit on (X, y) with ``torch``: split, initialise, train, and keep the best epoch's weights."""
         X, y = validate_data(self, X, y, dtype=np.float32)
         check_classification_targets(y)
         self.classes_, y_idx = np.unique(y, return_inverse=True)
         seed = _seed_from(self.random_state)
         rng = np.random.Generator(np.random.PCG64(seed))
         device = ("cuda" if torch.cuda.is_available() else "cpu") if self.device == "auto" else self.device
-        n = X.shape[0]
+        val_idx, tr_idx = self._split(rng, X.shape[0])
+        linears = _init_linears(torch, (X.shape[1], *layers, len(self.classes_)), seed)
+        net = _stack(torch, linears).to(device)
+        train = _as_tensors(torch, X, y_idx, tr_idx, device)
+        val = _as_tensors(torch, X, y_idx, val_idx, device)
+        bs = min(int(self.batch_size), train[0].shape[0])
+        opt = self._optimizer(torch, linears, bs)
+        best_state, best_epoch, best_loss, epoch = self._train(torch, net, opt, rng, train, val, bs, device)
+        self.coefs_ = [best_state[2 * i].numpy().T.copy() for i in range(len(linears))]
+        self.intercepts_ = [best_state[2 * i + 1].numpy().copy() for i in range(len(linears))]
+        self.n_epochs_ = epoch
+        self.best_epoch_ = best_epoch
+        self.best_validation_loss_ = float(best_loss) if len(val_idx) else None
+        self.device_ = device
+        return self
+
+    def _split(self, rng, n: int) -> tuple:
+        """Row indices shuffled by ``rng`` as (validation, training); none held out without early stopping."""
         n_val = int(round(self.validation_fraction * n)) if self.early_stopping else 0
         if n_val < 1 or n - n_val < 1:
             n_val = 0  # too few rows to hold any out: train on all of them
         order = rng.permutation(n)
-        val_idx, tr_idx = order[:n_val], order[n_val:]
+        return order[:n_val], order[n_val:]
 
-        gen = torch.Generator(device="cpu").manual_seed(seed)
-        sizes = (X.shape[1], *layers, len(self.classes_))
-        linears = []
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
-            lin = torch.nn.utils.skip_init(torch.nn.Linear, fan_in, fan_out)  # no draw from torch's global RNG
-            bound = 1.0 / np.sqrt(fan_in)  # the bounds of torch's default Linear init, drawn from our generator
-            with torch.no_grad():
-                lin.weight.copy_(torch.empty(fan_out, fan_in).uniform_(-bound, bound, generator=gen))
-                lin.bias.copy_(torch.empty(fan_out).uniform_(-bound, bound, generator=gen))
-            linears.append(lin)
-        mods = []
-        for i, lin in enumerate(linears):
-            mods.append(lin)
-            if i < len(linears) - 1:
-                mods.append(torch.nn.ReLU())
-        net = torch.nn.Sequential(*mods).to(device)
-        params = list(net.parameters())
-        loss_fn = torch.nn.CrossEntropyLoss()
-
-        Xt = torch.from_numpy(np.ascontiguousarray(X[tr_idx])).to(device)
-        yt = torch.from_numpy(y_idx[tr_idx].astype(np.int64)).to(device)
-        Xv = torch.from_numpy(np.ascontiguousarray(X[val_idx])).to(device)
-        yv = torch.from_numpy(y_idx[val_idx].astype(np.int64)).to(device)
-        n_tr = Xt.shape[0]
-        bs = min(int(self.batch_size), n_tr)
-        # L2 on the weights only, as scikit-learn's MLP: gradient (weight_decay / batch) * w
+    def _optimizer(self, torch, linears, bs: int):
+        """Adam over ``linears``, L2 on the weights only as scikit-learn's MLP: gradient (weight_decay / batch) * w."""
         groups = [{"params": [m.weight for m in linears], "weight_decay": float(self.weight_decay) / bs},
                   {"params": [m.bias for m in linears], "weight_decay": 0.0}]
         try:  # the fused kernel is ~3x faster per step for nets this small
-            opt = torch.optim.Adam(groups, lr=float(self.learning_rate), fused=True)
+            return torch.optim.Adam(groups, lr=float(self.learning_rate), fused=True)
         except (RuntimeError, TypeError):  # pragma: no cover - older torch or unsupported device
-            opt = torch.optim.Adam(groups, lr=float(self.learning_rate))
+            return torch.optim.Adam(groups, lr=float(self.learning_rate))
 
+    def _train(self, torch, net, opt, rng, train, val, bs: int, device):
+        """Train to ``max_epochs`` or early stop; returns (best parameters, best epoch, best val. loss, epochs run)."""
+        (Xt, yt), (Xv, yv) = train, val
+        n_tr, n_val = Xt.shape[0], Xv.shape[0]
+        params = list(net.parameters())
+        loss_fn = torch.nn.CrossEntropyLoss()
         best_loss, best_state, best_epoch, bad = np.inf, None, 0, 0
         self.loss_curve_, self.validation_loss_curve_ = [], []
         epoch = 0
         for epoch in range(1, int(self.max_epochs) + 1):
-            net.train()
-            perm = torch.from_numpy(rng.permutation(n_tr)).to(device)
-            total = torch.zeros((), device=device)
-            for start in range(0, n_tr, bs):
-                idx = perm[start:start + bs]
-                opt.zero_grad(set_to_none=True)
-                loss = loss_fn(net(Xt[idx]), yt[idx])
-                loss.backward()
-                opt.step()
-                total += loss.detach() * len(idx)
-            self.loss_curve_.append(float(total) / n_tr)
+            self.loss_curve_.append(_train_epoch(torch, net, opt, loss_fn, Xt, yt, rng, bs, device) / n_tr)
             if n_val:
                 net.eval()
                 with torch.no_grad():
@@ -216,13 +252,7 @@ class TorchMLPClassifier(ClassifierMixin, BaseEstimator):
         if best_state is None:
             best_state = [p.detach().cpu().clone() for p in params]
             best_epoch = epoch
-        self.coefs_ = [best_state[2 * i].numpy().T.copy() for i in range(len(linears))]
-        self.intercepts_ = [best_state[2 * i + 1].numpy().copy() for i in range(len(linears))]
-        self.n_epochs_ = epoch
-        self.best_epoch_ = best_epoch
-        self.best_validation_loss_ = float(best_loss) if n_val else None
-        self.device_ = device
-        return self
+        return best_state, best_epoch, best_loss, epoch
 
     # -- prediction -------------------------------------------------------------------------
     def _forward(self, X) -> np.ndarray:
