@@ -47,7 +47,7 @@ from .interrupts import deferred
 from .interrupts import check as check_interrupt
 from .parallel.processes import ProcessPool
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
-from .validate import check_choice, check_int
+from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
 from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; its names stay importable from here)
     COLUMN_RULES, COLUMNS, DTYPES, FLOAT_SENSOR, MAX_SIZE, PAPER_COLUMNS, SENSOR_COLUMNS, ColumnRule, column_rules,
@@ -83,8 +83,8 @@ class DatasetConfig:
     def __post_init__(self):
         check_choice("expert", self.expert, EXPERTS)
         check_rays(self.rays)
-        check_int("runs", self.runs, 1, 2**40)
-        check_int("seed", self.seed, 0, 2**63 - 1)
+        check_int("runs", self.runs, 1, MAX_RUNS)
+        check_int("seed", self.seed, 0, MAX_SEED)
         check_int("workers", self.workers, 1, 256)
         if not isinstance(self.world, WorldConfig):
             raise ConfigError("world", self.world, "a WorldConfig")
@@ -150,6 +150,48 @@ def expert_path(world, expert: str = "bearing", diagonal: str = "free") -> list[
     return cells
 
 
+@njit(cache=True, inline="always")
+def _bearing_path(occ, g, closed, sx, sy, gx, gy, rule, btab, size, px, py):
+    """Write the bearing expert's path from (sx, sy) to (gx, gy) into ``px, py``; returns its length."""
+    x = sx
+    y = sy
+    n = 1
+    px[0] = x
+    py[0] = y
+    while x != gx or y != gy:
+        i = closest_to_bearing_one(optimal_mask_at(occ, g, closed, x, y, rule),
+                                   btab[gy - y + size - 1, gx - x + size - 1])
+        x += _DX[i]
+        y += _DY[i]
+        px[n] = x
+        py[n] = y
+        n += 1
+    return n
+
+
+@njit(cache=True, inline="always")
+def _write_rows(r, n, rows, expert, occ, gx, gy, rule, size, g, closed, pmask, px, py,
+                o_run, o_x, o_y, o_act, o_mask, o_gx, o_gy):
+    """Fill run ``r``'s rows (path ``px[:n], py[:n]`` less the goal) but their sensors; returns the next free row."""
+    for k in range(n - 1):
+        x = px[k]
+        y = py[k]
+        o_run[rows] = r
+        o_x[rows] = x
+        o_y[rows] = y
+        if expert == 0:  # the search computed it (the same function)
+            o_mask[rows] = pmask[y * size + x]
+        else:
+            o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
+        for i in range(8):
+            if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
+                o_act[rows] = i
+        o_gx[rows] = gx
+        o_gy[rows] = gy
+        rows += 1
+    return rows
+
+
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
                  block_size, expert, btab, vx, vy, g, parent, closed, kf, kg, ks, knode, heap, px, py,
@@ -195,19 +237,7 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             n = paper_search_optimal(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx,
                                      px, py, g, closed, pmask)
         elif expert == 1:  # the bearing-closest optimal move, from the start on
-            x = sg[0]
-            y = sg[1]
-            n = 1
-            px[0] = x
-            py[0] = y
-            while x != gx or y != gy:
-                i = closest_to_bearing_one(optimal_mask_at(occ, g, closed, x, y, rule),
-                                           btab[gy - y + size - 1, gx - x + size - 1])
-                x += _DX[i]
-                y += _DY[i]
-                px[n] = x
-                py[n] = y
-                n += 1
+            n = _bearing_path(occ, g, closed, sg[0], sg[1], gx, gy, rule, btab, size, px, py)
         else:
             n = trace_path(parent, sg[1] * size + sg[0], size, px, py)
         if rows + n - 1 > cap:
@@ -216,22 +246,8 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
             ray_readings(occ, px[:n - 1], py[:n - 1], vx, vy, o_sens[rows:rows + n - 1])
         else:
             ray_counts(occ, px[:n - 1], py[:n - 1], o_sens[rows:rows + n - 1])
-        for k in range(n - 1):
-            x = px[k]
-            y = py[k]
-            o_run[rows] = r
-            o_x[rows] = x
-            o_y[rows] = y
-            if expert == 0:  # the search computed it (the same function)
-                o_mask[rows] = pmask[y * size + x]
-            else:
-                o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
-            for i in range(8):
-                if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
-                    o_act[rows] = i
-            o_gx[rows] = gx
-            o_gy[rows] = gy
-            rows += 1
+        rows = _write_rows(r, n, rows, expert, occ, gx, gy, rule, size, g, closed, pmask, px, py,
+                           o_run, o_x, o_y, o_act, o_mask, o_gx, o_gy)
     return hi, rows
 
 

@@ -182,3 +182,27 @@ def test_import_linter_sees_a_planted_import_inside_a_function(tree_copy):
     r = _lint_imports(tree_copy)
     assert r.returncode == 1, r.stdout + r.stderr
     assert "gridnav.world -> viz (l.%d)" % line in r.stdout, r.stdout
+
+
+MAX_FUNCTION_LINES = 80
+"""No function of gridnav/, physics/ or viz/ is longer (def to last line, decorators excluded)."""
+
+
+def long_functions(root: Path) -> list[str]:
+    out = []
+    for package in ("gridnav", "physics", "viz"):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > MAX_FUNCTION_LINES:
+                        out.append(f"{path.relative_to(root)}:{node.lineno} {node.name} ({lines} lines)")
+    return out
+
+
+def test_no_function_is_over_80_lines(tmp_path):
+    assert long_functions(ROOT) == []
+    (tmp_path / "gridnav").mkdir()
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / "gridnav" / "long.py").write_text("def planted():\n" + body)
+    assert long_functions(tmp_path) == [f"gridnav/long.py:1 planted ({MAX_FUNCTION_LINES + 1} lines)"]
