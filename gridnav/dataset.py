@@ -194,7 +194,7 @@ def _write_rows(r, n, rows, expert, occ, gx, gy, rule, size, g, closed, pmask, p
 
 @njit(cache=True)
 def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                 block_size, expert, btab, vx, vy, g, parent, closed, kf, kg, ks, knode, heap, px, py,
+                 block_size, expert, btab, vx, vy, g, parent, closed, kf, kg, ks, knode, px, py,
                  o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
     """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`)
     with expert ``expert`` (index into :data:`EXPERTS`; ``btab[dy + size - 1, dx + size - 1]``
@@ -219,7 +219,7 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
         for _ in range(max_attempts):
             fill_random(st, block)
             status = build_world(block, size, prob, walls, wmin, wmax, min_dist, rule, True, occ, sg,
-                                 g, parent, closed, kf, kg, ks, knode, heap)
+                                 g, parent, closed, kf, kg, ks, knode)
             if status == 0:
                 break
             if status == 1:

@@ -44,58 +44,14 @@ def legal(occ, x, y, i, rule):
     return True
 
 
-@njit(cache=True, inline="always")
-def _before(kf, kg, ks, a, b):
-    if kf[a] != kf[b]:
-        return kf[a] < kf[b]
-    if kg[a] != kg[b]:
-        return kg[a] > kg[b]
-    return ks[a] < ks[b]
-
-
-@njit(cache=True)
-def _heap_push(heap, n, kf, kg, ks, item):
-    heap[n] = item
-    i = n
-    while i > 0:
-        p = (i - 1) >> 1
-        if _before(kf, kg, ks, heap[i], heap[p]):
-            heap[i], heap[p] = heap[p], heap[i]
-            i = p
-        else:
-            break
-    return n + 1
-
-
-@njit(cache=True)
-def _heap_pop(heap, n, kf, kg, ks):
-    top = heap[0]
-    n -= 1
-    heap[0] = heap[n]
-    i = 0
-    while True:
-        l = 2 * i + 1
-        if l >= n:
-            break
-        c = l
-        if l + 1 < n and _before(kf, kg, ks, heap[l + 1], heap[l]):
-            c = l + 1
-        if _before(kf, kg, ks, heap[c], heap[i]):
-            heap[i], heap[c] = heap[c], heap[i]
-            i = c
-        else:
-            break
-    return top, n
-
-
 class Workspace:
     """The search scratch arrays of gridnav, for grids of ``ncell`` cells (reused across calls):
     every A* and Dijkstra pass (:func:`search_kernel`, :func:`dijkstra_kernel`), the world
     generator and the dataset kernel run on one of these.
 
     ``g`` cost-to-go per cell (c = y*w + x), ``parent`` successor toward the goal, ``closed``
-    settled cells; ``kf``, ``kg``, ``ks``, ``knode`` the keys and cell of each heap entry and
-    ``heap`` the binary heap of entries; ``path_x``, ``path_y`` room for a traced path.
+    settled cells; ``kf``, ``kg``, ``ks``, ``knode`` the binary heap, slot i holding an entry's
+    keys and cell (:func:`_kpush`, :func:`_kpop`); ``path_x``, ``path_y`` room for a traced path.
     """
 
     def __init__(self, ncell: int):
@@ -107,17 +63,16 @@ class Workspace:
         self.kg = np.empty(cap)
         self.ks = np.empty(cap, dtype=np.int64)
         self.knode = np.empty(cap, dtype=np.int64)
-        self.heap = np.empty(cap, dtype=np.int64)
         self.path_x = np.empty(ncell, dtype=np.int64)
         self.path_y = np.empty(ncell, dtype=np.int64)
 
     def arrays(self):
-        """The arguments ``g .. heap`` of :func:`search_kernel` (and of ``world.build_world``)."""
-        return self.g, self.parent, self.closed, self.kf, self.kg, self.ks, self.knode, self.heap
+        """The arguments ``g .. knode`` of :func:`search_kernel` (and of ``world.build_world``)."""
+        return self.g, self.parent, self.closed, self.kf, self.kg, self.ks, self.knode
 
     def heap_arrays(self):
-        """The arguments ``g, closed, kf .. heap`` of :func:`dijkstra_kernel`."""
-        return self.g, self.closed, self.kf, self.kg, self.ks, self.knode, self.heap
+        """The arguments ``g, closed, kf .. knode`` of :func:`dijkstra_kernel`."""
+        return self.g, self.closed, self.kf, self.kg, self.ks, self.knode
 
 
 @njit(cache=True, inline="always")
@@ -213,7 +168,7 @@ def _kpop(kf, kg, ks, knode, n):
 
 
 @njit(cache=True)
-def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode, heap):
+def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode):
     """A* from the goal back to the start (heuristic: Euclidean distance to the start).
 
     Returns the optimal cost (inf when unreachable). Afterwards ``parent`` leads from the start
@@ -221,7 +176,7 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
     cost-to-go for every closed cell. With ``complete`` the search goes on until every cell with
     f <= cost is closed, so every cell on any optimal path is closed with its exact cost-to-go.
 
-    The heap keeps its keys in place (slot i of ``kf, kg, ks, knode``; ``heap`` is not used):
+    The heap keeps its keys in place (slot i of ``kf, kg, ks, knode``):
     the key (f, -g, push number) is a total order, so the pops are those of any other heap.
     """
     h, w = occ.shape
@@ -283,26 +238,21 @@ def trace_path(parent, s, w, path_x, path_y):
 
 
 @njit(cache=True)
-def dijkstra_kernel(occ, gx, gy, rule, g, closed, kf, kg, ks, knode, heap):
+def dijkstra_kernel(occ, gx, gy, rule, g, closed, kf, kg, ks, knode):
     """Cost-to-go from every cell to (gx, gy) into ``g[c]`` (c = y*w + x; inf where unreachable);
-    ``closed[c]`` marks the cells settled. Runs on the A* heap with ``kg`` and ``ks`` held at 0,
-    so entries are ordered by cost alone."""
+    ``closed[c]`` marks the cells settled. Runs on the A* heap with the keys ``g`` and push
+    number held at 0, so entries are ordered by cost alone."""
     h, w = occ.shape
     for k in range(h * w):
         g[k] = np.inf
         closed[k] = False
     goal = gy * w + gx
     g[goal] = 0.0
-    kf[0] = 0.0
-    kg[0] = 0.0
-    ks[0] = 0
-    knode[0] = goal
-    n = _heap_push(heap, 0, kf, kg, ks, 0)
-    pushes = 1
+    n = _kpush(kf, kg, ks, knode, 0, 0.0, 0.0, 0, goal)
     while n > 0:
-        e, n = _heap_pop(heap, n, kf, kg, ks)
-        d = kf[e]
-        u = knode[e]
+        d = kf[0]
+        u = knode[0]
+        n = _kpop(kf, kg, ks, knode, n)
         if d > g[u]:
             continue
         closed[u] = True
@@ -315,12 +265,7 @@ def dijkstra_kernel(occ, gx, gy, rule, g, closed, kf, kg, ks, knode, heap):
             nd = d + _COST[i]
             if nd < g[v]:
                 g[v] = nd
-                kf[pushes] = nd
-                kg[pushes] = 0.0
-                ks[pushes] = 0
-                knode[pushes] = v
-                n = _heap_push(heap, n, kf, kg, ks, pushes)
-                pushes += 1
+                n = _kpush(kf, kg, ks, knode, n, nd, 0.0, 0, v)
 
 
 @njit(cache=True, inline="always")

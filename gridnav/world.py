@@ -141,7 +141,7 @@ class GridWorld:
 
 @njit(cache=True)
 def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ, out,
-                g, parent, closed, kf, kg, ks, knode, heap):
+                g, parent, closed, kf, kg, ks, knode):
     """One generation attempt from the uniforms ``u`` (layout: size*size obstacle draws, 4 per
     wall, 4 per start/goal candidate). Fills ``occ`` and ``out = [sx, sy, gx, gy]`` with the
     first candidate pair that is free, at least ``min_dist`` apart and connected under ``rule``;
@@ -177,7 +177,7 @@ def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ,
             continue
         if (sx - gx) ** 2 + (sy - gy) ** 2 < min_dist * min_dist - 1e-9:  # exact at (size-1)*sqrt(2)
             continue
-        cost = search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode, heap)
+        cost = search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode)
         if not cost < np.inf:
             status = 2
             continue
