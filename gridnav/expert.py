@@ -31,6 +31,13 @@ hundred cells apart differ by far more)."""
 
 
 @njit(cache=True, inline="always")
+def cuts_a_corner(occ, x, y, nx, ny, rule):
+    """Whether the move from (x, y) to the free inside cell (nx, ny) is a diagonal that
+    ``rule`` 1 (no-corner-cut) forbids: one of its two orthogonal neighbours is blocked."""
+    return rule == 1 and nx != x and ny != y and (occ[y, nx] or occ[ny, x])
+
+
+@njit(cache=True, inline="always")
 def legal(occ, x, y, i, rule):
     """Whether move ``i`` from free cell (x, y) is allowed under ``rule`` (0 free, 1 no-corner-cut)."""
     h, w = occ.shape
@@ -38,10 +45,7 @@ def legal(occ, x, y, i, rule):
     ny = y + _DY[i]
     if nx < 0 or ny < 0 or nx >= w or ny >= h or occ[ny, nx]:
         return False
-    if rule == 1 and _DX[i] != 0 and _DY[i] != 0:
-        if occ[y, nx] or occ[ny, x]:
-            return False
-    return True
+    return not cuts_a_corner(occ, x, y, nx, ny, rule)
 
 
 class Workspace:

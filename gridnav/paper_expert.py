@@ -34,7 +34,7 @@ from numba import njit
 
 from .directions import rule_code
 from .errors import NoPathError
-from .expert import _COST, _DX, _DY, _cell, _occ, optimal_mask_at
+from .expert import _COST, _DX, _DY, _cell, _occ, cuts_a_corner, optimal_mask_at
 
 
 def scratch_sizes(height: int, width: int) -> tuple[int, int]:
@@ -270,9 +270,8 @@ def _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_
                 continue
             vx = ux + _DX[i]
             vy = uy + _DY[i]
-            if rule == 1 and _DX[i] != 0 and _DY[i] != 0:  # both sides lie inside, as v does
-                if occ[uy, vx] or occ[vy, ux]:
-                    continue
+            if cuts_a_corner(occ, ux, uy, vx, vy, rule):  # both sides lie inside, as v does
+                continue
             ng = gu + _COST[i]
             if ng < bg:
                 ent[m, 0] = v
