@@ -60,6 +60,12 @@ TIE_TOL = 1e-12
 """Two moves whose angular errors differ by less than this are tied (radians)."""
 
 
+@njit(cache=True, inline="always")
+def bearing_gap(i, bearing):
+    """The angle (radians, in [0, pi]) between move ``i``'s heading and ``bearing``."""
+    return abs((HEADING[i] - bearing + math.pi) % (2 * math.pi) - math.pi)
+
+
 @njit(cache=True)
 def closest_to_bearing_one(mask, bearing):
     """The goal-closest tie-break for one cell (numba-callable; :func:`closest_to_bearing` runs
@@ -72,12 +78,12 @@ def closest_to_bearing_one(mask, bearing):
     best = np.inf
     for i in range(8):
         if (mask >> i) & 1:
-            gap = abs((HEADING[i] - bearing + math.pi) % (2 * math.pi) - math.pi)
+            gap = bearing_gap(i, bearing)
             if gap < best:
                 best = gap
     for i in range(8):
         if (mask >> i) & 1:
-            gap = abs((HEADING[i] - bearing + math.pi) % (2 * math.pi) - math.pi)
+            gap = bearing_gap(i, bearing)
             if gap <= best + TIE_TOL:
                 return i
     return 0

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..directions import DX, DY, closest_to_bearing, from_delta, rule_code
+from ..directions import DX, DY, TIE_TOL, bearing_gap, closest_to_bearing, from_delta, rule_code
 from ..evaluate import Policy
 from ..portable import norm
 from ..sensors import bearing
@@ -174,9 +174,8 @@ class _Bug:
         gaps = []
         for turn in (1, -1):
             d = self._first_free(legal, turn)
-            a = d * np.pi / 4 if d >= 0 else np.inf
-            gaps.append(abs((a - goal + np.pi) % (2 * np.pi) - np.pi) if d >= 0 else np.inf)
-        return 1 if gaps[0] <= gaps[1] + 1e-12 else -1
+            gaps.append(bearing_gap(d, goal) if d >= 0 else np.inf)
+        return 1 if gaps[0] <= gaps[1] + TIE_TOL else -1
 
     def _trace(self, legal: int, free: int) -> int:
         p = self.back  # the last blocked neighbour scanned
