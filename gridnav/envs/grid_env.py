@@ -11,6 +11,7 @@ from ..directions import NAMES, STEP_LENGTH
 from ..errors import ConfigError
 from .config import GridNavConfig
 from .render import top_down
+from .reward import reward
 from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, goal_table, shared_pool, world_tables
 
 
@@ -31,17 +32,12 @@ def observe(cfg: GridNavConfig, tables: WorldTables, cell) -> np.ndarray:
 
 def step_reward(cfg: GridNavConfig, action: int, collision: bool, success: bool, terminated: bool,
                 d_before: float, d_after: float) -> float:
-    """The reward of one step (see GridNavEnv); ``d_*`` are cost-to-go values in world units.
-    The vector environment's kernel computes the same terms in the same order."""
-    r = 0.0 - cfg.step_cost * float(STEP_LENGTH[action])
-    if collision:
-        r -= cfg.collision_penalty
-    if success:
-        r += cfg.arrival_reward
-    if cfg.shaping_gamma is not None:
-        phi_after = 0.0 if terminated else -cfg.shaping_scale * d_after
-        r += cfg.shaping_gamma * phi_after - (-cfg.shaping_scale * d_before)
-    return r
+    """The reward of one step (see GridNavEnv; :func:`gridnav.envs.reward.reward`); ``d_*``
+    are cost-to-go values in world units."""
+    shaping = cfg.shaping_gamma is not None
+    return reward(cfg.step_cost, float(STEP_LENGTH[action]), cfg.collision_penalty, bool(collision),
+                  cfg.arrival_reward, bool(success), shaping, cfg.shaping_gamma if shaping else 0.0,
+                  cfg.shaping_scale, bool(terminated), float(d_before), float(d_after))
 
 
 class GridNavEnv(gym.Env):

@@ -29,6 +29,7 @@ from ..expert import legal
 from ..validate import check_int
 from .config import GridNavConfig
 from .render import top_down
+from .reward import reward
 from .worlds import PATCH_GOAL_FEATURES, WorldPool, draw_world_index, goal_table, shared_pool
 
 _DX = DX.copy()
@@ -42,8 +43,8 @@ INFO_KEYS = ("is_success", "collision", "optimal_actions")
 def _step_kernel(actions, resetting, widx, occ, dist, goal, cell, steps, rule, end_on_collision,
                  step_limit, step_cost, collision_penalty, arrival_reward, shaping, gamma, scale,
                  rewards, terminated, truncated, collision):
-    """Move every env not resetting this step; the terms of ``grid_env.step_reward`` in its
-    order, the move rule of ``gridnav.expert.legal`` (as gridnav.backend.GridBackend)."""
+    """Move every env not resetting this step: the reward of ``gridnav.envs.reward``, the move
+    rule of ``gridnav.expert.legal`` (as gridnav.backend.GridBackend)."""
     n = actions.shape[0]
     for i in range(n):
         rewards[i] = 0.0
@@ -68,15 +69,8 @@ def _step_kernel(actions, resetting, widx, occ, dist, goal, cell, steps, rule, e
         steps[i] += 1
         term = success or (blocked and end_on_collision)
         trunc = (not term) and steps[i] >= step_limit
-        r = 0.0 - step_cost * _LEN[a]
-        if blocked:
-            r -= collision_penalty
-        if success:
-            r += arrival_reward
-        if shaping:
-            phi_after = 0.0 if term else -scale * dist[w, ny, nx]
-            r += gamma * phi_after - (-scale * dist[w, y, x])
-        rewards[i] = r
+        rewards[i] = reward(step_cost, _LEN[a], collision_penalty, blocked, arrival_reward, success,
+                            shaping, gamma, scale, term, dist[w, y, x], dist[w, ny, nx])
         terminated[i] = term
         truncated[i] = trunc
         collision[i] = blocked
