@@ -30,12 +30,16 @@ from numba import njit
 _CTX = decimal.Context(prec=50)
 
 
-def _atan_decimal(x: Decimal) -> Decimal:
-    """atan(x) for 0 <= x <= 1 to about 45 digits: two half-angle steps
-    (atan x = 2 atan(x / (1 + sqrt(1 + x^2)))), then the Taylor series."""
+def _half_angle(t: Decimal) -> Decimal:
+    """tan(a/2) from t = tan(a), 0 <= a < pi/2: t / (1 + sqrt(1 + t^2))."""
     c = _CTX
-    for _ in range(2):
-        x = c.divide(x, c.add(1, c.sqrt(c.add(1, c.multiply(x, x)))))
+    return c.divide(t, c.add(1, c.sqrt(c.add(1, c.multiply(t, t)))))
+
+
+def _atan_decimal(x: Decimal) -> Decimal:
+    """atan(x) for 0 <= x <= 1 to about 45 digits: two half-angle steps, then the Taylor series."""
+    c = _CTX
+    x = _half_angle(_half_angle(x))
     z = c.multiply(x, x)
     term, total, k = x, x, 1
     while True:
@@ -67,16 +71,10 @@ TWO_PI = float(QUARTER_HI[4])
 """2*pi as a float64 (the same value as ``2.0 * math.pi``)."""
 
 
-def _tan_decimal(m: int) -> Decimal:
-    """tan(m*pi/16) for m = 0..4 from the half-angle identity tan(a/2) = t / (1 + sqrt(1 + t^2)),
-    starting at tan(pi/4) = 1 and tan(3*pi/16) = (tan(3*pi/8) with tan(3*pi/8) = 1 + sqrt 2)."""
-    c = _CTX
-    half = lambda t: c.divide(t, c.add(1, c.sqrt(c.add(1, c.multiply(t, t)))))  # noqa: E731
-    t8 = half(Decimal(1))  # tan(pi/8)
-    return {0: Decimal(0), 1: half(t8), 2: t8, 3: half(c.add(1, c.sqrt(Decimal(2)))), 4: Decimal(1)}[m]
-
-
-TAN_SIXTEENTHS = np.array([float(_tan_decimal(m)) for m in range(5)])
+_TAN_EIGHTH = _half_angle(Decimal(1))  # tan(pi/8), from tan(pi/4) = 1
+_TAN_THREE_EIGHTHS = _CTX.add(1, _CTX.sqrt(Decimal(2)))  # tan(3 pi/8) = 1 + sqrt 2
+TAN_SIXTEENTHS = np.array([float(t) for t in (Decimal(0), _half_angle(_TAN_EIGHTH), _TAN_EIGHTH,
+                                              _half_angle(_TAN_THREE_EIGHTHS), Decimal(1))])
 """tan(m*pi/16), m = 0..4, correctly rounded (0, 0.19891..., 0.41421..., 0.66817..., 1)."""
 
 _K_THIRD, _K_FIFTH, _K_SEVENTH, _K_NINTH = -1.0 / 3.0, 1.0 / 5.0, -1.0 / 7.0, 1.0 / 9.0
