@@ -1,14 +1,13 @@
 """gridnav: learned navigation in random 2D grid worlds."""
 
-__version__ = "0.1.0"
-
-from .dataset import DatasetConfig, generate_dataset, load_dataset, rebuild_world, save_dataset  # noqa: E402
-from .errors import (  # noqa: E402
+from ._version import __version__
+from .dataset import DatasetConfig, generate_dataset, load_dataset, rebuild_world, save_dataset
+from .errors import (
     ConfigError, DatasetError, GridnavError, MapError, NoPathError, WorldGenerationError,
 )
-from .expert import astar, distance_field, optimal_moves  # noqa: E402
-from .sensors import grid_sensors  # noqa: E402
-from .world import GridWorld, WorldConfig, generate_world  # noqa: E402
+from .expert import astar, distance_field, optimal_moves
+from .sensors import grid_sensors
+from .world import GridWorld, WorldConfig, generate_world
 
 __all__ = [
     "WorldConfig", "GridWorld", "generate_world", "grid_sensors", "astar", "distance_field",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConfigError, DatasetError
-from .sensors import check_rays, sensor_columns
+from .sensors import check_rays, sensor_columns, table_rays
 from .validate import MAX_RUNS, MAX_SIZE
 
 SENSOR_COLUMNS = [f"sensor_{i}" for i in range(8)]
@@ -80,8 +80,6 @@ def dtypes(rays: int = 8) -> dict[str, str]:
 def frame_rays(df) -> int:
     """The ray count of a dataset frame: its sensor_0, sensor_1, ... columns (8 when it has none,
     so a frame without sensors is refused for its missing columns)."""
-    from .sensors import table_rays
-
     if "sensor_0" not in df:
         return 8
     try:

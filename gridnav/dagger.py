@@ -28,6 +28,7 @@ from .errors import ConfigError
 from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes
 from .expert import optimal_moves
 from .features import feature_matrix
+from .models import fit_model
 from .sensors import goal_features, grid_sensors
 from .validate import MAX_SEED, check_int, check_number
 
@@ -151,8 +152,6 @@ class Iteration:
 
 def fit(make_model: Callable[[], object], features: str, df: pd.DataFrame):
     """A fresh estimator from ``make_model`` fitted on ``df``'s feature set ``features``."""
-    from .models import fit_model
-
     return fit_model(make_model(), feature_matrix(df, features), df["action"].to_numpy())
 
 

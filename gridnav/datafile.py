@@ -14,8 +14,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .columns import PAPER_COLUMNS, column_rules, columns
 from .directions import DX, DY
 from .errors import ConfigError, DatasetError
+from .sensors import RAYS, ray_vectors, sensor_columns
+from .validate import MAX_RUNS, MAX_SIZE
+from .world import WorldConfig
+
+METADATA_KEY = b"gridnav"
+"""The Parquet schema-metadata key of gridnav's JSON (config, seed, version)."""
 
 _TOLERANCE = 1e-6  # cells: how far the goal that distance and direction point to may sit off the grid
 
@@ -59,12 +66,10 @@ def _check_keys(d, cls, key: str, where: _Where) -> None:
             raise where.fail(f"metadata key {key + '.' + name!r} is missing")
 
 
-def check_metadata(raw: bytes, where: _Where) -> dict:
+def check_metadata(raw: bytes, where: _Where, config_type) -> dict:
     """The file's metadata (``{"config", "seed", "gridnav_version"}``) parsed and validated
-    through :class:`~gridnav.dataset.DatasetConfig`; DatasetError naming the bad key."""
-    from .dataset import DatasetConfig
-    from .world import WorldConfig
-
+    through ``config_type`` (:class:`~gridnav.dataset.DatasetConfig`); DatasetError naming the
+    bad key."""
     try:
         meta = json.loads(raw)
     except (ValueError, UnicodeDecodeError):
@@ -77,14 +82,14 @@ def check_metadata(raw: bytes, where: _Where) -> dict:
         if key not in meta:
             raise where.fail(f"metadata key {key!r} is missing")
     config = meta["config"]
-    _check_keys(config, DatasetConfig, "config", where)
+    _check_keys(config, config_type, "config", where)
     _check_keys(config["world"], WorldConfig, "config.world", where)
     try:
         WorldConfig.from_dict(config["world"])
     except ConfigError as exc:
         raise where.fail(f"metadata key {'config.world.' + exc.field!r}: {exc}") from None
     try:
-        parsed = DatasetConfig.from_dict(config)
+        parsed = config_type.from_dict(config)
     except ConfigError as exc:
         raise where.fail(f"metadata key {'config.' + exc.field!r}: {exc}") from None
     except (TypeError, ValueError, KeyError) as exc:
@@ -167,9 +172,6 @@ def _edge_reading(x: np.ndarray, y: np.ndarray, size: int, v) -> np.ndarray:
 def check_frame(df: pd.DataFrame, where: _Where, size: int, runs: int) -> pd.DataFrame:
     """``df`` (as read, nothing cast) checked column by column and across columns, cast to
     :data:`~gridnav.dataset.DTYPES`, in :data:`~gridnav.dataset.COLUMNS` order."""
-    from .dataset import PAPER_COLUMNS, column_rules, columns
-    from .sensors import RAYS, ray_vectors, sensor_columns
-
     names = [str(c) for c in df.columns]
     rays = max((n for n in RAYS if f"sensor_{n - 1}" in names), default=8)
     COLUMN_RULES, COLUMNS, SENSOR_COLUMNS = column_rules(rays), columns(rays), sensor_columns(rays)
@@ -206,12 +208,10 @@ def check_frame(df: pd.DataFrame, where: _Where, size: int, runs: int) -> pd.Dat
     return pd.DataFrame(out)
 
 
-def read_dataset(path: Path) -> pd.DataFrame:
+def read_dataset(path: Path, config_type) -> pd.DataFrame:
     """The checked frame of the file at ``path`` (Parquet, or CSV by its suffix), with the
-    validated metadata in ``attrs['gridnav']``; DatasetError if anything is off."""
-    from .dataset import METADATA_KEY
-    from .validate import MAX_RUNS, MAX_SIZE
-
+    metadata validated through ``config_type`` in ``attrs['gridnav']``; DatasetError if
+    anything is off."""
     csv = path.suffix.lower() == ".csv"
     where = _Where(path, csv)
     meta = None
@@ -224,7 +224,7 @@ def read_dataset(path: Path) -> pd.DataFrame:
             table = pq.read_table(path)
             raw = (table.schema.metadata or {}).get(METADATA_KEY)
             if raw is not None:
-                meta = check_metadata(raw, where)
+                meta = check_metadata(raw, where, config_type)
             df = table.to_pandas(ignore_metadata=True)
     except DatasetError:
         raise

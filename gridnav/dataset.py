@@ -36,13 +36,14 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from . import __version__
+from ._version import __version__
 from ._rng import fill_random, pcg64_seeded
-from .errors import ConfigError, DatasetError, WorldGenerationError
+from .errors import ConfigError, DatasetError, OutputPathError, WorldGenerationError
 from .directions import closest_to_bearing_one
-from .expert import _DX, _DY, Workspace, optimal_mask_at, trace_path
-from .paper_expert import paper_clean, paper_scratch, paper_search_optimal
-from .files import AtomicFile
+from .expert import _DX, _DY, Workspace, astar, optimal_mask_at, optimal_moves, trace_path
+from .paper_expert import paper_astar, paper_clean, paper_scratch, paper_search_optimal
+from .datafile import METADATA_KEY, read_dataset
+from .files import AtomicFile, check_out_path
 from .interrupts import deferred
 from .interrupts import check as check_interrupt
 from .parallel.processes import ProcessPool
@@ -55,7 +56,6 @@ from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; it
 )
 
 FORMATS = ("parquet", "csv")
-METADATA_KEY = b"gridnav"
 EXPERTS: tuple[str, ...] = ("paper", "bearing", "astar-goal")
 """Which optimal path a run's rows follow (module docstring); index = the kernel's code."""
 LEGACY_EXPERT = "astar-goal"
@@ -130,9 +130,6 @@ def rebuild_world(config: DatasetConfig, run_id: int):
 def expert_path(world, expert: str = "bearing", diagonal: str = "free") -> list[tuple[int, int]]:
     """The cells, start to goal, that ``expert`` (:data:`EXPERTS`) drives in ``world``: the
     path a dataset run in this world would label. NoPathError when the goal is unreachable."""
-    from .expert import astar, optimal_moves
-    from .paper_expert import paper_astar
-
     check_choice("expert", expert, EXPERTS)
     if expert == "paper":
         return [tuple(int(v) for v in c) for c in paper_astar(world.occupancy, world.start, world.goal, diagonal)]
@@ -386,9 +383,6 @@ def _format_for(path: Path, fmt: str | None) -> str:
 
 
 def _check_out(path) -> None:
-    from .errors import OutputPathError
-    from .files import check_out_path
-
     try:
         check_out_path(path)
     except OutputPathError as exc:
@@ -467,8 +461,6 @@ def load_dataset(path) -> pd.DataFrame:
     checked against :data:`COLUMN_RULES` before any cast, and the Parquet metadata through
     :class:`DatasetConfig`; DatasetError (naming the file, the row and the column, or the
     metadata key) otherwise. A file with no rows is a valid, empty dataset."""
-    from .datafile import read_dataset
-
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"data: no such file {str(path)!r}")
@@ -476,7 +468,7 @@ def load_dataset(path) -> pd.DataFrame:
         raise DatasetError(f"data: {str(path)!r} is a folder, not a dataset file")
     if not path.is_file():
         raise DatasetError(f"data: {str(path)!r} is not a regular file")
-    return read_dataset(path)
+    return read_dataset(path, DatasetConfig)
 
 
 def dataset_config(df: pd.DataFrame) -> DatasetConfig | None:

@@ -45,3 +45,7 @@ class ModelFileError(GridnavError, ValueError):
 
 class FeatureSetMismatchError(GridnavError, ValueError):
     """A model is given features of another feature set than the one it was trained on."""
+
+
+class ExecutorError(GridnavError):
+    """The executor could not run a job (a lost worker, an unreachable cluster): one line."""

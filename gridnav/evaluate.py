@@ -19,7 +19,12 @@ from .backend import backend_spec, ensure_registered
 from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
-from .expert import distance_field, optimal_moves
+from .expert import astar_with_cost, distance_field, optimal_moves
+from .features import feature_matrix
+from .interrupts import check as check_interrupt
+from .models import predict_model
+from .parallel import chunk_bounds
+from .policy import Policy
 from .portable import norm
 from .sensors import check_rays, goal_features
 from .streams import EVAL_STREAM
@@ -42,31 +47,6 @@ def eval_worlds(config: WorldConfig, n: int, seed: int, stream: int = EVAL_STREA
 
 
 # ----------------------------------------------------------------------------- policies
-
-class Policy:
-    """A batch of observations -> a batch of moves: the base of every policy evaluation drives
-    (subclasses set ``name`` and ``memoryless``, override :meth:`act` and, if they keep
-    per-episode state, :meth:`reset`)."""
-
-    name: str = "policy"
-    memoryless: bool = False
-    """True only when the move is a deterministic function of the current observation (no
-    state carried between steps, no random draws). On the grid such a policy that re-enters a
-    cell repeats itself for ever, so the loop rule (:attr:`EvalConfig.loop_window`) may end its
-    episode; for any other policy a revisit proves nothing and only the step cap ends it. A
-    policy without the attribute counts as not memoryless (:func:`is_memoryless`): the safe
-    default, since the rule can then never end an episode that could still succeed."""
-
-    def reset(self, worlds: Sequence[GridWorld], diagonal: str, first_index: int = 0) -> None:
-        """Called once before the episodes start; ``worlds[i]`` is episode i's world under the
-        expert's ``diagonal`` rule, and ``first_index`` the index of ``worlds[0]`` among all the
-        evaluation's worlds (non-zero when the worlds run in chunks): a policy whose moves depend
-        on the episode (its own random stream per episode) keys them on first_index + i."""
-
-    def act(self, obs: dict[str, np.ndarray], episodes: np.ndarray) -> np.ndarray:
-        """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
-        raise NotImplementedError
-
 
 class ExpertPolicy(Policy):
     """The A* expert: at every cell, an optimal move from the goal distance field (the one
@@ -120,9 +100,6 @@ class ModelPolicy(Policy):
         self.name = name or getattr(model, "model_name", "model")
 
     def act(self, obs, episodes):
-        from .features import feature_matrix
-        from .models import predict_model
-
         X = feature_matrix(obs, self.feature_set, getattr(self.model, "rays", None))  # a loaded model's own ray count
         return np.asarray(predict_model(self.model, X), dtype=np.int64)
 
@@ -252,8 +229,6 @@ def deviation_bucket(dev: float) -> str:
 
 
 def _new_episode(world: GridWorld, rule: str) -> tuple[Episode, np.ndarray, np.ndarray]:
-    from .expert import astar_with_cost
-
     path, cost = astar_with_cost(world.occupancy, world.start, world.goal, rule)
     dist = distance_field(world.occupancy, world.goal, rule)
     ep = Episode(world, cost, len(path) - 1, path_deviation(path, world.start, world.goal))
@@ -311,8 +286,6 @@ def _episodes_job(job) -> list[Episode]:
 
 
 def _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index) -> list[Episode]:
-    from .parallel import chunk_bounds
-
     spec = backend_spec(config.backend)
     bounds = chunk_bounds(len(worlds), executor.parallelism, minimum=32)
     jobs = [(policy, list(worlds[lo:hi]), config, lockstep, seed, first_index + lo, spec) for lo, hi in bounds]
@@ -475,8 +448,6 @@ def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: 
     lockstep chunks of :func:`eval_chunk` worlds; with ``keep_episodes`` False only each
     episode's 9 summary values are kept (72 bytes a world) and the episode list is empty.
     ``executor``: each chunk's worlds run elsewhere in sub-chunks (see :func:`run_episodes`)."""
-    from .interrupts import check as check_interrupt
-
     check_int("worlds", worlds, 1)
     chunk = eval_chunk(world_config, worlds)
     table: dict[str, list] = {}

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OutputPathError
+from .interrupts import check, deferred
 
 log = logging.getLogger(__name__)
 
@@ -200,8 +201,6 @@ class AtomicFile:
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
-        from .interrupts import check
-
         renamed = None
         if isinstance(exc, OSError) and exc.filename in (None, str(self.tmp)):
             try:
@@ -273,8 +272,6 @@ def file_set(folder):
     interrupt cannot cut in the middle: a :class:`gridnav.interrupts.deferred` section), each
     replacing the file of its name; on any failure or interrupt the staging folder is removed
     and ``folder`` keeps what it had."""
-    from .interrupts import check, deferred
-
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)

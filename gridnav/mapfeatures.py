@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .evaluate import Policy
+from .directions import rule_code
 from .features import FEATURE_SETS, feature_matrix
+from .legality import mask_illegal
+from .models import predict_model
 from .policies.beliefs import BeliefMaps, egocentric_crops
+from .policy import Policy
 
 EGOMAP = "egomap"
 RADIUS = 5
@@ -56,20 +59,14 @@ class MapFeaturePolicy(Policy):
         self.name = name or f"{getattr(model, 'model_name', 'model')}+egomap"
 
     def reset(self, worlds, diagonal, first_index=0):
-        from .directions import rule_code
-
         self._rule = rule_code(diagonal)
         self.tracker = MapTracker(len(worlds), worlds[0].size if len(worlds) else 1)
 
     def act(self, obs, episodes):
-        from .models import predict_model
-
         X = self.tracker.features(obs, episodes)
         classes = getattr(self.model, "classes_", None)
         if not self.mask_blocked or classes is None or not hasattr(self.model, "predict_proba"):
             return np.asarray(predict_model(self.model, X), dtype=np.int64)
-        from .models.gru import mask_illegal
-
         proba = np.full((len(X), 8), -1.0)
         proba[:, np.asarray(classes, dtype=np.int64)] = self.model.predict_proba(X)
         return np.argmax(mask_illegal(proba, obs, self._rule), axis=1).astype(np.int64)

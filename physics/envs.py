@@ -25,7 +25,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from gridnav.errors import ConfigError
-from gridnav.envs import CONTINUOUS_ENV_ID, PHYSICS_ENV_ID
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.grid_vector import reset_args

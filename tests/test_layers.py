@@ -10,6 +10,11 @@
 imports resolved, ``importlib.import_module("...")`` / ``__import__("...")`` with a literal name
 too), so it holds for deferred imports that load-time checks never see. The same rules are
 ``[tool.importlinter]`` contracts in pyproject.toml, run here through ``lint-imports``.
+
+Inside the core, no function imports one of the core's own modules (:func:`deferred_imports`;
+third-party imports may be deferred), and the core's import graph has no cycle
+(:func:`import_cycles`); no function is over 80 lines (:func:`long_functions`). Each check is
+shown to catch a planted case.
 """
 
 from __future__ import annotations
@@ -206,3 +211,105 @@ def test_no_function_is_over_80_lines(tmp_path):
     body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
     (tmp_path / "gridnav" / "long.py").write_text("def planted():\n" + body)
     assert long_functions(tmp_path) == [f"gridnav/long.py:1 planted ({MAX_FUNCTION_LINES + 1} lines)"]
+
+
+# ----------------------------------------------------------------------------- the core's own imports
+
+def _core_modules(root: Path) -> dict[str, tuple[Path, bool]]:
+    out = {}
+    for path in sorted((root / "gridnav").rglob("*.py")):
+        module, is_pkg = _module_name(root, path)
+        if layer_of(module) == "core":
+            out[module] = (path, is_pkg)
+    return out
+
+
+def _core_imports(root: Path):
+    """(module, line, imported core module, inside a function) for every import of a core
+    module by a core module; ``from a import b`` counts as importing ``a.b`` when that is a
+    module, else ``a``, and importing ``a.b.c`` also imports its package ``a.b`` (unless that
+    package holds the importing module, or is the root ``gridnav``, which every import of a
+    submodule passes through)."""
+    modules = _core_modules(root)
+    for module, (path, is_pkg) in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        in_function = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                       for n in ast.walk(f)}
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            names = {name for line, name in imported_names(node, module, is_pkg)}
+            targets = {n for n in names if n in modules and n != module}
+            targets |= {p for t in targets for p in _parents(t)
+                        if p in modules and p != "gridnav" and p != module and not module.startswith(p + ".")}
+            for target in sorted(targets):
+                yield module, node.lineno, target, id(node) in in_function
+
+
+def _parents(name: str) -> list[str]:
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts))]
+
+
+def deferred_imports(root: Path) -> list[str]:
+    """Every import of a core module inside a function of the core (it would hide a cycle)."""
+    modules = _core_modules(root)
+    return sorted({f"{modules[m][0].relative_to(root).as_posix()}:{line}: {m} imports {t}"
+                   for m, line, t, deferred in _core_imports(root) if deferred})
+
+
+def import_cycles(root: Path) -> list[list[str]]:
+    """The strongly connected groups (more than one module) of the core's import graph."""
+    edges: dict[str, set] = {}
+    for m, _, t, _ in _core_imports(root):
+        edges.setdefault(m, set()).add(t)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    groups = []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(edges.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                groups.append(sorted(group))
+
+    for v in sorted(_core_modules(root)):
+        if v not in index:
+            visit(v)
+    return sorted(groups)
+
+
+def test_the_core_defers_no_import_of_its_own_modules():
+    assert deferred_imports(ROOT) == []
+
+
+def test_the_core_has_no_import_cycle():
+    assert import_cycles(ROOT) == []
+    assert len(list(_core_imports(ROOT))) > 150  # the checker reads the core's imports
+
+
+def test_a_planted_deferred_import_and_a_planted_cycle_are_reported(tree_copy):
+    line = _plant(tree_copy, "gridnav/world.py", "def _planted():\n    from .dataset import preset\n")
+    assert deferred_imports(tree_copy) == [f"gridnav/world.py:{line}: gridnav.world imports gridnav.dataset"]
+    assert import_cycles(tree_copy) != []  # dataset imports world: the deferred edge closes a cycle
+    fresh = tree_copy / "fresh"
+    shutil.copytree(tree_copy / "gridnav", fresh / "gridnav")
+    (fresh / "gridnav" / "world.py").write_text((ROOT / "gridnav" / "world.py").read_text())
+    assert deferred_imports(fresh) == [] and import_cycles(fresh) == []
+    _plant(fresh, "gridnav/features.py", "from .evaluate import EvalConfig  # noqa: E402\n")
+    cycles = import_cycles(fresh)
+    assert any({"gridnav.features", "gridnav.evaluate"} <= set(group) for group in cycles), cycles

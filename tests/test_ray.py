@@ -224,11 +224,11 @@ def test_without_the_flag_ray_is_never_imported(tmp_path):
     code = ("import sys; from gridnav.app.cli import main; "
             "assert main(['generate', '--runs', '20', '--workers', '2', '--out', sys.argv[1]]) == 0; "
             "assert main(['evaluate', '--policy', 'random', '--worlds', '5']) == 0; "
-            "print('ray' in sys.modules, 'gridnav.parallel.ray_executor' in sys.modules)")
+            "print('ray' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "d.parquet")], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip().splitlines()[-1] == "False False"
+    assert r.stdout.strip().splitlines()[-1] == "False"  # ray_executor imports ray only when an executor is made
 
 
 def test_only_the_ray_executor_imports_ray():

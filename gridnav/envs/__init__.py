@@ -13,6 +13,10 @@ the core never imports physics; pymunk is imported when one is made.
 
 from __future__ import annotations
 
+from .config import GridNavConfig
+from .grid_env import GridNavEnv
+from .grid_vector import GridNavVectorEnv
+
 GRID_ENV_ID = "gridnav/GridNav-v0"
 """Gymnasium ID of the grid environment."""
 PHYSICS_ENV_ID = "gridnav/PhysicsNav-v0"
@@ -40,19 +44,3 @@ def register_envs() -> bool:
         if env_id not in gymnasium.registry:
             gymnasium.register(env_id, entry_point=entry, vector_entry_point=vector)
     return True
-
-
-def __getattr__(name):  # lazy: importing gridnav.envs does not import gymnasium
-    if name == "GridNavEnv":
-        from .grid_env import GridNavEnv
-
-        return GridNavEnv
-    if name == "GridNavVectorEnv":
-        from .grid_vector import GridNavVectorEnv
-
-        return GridNavVectorEnv
-    if name == "GridNavConfig":
-        from .config import GridNavConfig
-
-        return GridNavConfig
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..errors import ConfigError
 from ..models import MODEL_NAMES, PAPER_NAMES, SCALED, check_model_name, default_n_jobs
 from ..plots import new_figure, save_png

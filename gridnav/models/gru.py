@@ -29,7 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelFileError
-from ..evaluate import Policy
+from ..directions import rule_code
+from ..files import jsonable, write_text_atomic
+from ..legality import mask_illegal
+from ..policy import Policy
 from ..sensors import lattice_readings
 from ..validate import check_int, check_number
 
@@ -206,17 +209,6 @@ def fit_gru(sequences, labels, config: GRUConfig = GRUConfig(), progress=None, i
     return model
 
 
-def mask_illegal(scores: np.ndarray, obs, rule: int) -> np.ndarray:
-    """``scores`` (N, 8) with the moves the rows' rays show illegal under ``rule`` set to -inf
-    (rows where every move is illegal are left as they are)."""
-    from ..policies.beliefs import readings
-    from ..policies.mapping import free_neighbour_mask
-
-    masks = free_neighbour_mask(readings(obs), rule)
-    ok = ((masks[:, None] >> np.arange(8)[None, :]) & 1) == 1
-    return np.where(ok | ~ok.any(axis=1, keepdims=True), scores, -np.inf)
-
-
 class GRUPolicy(Policy):
     """A GRU driving every episode of a batch; episode i keeps its own hidden state, first cell
     and previous move, so lockstep and one-at-a-time evaluation give the same moves."""
@@ -225,14 +217,12 @@ class GRUPolicy(Policy):
 
     def __init__(self, model: GRUModel, name: str = "gru", mask_blocked: bool = True):
         """``mask_blocked``: choose the most likely move among those the rays show legal under the
-        episode's diagonal rule (:func:`gridnav.policies.mapping.free_neighbour_mask`: a move into
+        episode's diagonal rule (:func:`gridnav.legality.free_neighbour_mask`: a move into
         a neighbour that reads 0, or past a blocked corner under no-corner-cut, is never taken;
         invalid-action masking), else the argmax."""
         self.model, self.name, self.mask_blocked = model, name, mask_blocked
 
     def reset(self, worlds, diagonal, first_index=0):
-        from ..directions import rule_code
-
         self._rule = rule_code(diagonal)
         n = len(worlds)
         self._h = np.zeros((n, self.model.config.hidden), dtype=np.float32)
@@ -272,8 +262,6 @@ def _sha256(path: Path) -> str:
 def save_gru(model: GRUModel, folder, train_config: dict | None = None) -> Path:
     """Write ``folder/gru.safetensors`` (weights, input mean and scale) and ``manifest.json``."""
     from safetensors.torch import save_file
-
-    from ..files import jsonable, write_text_atomic
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

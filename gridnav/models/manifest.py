@@ -8,6 +8,7 @@ import numpy as np
 from ..errors import ModelFileError
 from ..features import FEATURE_SETS, feature_columns, rays_of
 from ..sensors import RAYS
+from .mlp import TorchMLPClassifier
 from .registry import MODEL_NAMES, final_estimator
 
 KINDS = {"skops": "model.skops", "xgboost-json": "model.json", "torch-mlp-safetensors": "model.safetensors"}
@@ -82,8 +83,6 @@ def check_manifest(manifest: dict, path) -> None:
 
 
 def _check_mlp_fields(m: dict, bad) -> None:
-    from .mlp import TorchMLPClassifier
-
     params, fitted = m["estimator_params"], m["estimator_fitted"]
     if not isinstance(params, dict):
         raise bad("estimator_params", "is not an object")

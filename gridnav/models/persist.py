@@ -13,18 +13,18 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import platform
 from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..errors import FeatureSetMismatchError, ModelFileError
 from ..features import check_feature_set, feature_columns, feature_matrix, rays_of
 from ..sensors import RAYS
 from ..files import atomic_folder, jsonable
 from .manifest import check_manifest, check_shapes
+from .mlp import TorchMLPClassifier
 from .registry import check_model_name, final_estimator, model_name_of
 
 MANIFEST = "manifest.json"
@@ -290,8 +290,6 @@ def _load_xgb(path: Path):
 
 def _load_mlp(path: Path, manifest: dict):
     from safetensors.numpy import load_file
-
-    from .mlp import TorchMLPClassifier
 
     try:
         t = load_file(str(path))

@@ -26,6 +26,7 @@ import os
 import numpy as np
 
 from ..errors import ConfigError
+from .mlp import TorchMLPClassifier
 from .svc import blas_predict_applies, svc_predict_blas
 
 MODEL_NAMES: tuple[str, ...] = ("rf", "xgb", "logreg", "svm", "nb", "knn", "mlp")
@@ -79,8 +80,6 @@ def _estimator(name: str, random_state, n_jobs):
         from sklearn.neighbors import KNeighborsClassifier
 
         return KNeighborsClassifier(n_neighbors=5, n_jobs=n_jobs)
-    from .mlp import TorchMLPClassifier
-
     return TorchMLPClassifier(hidden_layers=(100, 50), random_state=random_state)
 
 

@@ -14,18 +14,17 @@ An executor is any object with
 ``fn`` and the jobs must be picklable (module-level functions, plain data). The library's
 functions take ``executor=None`` for the local pool (their default code path, unchanged).
 :class:`gridnav.parallel.ray_executor.RayExecutor` runs the jobs as Ray tasks; Ray is imported
-only there, so this package is core (it imports neither physics nor viz nor any third party).
+only when one is made, so this package is core (it imports neither physics nor viz nor any third party).
 """
 
 from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Iterator, Protocol, runtime_checkable
 
-from ..errors import GridnavError
+from ..errors import ExecutorError
+from .ray_executor import RayExecutor
 
-
-class ExecutorError(GridnavError):
-    """The executor could not run a job (a lost worker, an unreachable cluster): one line."""
+__all__ = ["ExecutorError", "Executor", "chunk_bounds", "connect_ray", "RayExecutor"]
 
 
 @runtime_checkable
@@ -50,6 +49,4 @@ def chunk_bounds(n: int, parallelism: int, minimum: int = 1, per_worker: int = 4
 def connect_ray(address: str, num_cpus: int | None = None) -> "Executor":
     """A :class:`~gridnav.parallel.ray_executor.RayExecutor` on ``address`` (``local`` starts a
     local instance with ``num_cpus`` CPUs; anything else is a cluster's ``HOST:PORT`` or ``auto``)."""
-    from .ray_executor import RayExecutor
-
     return RayExecutor(address, num_cpus=num_cpus)

@@ -19,13 +19,16 @@ import time
 from collections import deque
 from typing import Any, Callable, Iterable, Iterator
 
-from ..errors import GridnavError
-from . import ExecutorError
+from ..errors import ExecutorError, GridnavError
 
-try:
-    import ray
-except ImportError as exc:  # pragma: no cover - the hint is the point
-    raise ExecutorError("--ray needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.60')") from exc
+
+def _ray():
+    """The ``ray`` module, imported on first use (an ExecutorError with the install hint if absent)."""
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - the hint is the point
+        raise ExecutorError("--ray needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.60')") from exc
+    return ray
 
 
 class RayExecutor:
@@ -39,6 +42,7 @@ class RayExecutor:
     def __init__(self, address: str = "local", num_cpus: int | None = None, max_in_flight: int | None = None):
         self.address = address
         self._owned = False
+        ray = _ray()
         t0 = time.perf_counter()
         if not ray.is_initialized():
             kw: dict[str, Any] = dict(include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
@@ -63,7 +67,7 @@ class RayExecutor:
 
     def _task(self, fn):
         if fn not in self._remote:
-            self._remote[fn] = ray.remote(num_cpus=1)(fn)
+            self._remote[fn] = _ray().remote(num_cpus=1)(fn)
         return self._remote[fn]
 
     def imap(self, fn: Callable[[Any], Any], jobs: Iterable) -> Iterator:
@@ -81,12 +85,13 @@ class RayExecutor:
         finally:
             for ref in pending:  # only when stopped early: Ctrl-C, SIGTERM, an error
                 try:
-                    ray.cancel(ref, force=True)
+                    _ray().cancel(ref, force=True)
                 except Exception:  # noqa: BLE001 - best effort while unwinding
                     pass
 
     def close(self) -> None:
         """Shut down the local instance this executor started (a cluster stays up)."""
+        ray = _ray()
         if self._owned and ray.is_initialized():
             ray.shutdown()
         self._owned = False
@@ -130,6 +135,7 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _get(ref):
+    ray = _ray()
     try:
         return ray.get(ref)
     except ray.exceptions.RayTaskError as exc:

@@ -43,11 +43,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..directions import DX, DY, TIE_TOL, bearing_gap, closest_to_bearing, from_delta, rule_code
-from ..evaluate import Policy
+from ..legality import free_neighbour_mask
+from ..policy import Policy
 from ..portable import norm
 from ..sensors import bearing
 from .beliefs import goal_cells, readings
-from .mapping import free_neighbour_mask
 
 
 def line_cells(start, goal) -> list[tuple[int, int]]:

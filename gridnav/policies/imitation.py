@@ -22,8 +22,13 @@ from typing import Callable
 
 import numpy as np
 
+from ..dataset import rebuild_world
 from ..errors import ConfigError
-from ..evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes
+from ..evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes, summarize
+from ..features import feature_matrix
+from ..mapfeatures import EGOMAP, MapFeaturePolicy, MapTracker
+from ..models import fit_model
+from ..models.gru import GRUConfig, GRUPolicy, fit_gru, step_features
 from .mapping import MappingPolicy
 
 EXPERTS = ("astar", "mapping")
@@ -117,14 +122,10 @@ class GRULearner:
     def __init__(self, config=None, progress=None, refit_epochs: int | None = 4):
         """``refit_epochs``: after iteration 0, go on training the last model on the aggregate
         for this many epochs (None: refit from scratch for ``config.epochs``)."""
-        from ..models.gru import GRUConfig
-
         self.config, self.progress, self.refit_epochs = config or GRUConfig(), progress, refit_epochs
         self._last = None
 
     def fit(self, logs, size):
-        from ..models.gru import fit_gru, step_features
-
         seqs, labels = [], []
         for log in logs:
             rows, executed, y = log.arrays()
@@ -139,8 +140,6 @@ class GRULearner:
         return self._last
 
     def policy(self, model):
-        from ..models.gru import GRUPolicy
-
         return GRUPolicy(model)
 
 
@@ -152,10 +151,6 @@ class ClassifierLearner:
         self.kind = features
 
     def fit(self, logs, size):
-        from ..features import feature_matrix
-        from ..mapfeatures import EGOMAP, MapTracker
-        from ..models import fit_model
-
         if self.features == EGOMAP:
             X = np.concatenate(replay_features(logs, size, MapTracker))
         else:
@@ -164,8 +159,6 @@ class ClassifierLearner:
         return fit_model(self.make_model(), X, y)
 
     def policy(self, model):
-        from ..mapfeatures import EGOMAP, MapFeaturePolicy
-
         return MapFeaturePolicy(model) if self.features == EGOMAP else ModelPolicy(model, self.features, "learner")
 
 
@@ -187,9 +180,6 @@ def memory_dagger(learner, config, expert: str = "astar",
     ``GRULearner`` or ``ClassifierLearner``, labels from ``expert`` (``astar`` or ``mapping``).
     ``worlds`` replaces the config's training worlds and ``eval_on`` its evaluation worlds by
     given lists of worlds (hand-made families, as in the tests)."""
-    from ..dataset import rebuild_world
-    from ..evaluate import summarize
-
     make_expert(expert)
     train = config.train
     if worlds is None:

@@ -18,20 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..directions import closest_to_bearing, from_delta, rule_code
-from ..evaluate import Policy
 from ..expert import Workspace, search_kernel
+from ..legality import free_neighbour_mask
+from ..policy import Policy
 from .beliefs import BeliefMaps, goal_cells, readings
-
-
-def free_neighbour_mask(reads: np.ndarray, rule: int) -> np.ndarray:
-    """(N,) bitmask of the moves the rays show legal: neighbour free (reading >= 0.5) and, under
-    no-corner-cut (``rule`` 1), both orthogonal neighbours of a diagonal move free too."""
-    free = reads[:, :8] >= 0.5
-    ok = free.copy()
-    if rule == 1:
-        for i in (1, 3, 5, 7):
-            ok[:, i] &= free[:, i - 1] & free[:, (i + 1) % 8]
-    return (ok * (1 << np.arange(8))).sum(axis=1)
 
 
 class MappingPolicy(Policy):

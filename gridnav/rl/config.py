@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID
+from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID, register_envs
 from ..errors import ConfigError
 from ..validate import check_choice, check_int, check_number
 
@@ -45,8 +45,6 @@ def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
     class Gymnasium's registry names for it (the layer that owns the env; no world is built)."""
     import gymnasium
     from gymnasium.envs.registration import load_env_creator
-
-    from ..envs import register_envs
 
     register_envs()
     load_env_creator(gymnasium.spec(env_id).entry_point).check_kwargs(dict(kwargs))

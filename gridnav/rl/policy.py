@@ -15,9 +15,9 @@ from ..envs.config import GridNavConfig, split_env_kwargs
 from ..envs.grid_env import observe
 from ..envs.worlds import world_tables
 from ..errors import ConfigError, ModelFileError
-from ..evaluate import Policy
 from ..features import feature_matrix
 from ..files import write_text_atomic
+from ..policy import Policy
 from .preprocess import ObsTransform
 
 FORMAT = "gridnav-rl-policy"

@@ -9,9 +9,13 @@ from typing import Callable
 
 import numpy as np
 
+from ..envs import register_envs
+from ..envs.config import GridNavConfig, split_env_kwargs
 from ..errors import ConfigError
 from .config import RLConfig
 from .policy import PolicyNet, from_sb3, save_policy
+from .preprocess import ObsTransform, transform_spec
+from .vec import NativeVecEnv
 
 
 @dataclass
@@ -69,12 +73,8 @@ def make_train_env(config: RLConfig):
     SB3's DummyVecEnv of Monitor-wrapped scalar envs (``vec_env="sb3"``), made by Gymnasium ID."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from ..envs import register_envs
-
     register_envs()
     if config.vec_env == "native":
-        from .vec import NativeVecEnv
-
         return VecMonitor(NativeVecEnv(config.n_envs, dict(config.env), seed=config.seed, env_id=config.env_id),
                           info_keywords=("is_success",))
     from stable_baselines3.common.env_util import make_vec_env
@@ -86,9 +86,6 @@ def _extractor(config: RLConfig, observation_space):
     """policy_kwargs entries of the features extractor: the fixed observation transform of
     gridnav.rl.preprocess (the identity with ``scale_obs=False``)."""
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-
-    from ..envs.config import GridNavConfig, split_env_kwargs
-    from .preprocess import ObsTransform, transform_spec
 
     features = GridNavConfig(**split_env_kwargs(config.env)[0]).features
     spec = transform_spec(observation_space, features, config.scale_obs)

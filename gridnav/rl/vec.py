@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from ..envs import GRID_ENV_ID
+from ..envs import GRID_ENV_ID, register_envs
 
 
 class NativeVecEnv(VecEnv):
@@ -28,8 +28,6 @@ class NativeVecEnv(VecEnv):
 
     def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID):
         import gymnasium
-
-        from ..envs import register_envs
 
         register_envs()
         self.venv = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
