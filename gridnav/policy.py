@@ -32,3 +32,7 @@ class Policy:
     def act(self, obs: dict[str, np.ndarray], episodes: np.ndarray) -> np.ndarray:
         """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
         raise NotImplementedError
+
+    def executed(self, episodes: np.ndarray, moves: np.ndarray) -> None:
+        """Told the moves actually made after :meth:`act` when a mixture (DAgger's) overrode some
+        of them; a policy that feeds its own last move back (the GRU) records them."""

@@ -81,8 +81,7 @@ class Recorder(Policy):
             mine = np.asarray(self.learner.act(obs, episodes), dtype=np.int64)
             use = np.array([self._rngs[e].random() < self.beta for e in episodes], dtype=bool)
             moves = np.where(use, label, mine)
-            if hasattr(self.learner, "executed"):
-                self.learner.executed(episodes, moves)
+            self.learner.executed(episodes, moves)
         rows = np.column_stack([np.asarray(obs[c], dtype=np.float64) for c in OBS_COLUMNS])
         for k, e in enumerate(episodes):
             log = self.logs[e]
