@@ -75,6 +75,17 @@ class DaggerConfig:
     def beta_at(self, i: int) -> float:
         return 0.0 if i == 0 else self.beta * self.decay ** (i - 1)
 
+    def collect_config(self, rays: int = 8) -> EvalConfig:
+        """How the label-gathering rollouts run: the evaluation's backend, rule, step cap and
+        options with ``rays`` sensors, the agent staying after a collision, no loop rule."""
+        ev = self.eval
+        return EvalConfig(backend=ev.backend, diagonal=ev.diagonal, on_collision="stay", loop_window=0,
+                          step_cap_factor=ev.step_cap_factor, options=ev.options, rays=rays)
+
+    def mixture_seed(self, i: int) -> int:
+        """The seed of iteration ``i``'s mixture coin flips."""
+        return self.seed * 1000 + i
+
 
 class MixturePolicy(Policy):
     """The expert's move with probability beta, else the learner's; each episode has its own
@@ -144,7 +155,8 @@ class Iteration:
     iteration: int
     beta: float
     rows: int
-    """Training rows after aggregation."""
+    """Training rows after aggregation (the classifier loop's dataset rows, the memory loop's
+    labelled steps)."""
     summary: dict
     """Evaluation metrics of this iteration's learner."""
     model: object = None
@@ -164,16 +176,14 @@ def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig
     rule = config.rule  # == train.world.diagonal, checked by DaggerConfig
     data = generate_dataset(train, executor=executor)
     worlds = [rebuild_world(train, r) for r in range(train.runs)]
-    collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
-                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, options=config.eval.options,
-                         rays=train.rays)
+    collect = config.collect_config(train.rays)
     scoring = replace(config.eval, rays=train.rays)  # the learner reads the training data's rays
     out = []
     model = None
     for i in range(config.iterations + 1):
         beta = config.beta_at(i)
         if i > 0:
-            mix = MixturePolicy(ModelPolicy(model, features, "learner"), beta, config.seed * 1000 + i)
+            mix = MixturePolicy(ModelPolicy(model, features, "learner"), beta, config.mixture_seed(i))
             eps = run_episodes(mix, worlds, collect, executor=executor)
             new = [label_rows(w, r, e.cells[:-1], e.sensors, rule) for r, (w, e) in enumerate(zip(worlds, eps))]
             data = pd.concat([data, *new], ignore_index=True)

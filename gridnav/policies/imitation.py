@@ -22,9 +22,10 @@ from typing import Callable
 
 import numpy as np
 
+from ..dagger import Iteration
 from ..dataset import rebuild_world
 from ..errors import ConfigError
-from ..evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes, summarize
+from ..evaluate import ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes, summarize
 from ..features import feature_matrix
 from ..mapfeatures import EGOMAP, MapFeaturePolicy, MapTracker
 from ..models import fit_model
@@ -161,19 +162,9 @@ class ClassifierLearner:
         return MapFeaturePolicy(model) if self.features == EGOMAP else ModelPolicy(model, self.features, "learner")
 
 
-@dataclass
-class MemoryIteration:
-    iteration: int
-    beta: float
-    rows: int
-    """Labelled steps after aggregation."""
-    summary: dict
-    model: object = None
-
-
 def memory_dagger(learner, config, expert: str = "astar",
-                  on_iteration: Callable[[MemoryIteration], None] | None = None,
-                  worlds=None, eval_on=None) -> list[MemoryIteration]:
+                  on_iteration: Callable[[Iteration], None] | None = None,
+                  worlds=None, eval_on=None) -> list[Iteration]:
     """Behaviour cloning then ``config.iterations`` DAgger iterations (a
     :class:`gridnav.dagger.DaggerConfig`: its training worlds, beta schedule, evaluation) for a
     ``GRULearner`` or ``ClassifierLearner``, labels from ``expert`` (``astar`` or ``mapping``).
@@ -184,13 +175,12 @@ def memory_dagger(learner, config, expert: str = "astar",
     if worlds is None:
         worlds = [rebuild_world(train, r) for r in range(train.runs)]
     size = worlds[0].size
-    collect = EvalConfig(backend=config.eval.backend, diagonal=config.eval.diagonal, on_collision="stay",
-                         loop_window=0, step_cap_factor=config.eval.step_cap_factor, options=config.eval.options)
+    collect = config.collect_config()
     logs: list[EpisodeLog] = []
     out, model = [], None
     for i in range(config.iterations + 1):
         beta = 1.0 if i == 0 else config.beta_at(i)
-        rec = Recorder(make_expert(expert), None if i == 0 else learner.policy(model), beta, config.seed * 1000 + i)
+        rec = Recorder(make_expert(expert), None if i == 0 else learner.policy(model), beta, config.mixture_seed(i))
         run_episodes(rec, worlds, collect, seed=config.seed)
         logs.extend(rec.logs)
         model = learner.fit(logs, size)
@@ -199,7 +189,7 @@ def memory_dagger(learner, config, expert: str = "astar",
         else:
             summary = summarize(run_episodes(learner.policy(model), eval_on, config.eval, seed=config.seed),
                                 seed=config.seed)
-        it = MemoryIteration(i, beta, sum(len(log.labels) for log in logs), summary, model)
+        it = Iteration(i, beta, sum(len(log.labels) for log in logs), summary, model)
         out.append(it)
         if on_iteration is not None:
             on_iteration(it)
