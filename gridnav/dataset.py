@@ -121,9 +121,16 @@ def run_rng(seed: int, run_id: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run_id,))))
 
 
+def check_config(config) -> DatasetConfig:
+    """``config`` if it is a DatasetConfig (a ConfigError otherwise)."""
+    if not isinstance(config, DatasetConfig):
+        raise ConfigError("config", type(config).__name__, "a DatasetConfig (gridnav.dataset.preset or DatasetConfig(...))")
+    return config
+
+
 def rebuild_world(config: DatasetConfig, run_id: int):
     """The exact world of run ``run_id`` of a dataset generated with ``config``."""
-    check_int("run_id", run_id, 0, config.runs - 1)
+    check_int("run_id", run_id, 0, check_config(config).runs - 1)
     return generate_world(config.world, run_rng(config.seed, run_id))
 
 
@@ -326,6 +333,7 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
     consumer, so memory stays bounded by the chunk size whatever ``config.runs`` is.
     ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the chunks instead of the local pool
     of ``config.workers`` processes; the frames are the same."""
+    check_config(config)
     workers = None if executor is None else executor.parallelism
     jobs = ((config, lo, hi) for lo, hi in _chunks(config, chunk_runs, workers))
     offset = 0
@@ -425,6 +433,7 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
     """Generate ``config`` straight to ``path`` chunk by chunk (bounded memory, atomic: an
     interrupted write leaves nothing at ``path``). Returns (path, rows). ``executor``: as for
     :func:`iter_chunks`."""
+    check_config(config)
     _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)

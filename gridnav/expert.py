@@ -20,7 +20,8 @@ import numpy as np
 from numba import njit
 
 from .directions import DX, DY, STEP_LENGTH, rule_code
-from .errors import NoPathError
+from .errors import ConfigError, NoPathError
+from .validate import check_cell, check_grid
 
 _DX = DX.copy()
 _DY = DY.copy()
@@ -301,20 +302,11 @@ def _mask_field(occ, g, exact, rule, out):
 
 
 def _occ(occupancy) -> np.ndarray:
-    occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
-    if occ.ndim != 2:
-        raise ValueError(f"occupancy: expected a 2-D array indexed [y, x], got shape {occ.shape}")
-    return occ
+    return check_grid("occupancy", occupancy)
 
 
 def _cell(occ, cell, name) -> tuple[int, int]:
-    x, y = int(cell[0]), int(cell[1])
-    h, w = occ.shape
-    if not (0 <= x < w and 0 <= y < h):
-        raise ValueError(f"{name}: ({x}, {y}) lies outside the {w}x{h} grid")
-    if occ[y, x]:
-        raise ValueError(f"{name}: ({x}, {y}) is a blocked cell")
-    return x, y
+    return check_cell(name, cell, occ)
 
 
 def astar(occupancy, start, goal, diagonal: str = "free") -> list[tuple[int, int]]:
@@ -357,7 +349,13 @@ def optimal_moves(occupancy, goal, diagonal: str = "free", dist=None) -> np.ndar
     occ = _occ(occupancy)
     if dist is None:
         dist = distance_field(occ, goal, diagonal)
-    g = np.ascontiguousarray(dist, dtype=np.float64).ravel()
+    try:
+        g = np.ascontiguousarray(dist, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError("dist", type(dist).__name__, "a distance_field of the grid") from None
+    if g.shape != occ.shape:
+        raise ConfigError("dist", f"an array of shape {g.shape}", f"a distance_field of the grid, shape {occ.shape}")
+    g = g.ravel()
     out = np.zeros(occ.shape, dtype=np.uint8)
     _mask_field(occ, g, np.isfinite(g), rule_code(diagonal), out)
     return out

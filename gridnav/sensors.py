@@ -34,7 +34,7 @@ from numba import njit
 from .directions import DX, DY
 from .errors import ConfigError
 from .portable import TAN_SIXTEENTHS, bearings, norm
-from .validate import check_choice
+from .validate import check_choice, check_grid
 
 _DX = DX.copy()
 _DY = DY.copy()
@@ -175,13 +175,16 @@ def ray_readings(occ, xs, ys, vx, vy, out):
 
 
 def _as_positions(positions) -> np.ndarray:
-    pos = np.asarray(positions)
+    try:
+        pos = np.asarray(positions)
+    except (TypeError, ValueError):
+        raise ConfigError("positions", type(positions).__name__, "an (N, 2) array of (x, y) cells") from None
     if pos.ndim == 1 and pos.shape == (2,):
         pos = pos[None, :]
     if pos.ndim != 2 or pos.shape[1] != 2:
-        raise ValueError(f"positions: expected shape (N, 2) of (x, y) cells, got {pos.shape}")
+        raise ConfigError("positions", f"an array of shape {pos.shape}", "an (N, 2) array of (x, y) cells")
     if not np.issubdtype(pos.dtype, np.integer):
-        raise ValueError(f"positions: expected integer cells, got dtype {pos.dtype}")
+        raise ConfigError("positions", f"an array of dtype {pos.dtype}", "integer (x, y) cells")
     return pos.astype(np.int64, copy=False)
 
 
@@ -192,11 +195,11 @@ def grid_sensors(occupancy: np.ndarray, positions, rays: int = 8) -> np.ndarray:
     ``occupancy`` is indexed ``[y, x]`` (True = blocked); positions must lie inside it.
     """
     rays = check_rays(rays)
-    occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
+    occ = check_grid("occupancy", occupancy)
     pos = _as_positions(positions)
     h, w = occ.shape
     if len(pos) and (pos.min() < 0 or pos[:, 0].max() >= w or pos[:, 1].max() >= h):
-        raise ValueError(f"positions: every (x, y) must lie inside the {w}x{h} grid")
+        raise ConfigError("positions", "a cell outside the grid", f"cells inside the {w}x{h} grid")
     xs, ys = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
     if rays == 8:
         out = np.empty((len(pos), 8), dtype=np.int64)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from numbers import Integral, Real
 
+import numpy as np
+
 from .errors import ConfigError
 
 MAX_SIZE = 1000
@@ -18,6 +20,11 @@ MAX_SEED = 2**63 - 1
 MAX_MODEL_SEED = 2**32 - 1
 """The largest seed of a model's fit (scikit-learn's random_state), so of ``train``, ``dagger``
 and the experiments, which seed their models with it."""
+MIN_DT = 1e-4
+"""The shortest physics control period (simulated seconds) physics.PhysicsConfig and
+``gridnav fidelity --dt`` take: below it a move costs millions of pymunk steps."""
+MAX_ATTEMPTS = 10**6
+"""The most attempts WorldConfig may make at a world (each costs at most one search)."""
 
 
 def _interval(lo, hi, lo_open: bool, hi_open: bool) -> str:
@@ -58,3 +65,31 @@ def check_choice(field: str, value, choices) -> str:
     if value not in choices:
         raise ConfigError(field, value, "one of " + ", ".join(map(str, choices)))
     return value
+
+
+def check_grid(field: str, value) -> np.ndarray:
+    """``value`` as a C-contiguous 2-D bool array (``occupancy[y, x]``, True = blocked), not empty."""
+    try:
+        occ = np.ascontiguousarray(value, dtype=np.bool_)
+    except (TypeError, ValueError):
+        raise ConfigError(field, type(value).__name__, "a 2-D boolean array indexed [y, x]") from None
+    if occ.ndim != 2 or 0 in occ.shape:
+        raise ConfigError(field, f"an array of shape {occ.shape}", "a 2-D boolean array indexed [y, x]")
+    return occ
+
+
+def check_cell(field: str, value, occ: np.ndarray) -> tuple[int, int]:
+    """``value`` as a free (x, y) cell of the grid ``occ`` (``occ[y, x]`` False)."""
+    try:
+        x, y = value
+        if not all(isinstance(v, (Integral, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in (x, y)):
+            raise TypeError
+    except (TypeError, ValueError):
+        raise ConfigError(field, value, "an (x, y) pair of integers") from None
+    x, y = int(x), int(y)
+    h, w = occ.shape
+    if not (0 <= x < w and 0 <= y < h):
+        raise ConfigError(field, (x, y), f"a cell inside the {w}x{h} grid, not outside it")
+    if occ[y, x]:
+        raise ConfigError(field, (x, y), "a free cell, not a blocked one")
+    return x, y

@@ -15,7 +15,7 @@ from numba import njit
 from .directions import DIAGONAL_RULES, rule_code
 from .errors import ConfigError, MapError, WorldGenerationError
 from .expert import Workspace, search_kernel
-from .validate import MAX_SIZE, check_choice, check_int, check_number
+from .validate import MAX_ATTEMPTS, MAX_SIZE, check_cell, check_choice, check_grid, check_int, check_number
 
 PAIR_CANDIDATES = 16
 """Start/goal candidate pairs drawn per attempt (rejection sampling on one world)."""
@@ -63,7 +63,7 @@ class WorldConfig:
         far = (self.size - 1) * math.sqrt(2.0)
         check_number("min_start_goal_distance", self.min_start_goal_distance, 0.0, far)
         check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
-        check_int("max_attempts", self.max_attempts, 1)
+        check_int("max_attempts", self.max_attempts, 1, MAX_ATTEMPTS)
 
     @property
     def block_size(self) -> int:
@@ -85,6 +85,12 @@ class GridWorld:
     occupancy: np.ndarray
     start: tuple[int, int]
     goal: tuple[int, int]
+
+    def __post_init__(self):
+        occ = check_grid("occupancy", self.occupancy)
+        object.__setattr__(self, "occupancy", occ)
+        object.__setattr__(self, "start", check_cell("start", self.start, occ))
+        object.__setattr__(self, "goal", check_cell("goal", self.goal, occ))
 
     @property
     def size(self) -> int:
@@ -221,6 +227,10 @@ def generate_world(config: WorldConfig, rng: np.random.Generator) -> GridWorld:
     ``config.max_attempts`` failed attempts, raises :class:`WorldGenerationError` naming the
     constraint that failed.
     """
+    if not isinstance(config, WorldConfig):
+        raise ConfigError("config", type(config).__name__, "a WorldConfig")
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator (np.random.default_rng(seed))")
     size = config.size
     occ = np.empty((size, size), dtype=np.bool_)
     ws = Workspace(size * size)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from gridnav.errors import ConfigError
-from gridnav.validate import check_int, check_number
+from gridnav.validate import MIN_DT, check_int, check_number
 
 
 @dataclass(frozen=True)
@@ -80,8 +80,8 @@ class PhysicsConfig:
         check_number("friction", self.friction, 0.0)
         check_number("elasticity", self.elasticity, 0.0, 1.0)
         check_number("max_accel", self.max_accel, 0.0, lo_open=True)
-        check_number("dt", self.dt, 0.0, lo_open=True)
-        check_int("substeps", self.substeps, 1)
+        check_number("dt", self.dt, MIN_DT, 10.0)
+        check_int("substeps", self.substeps, 1, 1000)
         check_number("slop", self.slop, 0.0, self.agent_radius, lo_open=True, hi_open=True)
         check_number("max_speed", self.max_speed, 0.0, lo_open=True)
         fastest = self.slop * self.substeps / self.dt

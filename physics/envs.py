@@ -25,7 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from gridnav.errors import ConfigError
-from gridnav.envs.config import GridNavConfig, split_env_kwargs
+from gridnav.envs.config import GridNavConfig, check_move, check_reset_options, split_env_kwargs
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.grid_vector import reset_args
 from gridnav.envs.render import top_down
@@ -246,7 +246,7 @@ class PhysicsNavEnv(gym.Env):
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        options = options or {}
+        options = check_reset_options(options)
         g = self.config.grid
         world = options.get("world")
         if world is None:
@@ -294,9 +294,7 @@ class PhysicsNavEnv(gym.Env):
             if g.shaping_gamma is not None:
                 reward += g.shaping_gamma * (0.0 if terminated else -g.shaping_scale * d1) + g.shaping_scale * d0
         else:
-            a = int(action)
-            if isinstance(action, bool) or not self.action_space.contains(a):
-                raise ConfigError("action", action, "an integer in [0, 7]")
+            a = check_move(action)
             x, y = pw.cell
             out = pw.step(a)
             nx, ny = pw.cell

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..validate import MIN_DT
 from .args import (
     Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
     executor_from_args, int_in, model_seed, number_in, out_file, runs, seed, workers,
@@ -23,7 +24,7 @@ _PHYSICS_FLAGS = {  # argparse dest -> (physics.PhysicsConfig field, parser with
               "an impact's overlap)"),
     "max_accel": ("max_accel", number_in(0.0, 1e6, lo_open=True, field="max_accel"),
                   "largest acceleration of the controller, cells/s^2"),
-    "dt": ("dt", number_in(0.0, 10.0, lo_open=True, field="dt"), "control period, simulated seconds"),
+    "dt": ("dt", number_in(MIN_DT, 10.0, field="dt"), "control period, simulated seconds"),
     "substeps": ("substeps", int_in(1, 1000, "substeps"), "pymunk steps per control period"),
     "settle_tolerance": ("settle_tolerance", number_in(0.0, 0.5, lo_open=True, field="settle_tolerance"),
                          "a move arrives within this distance of the target centre, cells"),

@@ -8,12 +8,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..directions import DIAGONAL_RULES
+from ..directions import DIAGONAL_RULES, NAMES
 from ..errors import ConfigError
 from ..features import FEATURE_SETS, feature_columns
 from ..sensors import check_rays
 from ..validate import MAX_SIZE, check_choice, check_int, check_number
-from ..world import WorldConfig
+from ..world import GridWorld, WorldConfig
 
 OBSERVATIONS = tuple(FEATURE_SETS) + ("patch",)
 """Values of ``features``: a paper feature set, or ``patch`` (egocentric occupancy + goal)."""
@@ -136,3 +136,41 @@ def split_env_kwargs(kwargs: dict) -> tuple[dict, dict]:
     environments take GridNavConfig's plus their own (see physics.envs.PhysicsNavConfig)."""
     names = set(grid_fields())
     return ({k: v for k, v in kwargs.items() if k in names}, {k: v for k, v in kwargs.items() if k not in names})
+
+
+_MOVES = "an integer in [0, 7], one of the 8 moves (" + " ".join(NAMES) + ")"
+
+
+def check_move(action) -> int:
+    """``action`` as one of the 8 moves: an integer 0..7 (Python or numpy, or an integer array of
+    one element); floats, strings and bools are refused, not rounded."""
+    a = np.asarray(action)
+    if a.size != 1 or not np.issubdtype(a.dtype, np.integer):
+        raise ConfigError("action", action, _MOVES)
+    move = int(a.reshape(()))
+    if not 0 <= move < 8:
+        raise ConfigError("action", action, _MOVES)
+    return move
+
+
+def check_moves(actions, n: int) -> np.ndarray:
+    """``actions`` as (n,) int64 moves of a vector env (integers 0..7; floats are refused)."""
+    a = np.asarray(actions)
+    if a.size != n or a.dtype.kind not in "iu":
+        raise ConfigError("actions", f"an array of {a.size} {a.dtype}", f"{n} integers in [0, 7] (one per env)")
+    a = a.reshape(n).astype(np.int64, copy=False)
+    if (a.view(np.uint64) > 7).any():  # a negative move is a huge unsigned one: one pass
+        raise ConfigError("actions", a.tolist(), f"{n} integers in [0, 7] (one per env)")
+    return a
+
+
+def check_reset_options(options) -> dict:
+    """``reset``'s ``options``: None or a dict, whose ``world`` (if given) is a GridWorld."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ConfigError("options", type(options).__name__, "None or a dict (e.g. {'world': a GridWorld})")
+    world = options.get("world")
+    if world is not None and not isinstance(world, GridWorld):
+        raise ConfigError("options['world']", type(world).__name__, "a GridWorld")
+    return options

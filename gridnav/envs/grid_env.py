@@ -7,9 +7,9 @@ import numpy as np
 from gymnasium import spaces
 
 from ..backend import GridBackend
-from ..directions import NAMES, STEP_LENGTH
+from ..directions import STEP_LENGTH
 from ..errors import ConfigError
-from .config import GridNavConfig
+from .config import GridNavConfig, check_move, check_reset_options
 from .render import top_down
 from .reward import reward
 from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, goal_table, shared_pool, world_tables
@@ -141,7 +141,7 @@ class GridNavEnv(gym.Env):
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        world = (options or {}).get("world")
+        world = check_reset_options(options).get("world")
         if world is None:
             self.world_index = draw_world_index(self.np_random, self.config.num_worlds)
             self._tables = self._pool.get(self.world_index)
@@ -157,9 +157,7 @@ class GridNavEnv(gym.Env):
         return observe(self.config, self._tables, self._backend.cell), self._info(False)
 
     def step(self, action):
-        a = int(action)
-        if not self.action_space.contains(a):
-            raise ConfigError("action", action, "an integer in [0, 7] (" + " ".join(NAMES) + ")")
+        a = check_move(action)
         cfg = self.config
         x, y = self._backend.cell
         out = self._backend.step(a)

@@ -24,10 +24,9 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from ..directions import DX, DY, STEP_LENGTH, rule_code
-from ..errors import ConfigError
 from ..expert import legal
 from ..validate import check_int
-from .config import GridNavConfig
+from .config import GridNavConfig, check_moves
 from .render import top_down
 from .reward import reward
 from .worlds import PATCH_GOAL_FEATURES, WorldPool, draw_world_index, goal_table, shared_pool
@@ -229,10 +228,11 @@ class GridNavVectorEnv(VectorEnv):
         return self._obs.copy(), self._infos()
 
     def step(self, actions):
-        acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
         resetting = self._autoreset
-        if ((acts < 0) | (acts > 7))[~resetting].any():
-            raise ConfigError("action", acts.tolist(), "integers in [0, 7]")
+        acts = np.asarray(actions)
+        if acts.size == self.num_envs and resetting.any():
+            acts = np.where(resetting, 0, acts.reshape(self.num_envs))  # a resetting env's action is unused
+        acts = check_moves(acts, self.num_envs)
         for i in np.flatnonzero(resetting):
             self._reset_one(int(i))
         cfg, st = self.config, self._store
