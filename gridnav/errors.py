@@ -49,3 +49,7 @@ class FeatureSetMismatchError(GridnavError, ValueError):
 
 class ExecutorError(GridnavError):
     """The executor could not run a job (a lost worker, an unreachable cluster): one line."""
+
+
+class ResetNeeded(GridnavError, RuntimeError):
+    """An environment was stepped before its first ``reset()``."""

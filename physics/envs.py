@@ -24,7 +24,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from gridnav.errors import ConfigError
+from gridnav.errors import ConfigError, ResetNeeded
 from gridnav.envs.config import GridNavConfig, check_move, check_reset_options, split_env_kwargs
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.grid_vector import reset_args
@@ -272,6 +272,8 @@ class PhysicsNavEnv(gym.Env):
         return self._observe(), self._info(False, 0.0)
 
     def step(self, action):
+        if self.physics_world is None:
+            raise ResetNeeded("step() before reset(): call reset() first")
         cfg, g, pw, t = self.config, self.config.grid, self.physics_world, self._tables
         if self.continuous:
             a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -372,6 +374,7 @@ class PhysicsNavVectorEnv(VectorEnv):
         self._term = np.zeros(n, dtype=np.bool_)
         self._trunc = np.zeros(n, dtype=np.bool_)
         self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._started = False
         self._info = {k: np.zeros(n, dtype=d) for k, d in zip(INFO_KEYS, (np.bool_, np.bool_, np.int64, np.float64))}
         self._seeded = [False] * n
 
@@ -407,9 +410,12 @@ class PhysicsNavVectorEnv(VectorEnv):
         for i in np.flatnonzero(mask):
             self._reset_one(int(i), seeds[i])
         self._autoreset[mask] = False
+        self._started = True
         return self._obs.copy(), self._infos()
 
     def step(self, actions):
+        if not self._started:
+            raise ResetNeeded("step() before reset(): call reset() first")
         acts = np.asarray(actions)
         for i, env in enumerate(self.envs):
             if self._autoreset[i]:

@@ -99,3 +99,17 @@ def test_a_physics_command_and_control_period_are_bounded():
     x0 = pw.position[0]
     pw.drive((1.0, 0.0), 0.5)  # within the bounds: the agent moves east
     assert pw.position[0] > x0 + 0.1
+
+
+@pytest.mark.parametrize("env_id", [GRID_ENV_ID, PHYSICS_ENV_ID])
+def test_a_step_before_reset_is_refused(env_id):
+    from gridnav.errors import ResetNeeded
+
+    env = gym.make(env_id, size=6, min_distance=2.0).unwrapped
+    with pytest.raises(ResetNeeded, match="reset"):
+        env.step(0)
+    venv = gym.make_vec(env_id, 2, vectorization_mode="vector_entry_point", size=6, min_distance=2.0)
+    with pytest.raises(ResetNeeded, match="reset"):
+        venv.step(np.array([0, 1]))  # it stepped the zero-initialised envs
+    venv.reset(seed=0)
+    venv.step(np.array([0, 1]))

@@ -8,7 +8,7 @@ from gymnasium import spaces
 
 from ..backend import GridBackend
 from ..directions import STEP_LENGTH
-from ..errors import ConfigError
+from ..errors import ConfigError, ResetNeeded
 from .config import GridNavConfig, check_move, check_reset_options
 from .render import top_down
 from .reward import reward
@@ -157,6 +157,8 @@ class GridNavEnv(gym.Env):
         return observe(self.config, self._tables, self._backend.cell), self._info(False)
 
     def step(self, action):
+        if self._backend is None:
+            raise ResetNeeded("step() before reset(): call reset() first")
         a = check_move(action)
         cfg = self.config
         x, y = self._backend.cell

@@ -24,6 +24,7 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from ..directions import DX, DY, STEP_LENGTH, rule_code
+from ..errors import ResetNeeded
 from ..expert import legal
 from ..validate import check_int
 from .config import GridNavConfig, check_moves
@@ -168,6 +169,7 @@ class GridNavVectorEnv(VectorEnv):
         self.cells = np.zeros((n, 2), dtype=np.int64)
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._started = False
         self._obs = np.zeros((n, cfg.obs_size), dtype=np.float32)
         self._rewards = np.zeros(n, dtype=np.float64)
         self._term = np.zeros(n, dtype=np.bool_)
@@ -224,10 +226,13 @@ class GridNavVectorEnv(VectorEnv):
             self._reset_one(int(i))
         self._autoreset[mask] = False
         self._collision[mask] = False
+        self._started = True
         self._observe()
         return self._obs.copy(), self._infos()
 
     def step(self, actions):
+        if not self._started:
+            raise ResetNeeded("step() before reset(): call reset() first")
         resetting = self._autoreset
         acts = np.asarray(actions)
         if acts.size == self.num_envs and resetting.any():
