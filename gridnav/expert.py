@@ -98,16 +98,16 @@ def _dist_table(n):
     return t
 
 
-_HYPOT_N = 64
-_HYPOT = _dist_table(_HYPOT_N)
+_DIST_N = 64
+_DIST_TABLE = _dist_table(_DIST_N)
 """The search heuristic's values for offsets below 64 cells, looked up instead of computed
 (the same float64 values, about 1 us less per dataset run on 20x20 grids)."""
 
 
 @njit(cache=True, inline="always")
-def _hyp(dx, dy):
-    if -_HYPOT_N < dx < _HYPOT_N and -_HYPOT_N < dy < _HYPOT_N:
-        return _HYPOT[dx + _HYPOT_N - 1, dy + _HYPOT_N - 1]
+def _heuristic(dx, dy):
+    if -_DIST_N < dx < _DIST_N and -_DIST_N < dy < _DIST_N:
+        return _DIST_TABLE[dx + _DIST_N - 1, dy + _DIST_N - 1]
     return _dist(dx, dy)
 
 
@@ -193,7 +193,7 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
     s = sy * w + sx
     goal = gy * w + gx
     g[goal] = 0.0
-    n = _kpush(kf, kg, ks, knode, 0, _hyp(gx - sx, gy - sy), 0.0, 0, goal)
+    n = _kpush(kf, kg, ks, knode, 0, _heuristic(gx - sx, gy - sy), 0.0, 0, goal)
     pushes = 1
     best = np.inf
     while n > 0:
@@ -224,7 +224,7 @@ def search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg
             if ng < g[v]:
                 g[v] = ng
                 parent[v] = u
-                n = _kpush(kf, kg, ks, knode, n, ng + _hyp(sx - vx, sy - vy), ng, pushes, v)
+                n = _kpush(kf, kg, ks, knode, n, ng + _heuristic(sx - vx, sy - vy), ng, pushes, v)
                 pushes += 1
     return best
 
@@ -301,14 +301,6 @@ def _mask_field(occ, g, exact, rule, out):
             out[y, x] = 0 if occ[y, x] else optimal_mask_at(occ, g, exact, x, y, rule)
 
 
-def _occ(occupancy) -> np.ndarray:
-    return check_grid("occupancy", occupancy)
-
-
-def _cell(occ, cell, name) -> tuple[int, int]:
-    return check_cell(name, cell, occ)
-
-
 def astar(occupancy, start, goal, diagonal: str = "free") -> list[tuple[int, int]]:
     """Optimal path from ``start`` to ``goal`` as (x, y) cells, both ends included.
 
@@ -320,9 +312,9 @@ def astar(occupancy, start, goal, diagonal: str = "free") -> list[tuple[int, int
 
 def astar_with_cost(occupancy, start, goal, diagonal: str = "free"):
     """(path, cost) as :func:`astar`; cost in world units (cells)."""
-    occ = _occ(occupancy)
-    sx, sy = _cell(occ, start, "start")
-    gx, gy = _cell(occ, goal, "goal")
+    occ = check_grid("occupancy", occupancy)
+    sx, sy = check_cell("start", start, occ)
+    gx, gy = check_cell("goal", goal, occ)
     ws = Workspace(occ.size)
     cost = search_kernel(occ, sx, sy, gx, gy, rule_code(diagonal), False, *ws.arrays())
     if not cost < np.inf:
@@ -333,8 +325,8 @@ def astar_with_cost(occupancy, start, goal, diagonal: str = "free"):
 
 def distance_field(occupancy, goal, diagonal: str = "free") -> np.ndarray:
     """Optimal cost from every cell to ``goal`` -> float64 [y, x]; inf where blocked/unreachable."""
-    occ = _occ(occupancy)
-    gx, gy = _cell(occ, goal, "goal")
+    occ = check_grid("occupancy", occupancy)
+    gx, gy = check_cell("goal", goal, occ)
     ws = Workspace(occ.size)
     dijkstra_kernel(occ, gx, gy, rule_code(diagonal), *ws.heap_arrays())
     return ws.g.reshape(occ.shape)
@@ -346,7 +338,7 @@ def optimal_moves(occupancy, goal, diagonal: str = "free", dist=None) -> np.ndar
     0 at the goal, at blocked cells and at cells that cannot reach the goal. ``dist`` may pass
     a precomputed :func:`distance_field` for the same arguments.
     """
-    occ = _occ(occupancy)
+    occ = check_grid("occupancy", occupancy)
     if dist is None:
         dist = distance_field(occ, goal, diagonal)
     try:

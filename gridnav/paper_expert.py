@@ -27,14 +27,13 @@ chains. ``tests/paper_reference.py`` implements the rules literally; the tests c
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
 from .directions import rule_code
 from .errors import NoPathError
-from .expert import _COST, _DX, _DY, _cell, _occ, cuts_a_corner, optimal_mask_at
+from .expert import _COST, _DX, _DY, _dist, cuts_a_corner, optimal_mask_at
+from .validate import check_cell, check_grid
 
 
 def scratch_sizes(height: int, width: int) -> tuple[int, int]:
@@ -230,7 +229,7 @@ def _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_
     ent[0, 2] = 0
     cell_g[s] = 0.0
     cell_e[s] = 0
-    n = _push(hkey, hidx, 0, math.sqrt(float((sx - gx) * (sx - gx) + (sy - gy) * (sy - gy))), 0.0, s, 0)
+    n = _push(hkey, hidx, 0, _dist(sx - gx, sy - gy), 0.0, s, 0)
     m = 1
     while n > 0:
         gu = hkey[0, 1]
@@ -279,7 +278,7 @@ def _paper_run(occ, sx, sy, gx, gy, rule, cell_g, cell_e, ent, hkey, hidx, path_
                 ent[m, 2] = du
                 cell_g[v] = ng
                 cell_e[v] = m
-                f = ng + math.sqrt(float((vx - gx) * (vx - gx) + (vy - gy) * (vy - gy)))
+                f = ng + _dist(vx - gx, vy - gy)
                 n = _push(hkey, hidx, n, f, ng, v, m)
                 m += 1
             elif ng == bg:
@@ -313,9 +312,9 @@ def paper_astar(occupancy, start, goal, diagonal: str = "free") -> np.ndarray:
     Raises :class:`NoPathError` when the goal cannot be reached under ``diagonal``, ValueError
     when start or goal lies outside the grid or on a blocked cell.
     """
-    occ = _occ(occupancy)
-    sx, sy = _cell(occ, start, "start")
-    gx, gy = _cell(occ, goal, "goal")
+    occ = check_grid("occupancy", occupancy)
+    sx, sy = check_cell("start", start, occ)
+    gx, gy = check_cell("goal", goal, occ)
     ws = PaperWorkspace(*occ.shape)
     n = paper_search(occ, sx, sy, gx, gy, rule_code(diagonal), *ws.arrays())
     if n < 0:

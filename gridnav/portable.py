@@ -87,8 +87,8 @@ def _atan_ratio(p, q):
     (1 + r c), |u| <= 1/64) by its Taylor series to u^9 (error below 2^-66). u is formed from p
     and q, not from the rounded ratio: for integers (cell offsets) its numerator and denominator
     are exact, so u is one correctly rounded division."""
-    k = int((p / q) * 32.0 + 0.5)
-    c = k / 32.0
+    k = int((p / q) * _TABLE_N + 0.5)
+    c = k / _TABLE_N
     u = (p - c * q) / (q + c * p)
     z = u * u
     poly = u * (z * (_K_THIRD + z * (_K_FIFTH + z * (_K_SEVENTH + z * _K_NINTH))))

@@ -103,9 +103,6 @@ def noise_streams(seed: int, index: int) -> tuple[np.random.Generator, np.random
     return np.random.default_rng(s), np.random.default_rng(a)
 
 
-MAX_DRIVE_SECONDS = 600.0
-"""The longest command :meth:`PhysicsWorld.drive` takes, simulated seconds (a move or a control
-period lasts well under one)."""
 MAX_DRIVE_STEPS = 200_000
 """The most pymunk steps one :meth:`PhysicsWorld.drive` runs (seconds / (dt / substeps); a few
 seconds of CPU), so no command can run without bound."""
@@ -309,7 +306,7 @@ class PhysicsWorld:
     def drive(self, velocity, seconds: float) -> DriveResult:
         """Command the planar ``velocity`` (vx, vy), cells per second (clipped to ``max_speed``,
         perturbed by the actuation noise), for ``seconds`` of simulated time (rounded to whole
-        pymunk steps, at least one; at most :data:`MAX_DRIVE_SECONDS` and :data:`MAX_DRIVE_STEPS`);
+        pymunk steps, at least one and at most :data:`MAX_DRIVE_STEPS`);
         the joints' bounded force accelerates the agent toward it.
         Afterwards ``cell`` is the cell holding the agent's centre."""
         try:
@@ -319,7 +316,7 @@ class PhysicsWorld:
             ok = False
         if not ok:
             raise ConfigError("velocity", velocity, "a finite (vx, vy) pair, cells per second")
-        seconds = check_number("seconds", seconds, 0.0, MAX_DRIVE_SECONDS, lo_open=True)
+        seconds = check_number("seconds", seconds, 0.0, lo_open=True)
         n = max(1, round(seconds / self._h))
         if n > MAX_DRIVE_STEPS:
             raise ConfigError("seconds", seconds, f"at most {MAX_DRIVE_STEPS} pymunk steps of {self._h:g} s")

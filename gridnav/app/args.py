@@ -30,8 +30,6 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-
-
 def _parse_int(text: str) -> int:
     try:
         return int(text.strip().replace("_", ""))

@@ -141,26 +141,30 @@ def split_env_kwargs(kwargs: dict) -> tuple[dict, dict]:
 _MOVES = "an integer in [0, 7], one of the 8 moves (" + " ".join(NAMES) + ")"
 
 
+def _integer_moves(actions, n: int) -> np.ndarray | None:
+    """``actions`` as (n,) int64 moves 0..7, or None when they are not (a float, a string, a
+    bool or another count is refused, never rounded)."""
+    a = np.asarray(actions)
+    if a.size != n or a.dtype.kind not in "iu":
+        return None
+    a = a.reshape(n).astype(np.int64, copy=False)
+    return None if (a.view(np.uint64) > 7).any() else a  # a negative move is a huge unsigned one
+
+
 def check_move(action) -> int:
     """``action`` as one of the 8 moves: an integer 0..7 (Python or numpy, or an integer array of
-    one element); floats, strings and bools are refused, not rounded."""
-    a = np.asarray(action)
-    if a.size != 1 or not np.issubdtype(a.dtype, np.integer):
+    one element)."""
+    a = _integer_moves(action, 1)
+    if a is None:
         raise ConfigError("action", action, _MOVES)
-    move = int(a.reshape(()))
-    if not 0 <= move < 8:
-        raise ConfigError("action", action, _MOVES)
-    return move
+    return int(a[0])
 
 
 def check_moves(actions, n: int) -> np.ndarray:
-    """``actions`` as (n,) int64 moves of a vector env (integers 0..7; floats are refused)."""
-    a = np.asarray(actions)
-    if a.size != n or a.dtype.kind not in "iu":
-        raise ConfigError("actions", f"an array of {a.size} {a.dtype}", f"{n} integers in [0, 7] (one per env)")
-    a = a.reshape(n).astype(np.int64, copy=False)
-    if (a.view(np.uint64) > 7).any():  # a negative move is a huge unsigned one: one pass
-        raise ConfigError("actions", a.tolist(), f"{n} integers in [0, 7] (one per env)")
+    """``actions`` as (n,) int64 moves of a vector env, one integer 0..7 per env."""
+    a = _integer_moves(actions, n)
+    if a is None:
+        raise ConfigError("actions", np.asarray(actions).tolist(), f"{n} integers in [0, 7] (one per env)")
     return a
 
 

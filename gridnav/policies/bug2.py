@@ -103,11 +103,12 @@ class _Bug:
     def line_move(self, cell) -> int:
         """The m-line move from ``cell``: of the neighbours closer to the goal, the one nearest
         the line (then the one furthest along it, then the lower index)."""
-        here = norm(self.goal[0] - cell[0], self.goal[1] - cell[1])
+        gx, gy = self.goal
+        here = (gx - cell[0]) ** 2 + (gy - cell[1]) ** 2  # squared distances: exact integers
         best, key = -1, None
         for d in range(8):
             n = (cell[0] + int(DX[d]), cell[1] + int(DY[d]))
-            if norm(self.goal[0] - n[0], self.goal[1] - n[1]) >= here - 1e-12:
+            if (gx - n[0]) ** 2 + (gy - n[1]) ** 2 >= here:
                 continue
             k = (round(abs(self.side(n)), 9), -round(self.progress(n), 9), d)
             if key is None or k < key:
