@@ -303,3 +303,25 @@ def test_an_interrupt_swallowed_in_a_finaliser_is_honoured_without_a_report(monk
     SignalsInDel.__del__ = lambda self: (_ for _ in ()).throw(KeyboardInterrupt())
     SignalsInDel()  # restored: the hook from before sees an interrupt's report again
     assert seen == [ValueError, KeyboardInterrupt]
+
+
+def test_an_error_that_an_interrupt_caused_is_reported_as_the_interrupt(monkeypatch, capsys):
+    """CPython turns a KeyboardInterrupt raised while it formats an ImportError's message into
+    ``TypeError: expected a message argument``, which escapes the ``except ImportError`` around
+    an optional import (seen in ``ssl``, imported by pyarrow): with an interrupt requested, any
+    error ends the command as the interrupt (status 130, one line); without one it is a defect."""
+    from gridnav.app import cli, data
+
+    def interrupted_import(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)  # the handler raises here
+            time.sleep(0.05)
+        except KeyboardInterrupt:
+            raise TypeError("expected a message argument") from None
+
+    monkeypatch.setattr(data, "cmd_info", interrupted_import)
+    assert cli.main(["info", "x.parquet"]) == 130
+    assert capsys.readouterr().err == "gridnav: interrupted\n"
+    monkeypatch.setattr(data, "cmd_info", lambda args: [][0])
+    with pytest.raises(IndexError):
+        cli.main(["info", "x.parquet"])

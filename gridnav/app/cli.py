@@ -105,6 +105,11 @@ def _command(argv) -> int:
         except KeyboardInterrupt:  # also one raised while another error was being reported
             print("gridnav: interrupted", file=sys.stderr)
             return 130
+        except Exception:  # one an interrupt turned into another error: CPython raises TypeError
+            if not interrupts.requested():  # ("expected a message argument") when the interrupt
+                raise  # lands while it formats an ImportError that an `except ImportError` awaits
+            print("gridnav: interrupted", file=sys.stderr)
+            return 130
     finally:
         logger.removeHandler(handler)
 
