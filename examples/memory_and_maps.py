@@ -7,13 +7,13 @@ behaviour cloning + DAgger with the mapping expert's labels, all on fresh 3-wall
 
 import argparse
 
-from gridnav.dagger import DaggerConfig
+from gridnav.dagger import DaggerConfig, dagger
 from gridnav.dataset import DatasetConfig
 from gridnav.evaluate import EvalConfig, ExpertPolicy, evaluate
 from gridnav.models import make_model
 from gridnav.models.gru import GRUConfig
 from gridnav.policies import Bug2Policy, MappingPolicy
-from gridnav.policies.imitation import ClassifierLearner, GRULearner, memory_dagger
+from gridnav.policies.imitation import ClassifierLearner, GRULearner
 from gridnav.world import GridWorld, WorldConfig
 
 p = argparse.ArgumentParser()
@@ -46,9 +46,9 @@ for policy in (ExpertPolicy(), MappingPolicy(), Bug2Policy()):
     rows[policy.name], _ = evaluate(policy, world, args.worlds, seed=1)
 config = DaggerConfig(train=DatasetConfig(runs=args.runs, world=world), iterations=args.iterations,
                       eval_worlds=args.worlds, seed=1)
-for name, learner in (("gru", GRULearner(GRUConfig(hidden=32, epochs=3), refit_epochs=2)),
-                      ("egomap mlp", ClassifierLearner(lambda: make_model("mlp", max_epochs=10), "egomap"))):
-    its = memory_dagger(learner, config, "mapping")
+for name, learner in (("gru", GRULearner(GRUConfig(hidden=32, epochs=3), refit_epochs=2, expert="mapping")),
+                      ("egomap mlp", ClassifierLearner(lambda: make_model("mlp", max_epochs=10), "egomap", "mapping"))):
+    its = dagger(learner, config)
     rows[f"{name} BC"], rows[f"{name} DAgger"] = its[0].summary, its[-1].summary
 
 print(f"{'policy':<16} success   SPL   collision  success 4+ deviation")

@@ -1,9 +1,10 @@
 """DAgger (Ross, Gordon and Bagnell 2011) and a full-coverage expert baseline.
 
-Iteration 0 is plain behaviour cloning on the A* dataset. Iteration i >= 1 rolls out the mixture
-"expert with probability beta_i, else the learner" in the training worlds, labels every visited
-state with an optimal move looked up in the goal distance field, aggregates and refits. Each
-iteration's learner is scored in fresh evaluation worlds (:mod:`gridnav.evaluate`).
+One loop (:func:`dagger`) for every :class:`Learner`. Iteration 0 is behaviour cloning on the
+learner's demonstrations (a classifier: the A* dataset; a memory learner: the expert's logged
+episodes). Iteration i >= 1 rolls out the mixture "expert with probability beta_i, else the
+learner" in the training worlds, labels every visited state with the expert's move, aggregates
+and refits. Each iteration's learner is scored in fresh evaluation worlds (:mod:`gridnav.evaluate`).
 
 One diagonal rule decides every label: :attr:`DaggerConfig.rule`, the evaluation expert's rule
 (``eval.expert_rule``). The iteration-0 dataset is generated under ``train.world.diagonal``, so a
@@ -17,7 +18,7 @@ numbers anyway, in physics the model is trained on the same readings it is later
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -25,12 +26,13 @@ import pandas as pd
 from .dataset import DTYPES, DatasetConfig, columns, dtypes, generate_dataset, rebuild_world
 from .directions import closest_to_bearing
 from .errors import ConfigError
-from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes
+from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes, summarize
 from .expert import optimal_moves
 from .features import feature_matrix
 from .models import fit_model
 from .sensors import goal_features, grid_sensors
 from .validate import MAX_SEED, check_int, check_number
+from .world import GridWorld
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,8 @@ class DaggerConfig:
         return self.eval.expert_rule
 
     def beta_at(self, i: int) -> float:
-        return 0.0 if i == 0 else self.beta * self.decay ** (i - 1)
+        """The expert's share of iteration ``i`` 's rollouts (1 at iteration 0: the expert alone)."""
+        return 1.0 if i == 0 else self.beta * self.decay ** (i - 1)
 
     def collect_config(self, rays: int = 8) -> EvalConfig:
         """How the label-gathering rollouts run: the evaluation's backend, rule, step cap and
@@ -87,29 +90,63 @@ class DaggerConfig:
         return self.seed * 1000 + i
 
 
-class MixturePolicy(Policy):
-    """The expert's move with probability beta, else the learner's; each episode has its own
-    random stream."""
+OBS_COLUMNS = [f"sensor_{i}" for i in range(8)] + ["distance_to_goal", "goal_direction", "cell_x", "cell_y"]
+"""The observation fields an :class:`EpisodeLog` keeps, in its column order."""
+
+
+@dataclass
+class EpisodeLog:
+    """One episode's steps in a world of side ``size``: raw observations (T, 12) in
+    :data:`OBS_COLUMNS` order, the moves executed (T,) and the expert's labels (T,)."""
+
+    size: int
+    obs: list = field(default_factory=list)
+    executed: list = field(default_factory=list)
+    labels: list = field(default_factory=list)
+
+    def arrays(self):
+        return (np.array(self.obs, dtype=np.float64).reshape(-1, len(OBS_COLUMNS)),
+                np.array(self.executed, dtype=np.int64), np.array(self.labels, dtype=np.int64))
+
+
+class Mixture(Policy):
+    """The expert's move with probability ``beta``, else the learner's (``learner`` None: the
+    expert alone); each episode has its own coin stream, keyed on its world's index. With ``log``,
+    every step's observation, executed move and expert label go to :attr:`logs` (an
+    :class:`EpisodeLog` per world)."""
 
     memoryless = False  # its coin flips are random draws: a revisit proves no cycle
 
-    def __init__(self, learner, beta: float, seed: int):
-        self.learner, self.beta, self.seed = learner, beta, seed
-        self.expert = ExpertPolicy()
+    def __init__(self, expert: Policy, learner: Policy | None, beta: float, seed: int, log: bool = False):
+        self.expert, self.learner, self.beta, self.seed, self.log = expert, learner, beta, seed, log
         self.name = f"mixture({beta:g})"
+        self.logs: list[EpisodeLog] | None = None
 
     def reset(self, worlds, diagonal, first_index: int = 0):
         self.expert.reset(worlds, diagonal, first_index)
-        self.learner.reset(worlds, diagonal, first_index)
+        if self.learner is not None:
+            self.learner.reset(worlds, diagonal, first_index)
         self._rngs = [np.random.default_rng([self.seed, first_index + i]) for i in range(len(worlds))]
+        self.logs = [EpisodeLog(w.size) for w in worlds] if self.log else None
 
     def act(self, obs, episodes):
-        mine = self.learner.act(obs, episodes)
-        if self.beta == 0.0:
-            return mine
-        theirs = self.expert.act(obs, episodes)
-        use = np.array([self._rngs[e].random() < self.beta for e in episodes])
-        return np.where(use, theirs, mine)
+        episodes = np.asarray(episodes, dtype=np.int64)
+        if self.learner is None:
+            moves = label = np.asarray(self.expert.act(obs, episodes), dtype=np.int64)
+        else:
+            moves = np.asarray(self.learner.act(obs, episodes), dtype=np.int64)
+            if self.beta > 0.0 or self.log:
+                label = np.asarray(self.expert.act(obs, episodes), dtype=np.int64)
+                use = np.array([self._rngs[e].random() < self.beta for e in episodes], dtype=bool)
+                moves = np.where(use, label, moves)
+            self.learner.executed(episodes, moves)
+        if self.log:
+            rows = np.column_stack([np.asarray(obs[c], dtype=np.float64) for c in OBS_COLUMNS])
+            for k, e in enumerate(episodes):
+                self.logs[e].obs.append(rows[k])
+                self.logs[e].executed.append(int(moves[k]))
+                self.logs[e].labels.append(int(label[k]))
+        return moves
 
 
 def label_rows(world, run_id: int, cells, sensors, rule: str) -> pd.DataFrame:
@@ -155,11 +192,76 @@ class Iteration:
     iteration: int
     beta: float
     rows: int
-    """Training rows after aggregation (the classifier loop's dataset rows, the memory loop's
-    labelled steps)."""
+    """Training rows after aggregation (dataset rows, or labelled steps of logged episodes)."""
     summary: dict
     """Evaluation metrics of this iteration's learner."""
     model: object = None
+
+
+class Learner:
+    """What :func:`dagger` trains: it gathers data (iteration 0: the expert's demonstrations;
+    then rollouts of a :class:`Mixture`, every visited state labelled by the expert), fits a
+    model on all of it and drives as a Policy. :class:`DatasetLearner` learns from dataset rows;
+    the memory learners of :mod:`gridnav.policies.imitation` from whole logged episodes."""
+
+    name = "learner"
+    logs_episodes = False
+    """True: it learns from :class:`EpisodeLog` s, which its rollouts fill in this process (so
+    no executor can run them)."""
+
+    def expert(self) -> Policy:
+        """A fresh labelling expert."""
+        return ExpertPolicy()
+
+    def policy(self, model) -> Policy:
+        raise NotImplementedError
+
+    def fit(self, data):
+        raise NotImplementedError
+
+    def rows(self, data) -> int:
+        return len(data)
+
+    def aggregate(self, data, new):
+        return new if data is None else data + new
+
+    def mixture(self, model, beta: float, seed: int) -> Mixture:
+        """The rollout policy: the expert (share ``beta``) and ``model`` (None: the expert alone)."""
+        return Mixture(self.expert(), None if model is None else self.policy(model), beta, seed, self.logs_episodes)
+
+    def gather(self, mixture: Mixture, worlds, config: DaggerConfig, executor):
+        """The labelled data of ``mixture`` 's rollouts in ``worlds``."""
+        raise NotImplementedError
+
+    def demonstrations(self, config: DaggerConfig, worlds, executor):
+        """Iteration 0's data: the expert's own rollouts in ``worlds``."""
+        return self.gather(self.mixture(None, 1.0, config.mixture_seed(0)), worlds, config, executor)
+
+
+class DatasetLearner(Learner):
+    """A classifier of :mod:`gridnav.models` on a feature set of dataset rows: iteration 0 is
+    ``config.train`` 's A* dataset, each rollout's visited states become rows by :func:`label_rows`."""
+
+    def __init__(self, make_model: Callable[[], object], features: str):
+        self.make_model, self.features, self.name = make_model, features, features
+
+    def policy(self, model) -> Policy:
+        return ModelPolicy(model, self.features)
+
+    def fit(self, data: pd.DataFrame):
+        return fit(self.make_model, self.features, data)
+
+    def aggregate(self, data, new):
+        return new if data is None else pd.concat([data, new], ignore_index=True)
+
+    def gather(self, mixture, worlds, config, executor):
+        eps = run_episodes(mixture, worlds, config.collect_config(config.train.rays), seed=config.seed,
+                           executor=executor)
+        return pd.concat([label_rows(w, r, e.cells[:-1], e.sensors, config.rule)
+                          for r, (w, e) in enumerate(zip(worlds, eps))], ignore_index=True)
+
+    def demonstrations(self, config, worlds, executor):
+        return generate_dataset(config.train, executor=executor)
 
 
 def fit(make_model: Callable[[], object], features: str, df: pd.DataFrame):
@@ -167,30 +269,34 @@ def fit(make_model: Callable[[], object], features: str, df: pd.DataFrame):
     return fit_model(make_model(), feature_matrix(df, features), df["action"].to_numpy())
 
 
-def dagger(make_model: Callable[[], object], features: str, config: DaggerConfig = DaggerConfig(),
-           on_iteration: Callable[[Iteration], None] | None = None, executor=None) -> list[Iteration]:
-    """Run behaviour cloning then ``config.iterations`` DAgger iterations; returns them all.
-    ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) generates the dataset and runs the
-    rollouts and evaluations in chunks of worlds (the fits stay here); the results are the same."""
+def dagger(learner: Learner, config: DaggerConfig = DaggerConfig(),
+           on_iteration: Callable[[Iteration], None] | None = None, executor=None,
+           worlds: Sequence[GridWorld] | None = None, eval_on: Sequence[GridWorld] | None = None) -> list[Iteration]:
+    """Behaviour cloning then ``config.iterations`` DAgger iterations of ``learner``; returns
+    them all. ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the dataset, rollouts and
+    evaluations in chunks of worlds (the fits stay here; the results are the same); a learner
+    that logs episodes refuses one. ``worlds`` and ``eval_on`` replace the config's training and
+    evaluation worlds by given lists (hand-made families, as in the tests)."""
+    if executor is not None and learner.logs_episodes:
+        raise ConfigError("executor", type(executor).__name__,
+                          f"None: the {learner.name} learner logs its rollouts in this process")
     train = config.train
-    rule = config.rule  # == train.world.diagonal, checked by DaggerConfig
-    data = generate_dataset(train, executor=executor)
-    worlds = [rebuild_world(train, r) for r in range(train.runs)]
-    collect = config.collect_config(train.rays)
+    worlds = [rebuild_world(train, r) for r in range(train.runs)] if worlds is None else worlds
     scoring = replace(config.eval, rays=train.rays)  # the learner reads the training data's rays
-    out = []
-    model = None
+    out, data, model = [], None, None
     for i in range(config.iterations + 1):
         beta = config.beta_at(i)
-        if i > 0:
-            mix = MixturePolicy(ModelPolicy(model, features, "learner"), beta, config.mixture_seed(i))
-            eps = run_episodes(mix, worlds, collect, executor=executor)
-            new = [label_rows(w, r, e.cells[:-1], e.sensors, rule) for r, (w, e) in enumerate(zip(worlds, eps))]
-            data = pd.concat([data, *new], ignore_index=True)
-        model = fit(make_model, features, data)
-        summary, _ = evaluate(ModelPolicy(model, features), train.world, config.eval_worlds, config.seed, scoring,
-                              executor=executor)
-        it = Iteration(i, beta, len(data), summary, model)
+        new = (learner.demonstrations(config, worlds, executor) if i == 0 else
+               learner.gather(learner.mixture(model, beta, config.mixture_seed(i)), worlds, config, executor))
+        data = learner.aggregate(data, new)
+        model = learner.fit(data)
+        policy = learner.policy(model)
+        if eval_on is None:
+            summary, _ = evaluate(policy, train.world, config.eval_worlds, config.seed, scoring, executor=executor)
+        else:
+            eps = run_episodes(policy, eval_on, scoring, seed=config.seed, executor=executor)
+            summary = summarize(eps, seed=config.seed)
+        it = Iteration(i, beta, learner.rows(data), summary, model)
         out.append(it)
         if on_iteration is not None:
             on_iteration(it)

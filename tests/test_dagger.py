@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from gridnav import ConfigError, DatasetConfig, WorldConfig, distance_field, optimal_moves, rebuild_world
-from gridnav.dagger import DaggerConfig, MixturePolicy, dagger, full_coverage_dataset, label_rows
+from gridnav.dagger import DaggerConfig, DatasetLearner, Mixture, dagger, full_coverage_dataset, label_rows
 from gridnav.directions import closest_to_bearing
 from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, run_episodes
 from gridnav.models import make_model
+from gridnav.policy import Policy
 from gridnav.sensors import goal_features
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,9 +64,9 @@ def test_label_rows_keep_the_backend_readings_unrounded():
 
 def test_dagger_dataset_grows_and_every_iteration_is_scored():
     config = DaggerConfig(train=DatasetConfig(runs=60, seed=1), iterations=2, eval_worlds=20)
-    its = dagger(small_rf, "dist+dir", config)
+    its = dagger(DatasetLearner(small_rf, "dist+dir"), config)
     assert [i.iteration for i in its] == [0, 1, 2]
-    assert [i.beta for i in its] == [0.0, 0.5, 0.25]
+    assert [i.beta for i in its] == [1.0, 0.5, 0.25]
     assert its[0].rows == 707 and its[0].rows < its[1].rows < its[2].rows
     assert [it.summary["episodes"] for it in its] == [20, 20, 20]
 
@@ -87,8 +88,8 @@ class SpyExecutor:
 def test_a_classifier_dagger_runs_its_work_on_the_executor_with_the_local_result():
     config = DaggerConfig(train=DatasetConfig(runs=60, seed=1), iterations=1, eval_worlds=20)
     spy = SpyExecutor()
-    there = dagger(small_rf, "dist+dir", config, executor=spy)
-    here = dagger(small_rf, "dist+dir", config)
+    there = dagger(DatasetLearner(small_rf, "dist+dir"), config, executor=spy)
+    here = dagger(DatasetLearner(small_rf, "dist+dir"), config)
     assert spy.tasks >= 4  # the dataset, then each iteration's collection and scoring, in chunks
     assert [(i.rows, i.summary) for i in there] == [(i.rows, i.summary) for i in here]
 
@@ -105,6 +106,17 @@ def test_a_memory_dagger_refuses_ray_up_front_in_one_line(tmp_path, capsys, lear
     assert not out.exists()
 
 
+def test_a_learner_that_logs_episodes_refuses_an_executor_before_any_work():
+    from gridnav.policies.imitation import ClassifierLearner, GRULearner
+
+    config = DaggerConfig(train=DatasetConfig(runs=5, seed=1), iterations=1, eval_worlds=5)
+    spy = SpyExecutor()
+    for learner in (GRULearner(), ClassifierLearner(small_rf, "egomap"), ClassifierLearner(small_rf, "dist+dir", "mapping")):
+        with pytest.raises(ConfigError, match="logs its rollouts in this process"):
+            dagger(learner, config, executor=spy)
+    assert spy.tasks == 0
+
+
 # DAgger against behaviour cloning, fixed setting: a 10-tree forest, 60 training runs, three
 # iterations (beta 0.5, 0.25, 0.125), 300 evaluation worlds, seed 0. Measured: behaviour cloning
 # (iteration 0, 699 rows) succeeds in 0.630 of the worlds, DAgger's iteration 3 (2844 rows) in
@@ -114,7 +126,7 @@ DAGGER_MARGIN = 0.08
 
 def test_dagger_beats_behaviour_cloning_by_a_margin():
     config = DaggerConfig(train=DatasetConfig(runs=60, seed=0), iterations=3, beta=0.5, eval_worlds=300, seed=0)
-    its = dagger(small_rf, "dist+dir", config)
+    its = dagger(DatasetLearner(small_rf, "dist+dir"), config)
     bc, last = its[0].summary["success_rate"], its[-1].summary["success_rate"]
     assert last >= bc + DAGGER_MARGIN, (bc, last)
 
@@ -129,7 +141,7 @@ def test_dagger_refuses_two_label_rules():
     assert ok.rule == "no-corner-cut"
 
 
-class _Contrary:
+class _Contrary(Policy):
     """A learner that never agrees with the expert: the expert's move turned by 45 degrees."""
 
     name = "contrary"
@@ -148,7 +160,7 @@ class _Contrary:
 def test_a_mixture_strictly_between_0_and_1_mixes_at_its_beta(beta):
     worlds = eval_worlds(WorldConfig(), 200, seed=4)
     config = EvalConfig(on_collision="stay", loop_window=0)
-    eps = run_episodes(MixturePolicy(_Contrary(), beta, seed=9), worlds, config)
+    eps = run_episodes(Mixture(ExpertPolicy(), _Contrary(), beta, seed=9), worlds, config)
     expert = ExpertPolicy()
     expert.reset(worlds, "free")
     total = from_expert = 0
@@ -162,9 +174,9 @@ def test_a_mixture_strictly_between_0_and_1_mixes_at_its_beta(beta):
     share = from_expert / total
     assert total > 2500
     assert abs(share - beta) < 0.03, (share, total)  # ~3.5 binomial standard errors
-    again = run_episodes(MixturePolicy(_Contrary(), beta, seed=9), worlds, config)
+    again = run_episodes(Mixture(ExpertPolicy(), _Contrary(), beta, seed=9), worlds, config)
     assert [e.actions for e in again] == [e.actions for e in eps]  # deterministic
-    other = run_episodes(MixturePolicy(_Contrary(), beta, seed=10), worlds, config)
+    other = run_episodes(Mixture(ExpertPolicy(), _Contrary(), beta, seed=10), worlds, config)
     assert [e.actions for e in other] != [e.actions for e in eps]  # the coin flips come from the seed
 
 

@@ -102,7 +102,7 @@ def test_the_loop_rule_skips_a_policy_with_memory():
 
 
 def test_which_policies_are_memoryless():
-    from gridnav.dagger import MixturePolicy
+    from gridnav.dagger import Mixture
     from gridnav.evaluate import is_memoryless
     from gridnav.mapfeatures import MapFeaturePolicy
     from gridnav.models.gru import GRUPolicy
@@ -111,7 +111,7 @@ def test_which_policies_are_memoryless():
 
     assert is_memoryless(ExpertPolicy()) and is_memoryless(ModelPolicy(None, "dist+dir", "m"))
     assert RLPolicy.memoryless is True
-    for cls in (RandomPolicy, Bug2Policy, MappingPolicy, GRUPolicy, MapFeaturePolicy, MixturePolicy):
+    for cls in (RandomPolicy, Bug2Policy, MappingPolicy, GRUPolicy, MapFeaturePolicy, Mixture):
         assert cls.memoryless is False, cls
     assert not is_memoryless(object())
 

@@ -129,16 +129,17 @@ def test_gru_escapes_cups_that_a_memoryless_forest_cannot():
     from gridnav.dagger import DaggerConfig
     from gridnav.dataset import DatasetConfig
     from gridnav.models import make_model
-    from gridnav.policies.imitation import ClassifierLearner, GRULearner, memory_dagger
+    from gridnav.dagger import dagger
+    from gridnav.policies.imitation import ClassifierLearner, GRULearner
 
     rng = np.random.default_rng(0)
     train = [cup(rng) for _ in range(100)]
     test = [cup(np.random.default_rng([1, i])) for i in range(100)]
     cfg = DaggerConfig(train=DatasetConfig(runs=1), iterations=4, eval_worlds=1, seed=0)
-    rf = memory_dagger(ClassifierLearner(lambda: make_model("rf", random_state=0, n_estimators=20), "dist+dir"),
-                       cfg, "mapping", worlds=train, eval_on=test)[-1].summary["success_rate"]
-    gru = memory_dagger(GRULearner(GRUConfig(epochs=10, hidden=64), refit_epochs=4), cfg, "mapping",
-                        worlds=train, eval_on=test)[-1].summary["success_rate"]
+    rf = dagger(ClassifierLearner(lambda: make_model("rf", random_state=0, n_estimators=20), "dist+dir", "mapping"),
+                cfg, worlds=train, eval_on=test)[-1].summary["success_rate"]
+    gru = dagger(GRULearner(GRUConfig(epochs=10, hidden=64), refit_epochs=4, expert="mapping"), cfg,
+                 worlds=train, eval_on=test)[-1].summary["success_rate"]
     assert gru >= rf + 0.25, (gru, rf)
 
 

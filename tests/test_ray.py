@@ -115,14 +115,14 @@ def test_physics_evaluation_through_ray_equals_local(cluster):
 
 
 def test_dagger_through_ray_equals_local(cluster):
-    from gridnav.dagger import DaggerConfig, dagger
+    from gridnav.dagger import DaggerConfig, DatasetLearner, dagger
     from gridnav.models import make_model
 
     _, executor = cluster
     config = DaggerConfig(train=DatasetConfig(runs=120, seed=4), iterations=1, eval_worlds=64, seed=4)
-    make = lambda: make_model("nb")  # noqa: E731
-    here = dagger(make, "dist+dir", config)
-    there = dagger(make, "dist+dir", config, executor=executor)
+    learner = DatasetLearner(lambda: make_model("nb"), "dist+dir")
+    here = dagger(learner, config)
+    there = dagger(learner, config, executor=executor)
     assert [(i.rows, i.summary) for i in there] == [(i.rows, i.summary) for i in here]
     assert here[1].rows > here[0].rows
 

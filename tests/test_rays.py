@@ -325,11 +325,11 @@ def test_rays_example_runs_headless():
 
 
 def test_dagger_aggregates_16_ray_rows():
-    from gridnav.dagger import DaggerConfig, dagger
+    from gridnav.dagger import DaggerConfig, DatasetLearner, dagger
     from gridnav.models import make_model
 
     config = DaggerConfig(train=DatasetConfig(runs=25, world=WorldConfig(wall_count=2), rays=16), iterations=1,
                           eval_worlds=10, seed=1)
-    its = dagger(lambda: make_model("rf", n_estimators=10), "dist+dir", config)
+    its = dagger(DatasetLearner(lambda: make_model("rf", n_estimators=10), "dist+dir"), config)
     assert its[-1].rows > its[0].rows
     assert [m.n_features_in_ for m in (its[0].model, its[-1].model)] == [18, 18]

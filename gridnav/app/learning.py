@@ -128,20 +128,35 @@ def parser_dagger(sub):
 
 
 
+def _dagger_learner(args, memory: bool):
+    """The :class:`gridnav.dagger.Learner` the flags ask for."""
+    from ..dagger import DatasetLearner
+    from ..features import check_feature_set
+    from ..models import check_model_name, make_model
+    from ..policies.imitation import ClassifierLearner, GRULearner
+
+    if args.model == "gru":
+        from ..models.gru import GRUConfig
+
+        gru = GRUConfig(seed=args.seed, **({"epochs": args.epochs} if args.epochs else {}))
+        return GRULearner(gru, refit_epochs=args.refit_epochs, expert=args.expert)
+    check_model_name(args.model)
+    check_feature_set(args.features)
+    make = lambda: make_model(args.model, random_state=args.seed)  # noqa: E731
+    return ClassifierLearner(make, args.features, args.expert) if memory else DatasetLearner(make, args.features)
+
+
 def cmd_dagger(args) -> int:
     from ..dagger import DaggerConfig, dagger, fit, full_coverage_dataset
     from ..dataset import DatasetConfig
-    from ..evaluate import EvalConfig, ModelPolicy, evaluate
-    from ..features import check_feature_set
-    from ..models import check_model_name, make_model, save_model
+    from ..evaluate import EvalConfig, evaluate
+    from ..models import save_model
+    from ..models.registry import SEQUENCE_MODEL_NAMES
+    from ..policies.imitation import make_expert
     from ..world import WorldConfig
 
     check_out_folder(args.out)
-    from ..policies.imitation import make_expert
-
     make_expert(args.expert)
-    from ..models.registry import SEQUENCE_MODEL_NAMES
-
     memory = args.model in SEQUENCE_MODEL_NAMES or args.features == "egomap" or args.expert != "astar"
     if args.runs is None:
         args.runs = (2000 if args.model == "gru" else 1000) if memory else 3000
@@ -152,104 +167,49 @@ def cmd_dagger(args) -> int:
         if getattr(args, "ray", None) is not None:
             raise UsageError("--ray: the memory learners (gru, egomap, --expert mapping) collect and train in this "
                              "process; drop --ray, or use a classifier with --expert astar")
-        return _memory_dagger(args)
-    check_model_name(args.model)
-    check_feature_set(args.features)
+        if args.full_coverage:
+            raise UsageError("--full-coverage: only for a classifier on dist/dist+dir features with --expert astar")
+    learner = _dagger_learner(args, memory)
     register_backends()
     ev = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=args.rays or 8)
     train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
                           seed=args.seed, rays=ev.rays)
     config = DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
                           eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
-    make = lambda: make_model(args.model, random_state=args.seed)  # noqa: E731
     rows: list[dict] = []
     t0 = time.perf_counter()
-
-    def done(it):
-        save_model(it.model, args.out / f"iteration_{it.iteration}", args.features,
-                   train_config={"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows},
-                                 "dataset": train.to_dict()})
-        rows.append({"iteration": it.iteration, "beta": it.beta, "rows": it.rows, **it.summary})
-        print(f"iteration {it.iteration}  beta {it.beta:.3f}  rows {it.rows:>8}  success {it.summary['success_rate']:.3f}"
-              f"  SPL {it.summary['spl']:.3f}  collisions {it.summary['collision_rate']:.3f}"
-              f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
-
-    with executor_from_args(args) as executor:
-        dagger(make, args.features, config, on_iteration=done, executor=executor)
-        full = None
-        if args.full_coverage:
-            df = full_coverage_dataset(train)
-            model = fit(make, args.features, df)
-            full, _ = evaluate(ModelPolicy(model, args.features), train.world, args.eval_worlds, args.seed, ev,
-                               executor=executor)
-            full["rows"] = len(df)
-    if full is not None:
-        save_model(model, args.out / "full_coverage", args.features, train_config={"dataset": train.to_dict(),
-                                                                                   "full_coverage": True})
-        print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
-    result = {"model": args.model, "features": args.features, "backend": args.backend, "runs": args.runs,
-              "walls": args.walls, "iterations": rows, "full_coverage": full}
-    write_dagger_report(args.out, result, dagger_report(rows, full, args.model, args.features, args.backend))
-    print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
-    return 0
-
-
-
-def _dagger_config(args):
-    from ..dagger import DaggerConfig
-    from ..dataset import DatasetConfig
-    from ..evaluate import EvalConfig
-    from ..world import WorldConfig
-
-    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal)
-    train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
-                          seed=args.seed)
-    return DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
-                        eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
-
-
-def _memory_dagger(args) -> int:
-    """``dagger`` for memory policies (gru, egomap) or with the mapping expert
-    (:func:`gridnav.policies.imitation.memory_dagger`): iteration_0 is behaviour cloning."""
-    from ..features import check_feature_set
-    from ..models import check_model_name, make_model, save_model
-    from ..policies.imitation import ClassifierLearner, GRULearner, memory_dagger
-
-    if args.full_coverage:
-        raise UsageError("--full-coverage: only for a classifier on dist/dist+dir features with --expert astar")
-    register_backends()
-    config = _dagger_config(args)
-    if args.model == "gru":
-        from ..models.gru import GRUConfig, save_gru
-
-        gru = GRUConfig(seed=args.seed, **({"epochs": args.epochs} if args.epochs else {}))
-        learner = GRULearner(gru, refit_epochs=args.refit_epochs)
-        features = "gru"
-    else:
-        check_model_name(args.model)
-        check_feature_set(args.features)
-        learner = ClassifierLearner(lambda: make_model(args.model, random_state=args.seed), args.features)
-        features = args.features
-    rows: list[dict] = []
-    t0 = time.perf_counter()
-    meta = {"dataset": config.train.to_dict(), "expert": args.expert}
 
     def done(it):
         out = args.out / f"iteration_{it.iteration}"
-        tc = {"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "expert": args.expert}, **meta}
+        tc = {"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "expert": args.expert},
+              "dataset": train.to_dict()}
         if args.model == "gru":
+            from ..models.gru import save_gru
+
             save_gru(it.model, out, tc)
         else:
-            save_model(it.model, out, features, train_config=tc)
+            save_model(it.model, out, args.features, train_config=tc)
         rows.append({"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "seconds": time.perf_counter() - t0,
                      **it.summary})
         print(f"iteration {it.iteration}  beta {it.beta:.3f}  rows {it.rows:>8}  success {it.summary['success_rate']:.3f}"
               f"  SPL {it.summary['spl']:.3f}  collisions {it.summary['collision_rate']:.3f}"
               f"  4+ {it.summary['by_deviation']['4+']['success_rate']:.3f}  ({time.perf_counter() - t0:.0f} s)", flush=True)
 
-    memory_dagger(learner, config, args.expert, on_iteration=done)
+    full = None
+    with executor_from_args(args) as executor:
+        dagger(learner, config, on_iteration=done, executor=executor)
+        if args.full_coverage:
+            df = full_coverage_dataset(train)
+            model = fit(learner.make_model, args.features, df)
+            full, _ = evaluate(learner.policy(model), train.world, args.eval_worlds, args.seed, ev, executor=executor)
+            full["rows"] = len(df)
+    if full is not None:
+        save_model(model, args.out / "full_coverage", args.features, train_config={"dataset": train.to_dict(),
+                                                                                   "full_coverage": True})
+        print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
+    features = "gru" if args.model == "gru" else args.features
     result = {"model": args.model, "features": features, "expert": args.expert, "backend": args.backend,
-              "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": None}
-    write_dagger_report(args.out, result, dagger_report(rows, None, args.model, features, args.backend))
+              "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": full}
+    write_dagger_report(args.out, result, dagger_report(rows, full, args.model, features, args.backend))
     print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
     return 0
