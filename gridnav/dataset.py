@@ -44,9 +44,8 @@ from .expert import _DX, _DY, Workspace, astar, optimal_mask_at, optimal_moves, 
 from .paper_expert import paper_astar, paper_clean, paper_scratch, paper_search_optimal
 from .datafile import METADATA_KEY, read_dataset
 from .files import AtomicFile, check_out_path
-from .interrupts import deferred
 from .interrupts import check as check_interrupt
-from .parallel.processes import ProcessPool
+from .parallel import local_or
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
 from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int
 from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
@@ -349,26 +348,16 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
             progress(done, config.runs)
         return frame
 
-    if executor is None and (config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs)):
-        for job in jobs:
-            yield emit(_chunk_job(job), job[1:])
-        return
-    pool = None
-    try:
-        if executor is None:  # the local pool (gridnav.parallel.processes): stops at once on an interrupt
-            workers = min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
-            with deferred():  # no interrupt between the workers' start and the name that stops them
-                pool = executor = ProcessPool(workers, ahead=IN_FLIGHT)
+    one = config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs)
+    local_workers = 1 if one else min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
+    with local_or(executor, local_workers, ahead=IN_FLIGHT) as ex:  # a local pool stops at once on an interrupt
         sent, seen = tee(jobs)  # the executor pulls a bounded window ahead; tee holds only that
-        frames = executor.imap(_chunk_job, sent)
+        frames = ex.imap(_chunk_job, sent)
         try:
             for job, frame in zip(seen, frames):
                 yield emit(frame, job[1:])
         finally:
             frames.close()  # stopped early: cancels the chunks in flight
-    finally:
-        if pool is not None:
-            pool.close()  # the workers stop now, whatever stopped the run
 
 
 def _metadata(config: DatasetConfig) -> dict:

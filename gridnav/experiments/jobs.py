@@ -9,6 +9,7 @@ and every fit is deterministic, so the results do not depend on ``workers``).
 from __future__ import annotations
 
 import os
+import sys
 from functools import lru_cache
 from pathlib import Path
 from typing import Callable
@@ -17,6 +18,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..models import default_n_jobs
+from ..parallel import local_or
 
 ProgressFn = Callable[[int, int, str], None]
 """``progress(done, total, message)``, called after each finished job."""
@@ -60,18 +62,6 @@ def tie_statistics(table) -> dict:
 
 
 # -- jobs -------------------------------------------------------------------------------------
-def _init_worker():
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
-
-
 @lru_cache(maxsize=4)
 def _load(path: str):
     from ..dataset import load_dataset
@@ -135,18 +125,28 @@ def _run_job(job: dict) -> dict:
 
 
 def _run_job_alone(job: dict) -> dict:
-    """:func:`_run_job` in a worker of an executor: single-threaded, as in the local pool."""
-    _init_worker()
-    return _run_job(job)
+    """:func:`_run_job` single-threaded wherever an executor runs it (here, a local worker, a
+    Ray task): BLAS and OpenMP pools and torch at one thread while it runs, put back after."""
+    from threadpoolctl import threadpool_limits
+
+    torch = sys.modules.get("torch")  # a torch model sets its own threads (MLPClassifier.num_threads)
+    threads = torch.get_num_threads() if torch is not None else None
+    try:
+        with threadpool_limits(1):
+            if torch is not None:
+                torch.set_num_threads(1)
+            return _run_job(job)
+    finally:
+        if threads is not None:
+            torch.set_num_threads(threads)
 
 
 def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn | None = None,
              executor=None) -> list[dict]:
-    """Run ``jobs`` (dicts for :func:`_run_job`) in ``workers`` spawned processes
-    (:class:`~gridnav.parallel.processes.ProcessPool`; 1: here,
-    multi-threaded models); results in job order whatever the completion order. ``executor``
-    (:mod:`gridnav.parallel`, e.g. Ray) runs them instead, one single-threaded job per task
-    (``workers`` is then ignored; the datasets' paths must be readable where the tasks run)."""
+    """Run ``jobs`` (dicts for :func:`_run_job`), each single-threaded, in ``workers`` spawned
+    processes (:class:`~gridnav.parallel.processes.ProcessPool`; 1: here), or on ``executor``
+    (:mod:`gridnav.parallel`, e.g. Ray; ``workers`` is then ignored, and the datasets' paths must
+    be readable where the tasks run); results in job order whatever the completion order."""
     workers = default_n_jobs() if workers is None else workers
     if workers < 1:
         raise ConfigError("workers", workers, "an integer >= 1")
@@ -163,25 +163,17 @@ def run_jobs(jobs: list[dict], workers: int | None = None, progress: ProgressFn 
             progress(done, len(jobs), f"{tag}: accuracy {res['accuracy']:.3f}, any-optimal "
                                       f"{res['optimal_move_accuracy']:.3f} (fit {res['fit_seconds']:.1f} s)")
 
-    if executor is not None:
-        remote = [{**j, "n_jobs": 1, "data": str(Path(j["data"]).resolve())} for j in jobs]  # any cwd
-        results = executor.imap(_run_job_alone, remote)
+    # one job per task, single-threaded; spawned local workers (the models' OpenMP and torch
+    # threads must not be forked), unordered with one job each at a time, so the longest jobs
+    # (sorted first by the callers) never wait; the data paths resolved for any worker's cwd
+    with local_or(executor, min(workers, len(jobs)), ahead=1, start="spawn") as ex:
+        results = ex.imap(_run_job_alone, [{**j, "n_jobs": 1, "data": str(Path(j["data"]).resolve())} for j in jobs],
+                          ordered=False)
         try:
             for res in results:
                 record(res)
         finally:
             results.close()  # stopped early: cancels the jobs in flight
-    elif workers == 1 or len(jobs) == 1:
-        for job in jobs:
-            record(_run_job({**job, "n_jobs": 1}))
-    else:
-        from ..parallel.processes import ProcessPool
-
-        # spawned: the models' OpenMP and torch threads must not be forked; unordered, one job
-        # per worker at a time, so the longest jobs (sorted first by the callers) never wait
-        with ProcessPool(min(workers, len(jobs)), initializer=_init_worker, ahead=1, start="spawn") as pool:
-            for res in pool.imap(_run_job, [{**j, "n_jobs": 1} for j in jobs], ordered=False):
-                record(res)
     return [out[j["id"]] for j in jobs]
 
 

@@ -26,10 +26,9 @@ from collections import deque
 from multiprocessing.connection import wait
 from typing import Any, Callable, Iterable, Iterator
 
-from ..errors import ConfigError
+from ..errors import ConfigError, ExecutorError
 from ..interrupts import SIGNALS, deferred
 from ..interrupts import check as check_interrupt
-from . import ExecutorError
 
 POLL_SECONDS = 0.1
 """How long the parent waits for a result between two checks for an interrupt whose

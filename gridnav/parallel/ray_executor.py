@@ -70,8 +70,9 @@ class RayExecutor:
             self._remote[fn] = _ray().remote(num_cpus=1)(fn)
         return self._remote[fn]
 
-    def imap(self, fn: Callable[[Any], Any], jobs: Iterable) -> Iterator:
-        """``fn(job)`` for every job as Ray tasks, yielded in the order of ``jobs``."""
+    def imap(self, fn: Callable[[Any], Any], jobs: Iterable, ordered: bool = True) -> Iterator:
+        """``fn(job)`` for every job as Ray tasks, yielded in the order of ``jobs`` (always:
+        ``ordered`` is accepted for the protocol)."""
         task = self._task(fn)
         pending: deque = deque()
         jobs = iter(jobs)
