@@ -25,7 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from gridnav.errors import ConfigError, ResetNeeded
-from gridnav.envs.config import GridNavConfig, check_move, check_reset_options, split_env_kwargs
+from gridnav.envs.config import GridNavConfig, check_move, check_reset_options, split_env_kwargs, with_time_limit
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.grid_vector import reset_args
 from gridnav.envs.render import top_down
@@ -152,7 +152,7 @@ class PhysicsNavEnv(gym.Env):
     GridNav-v0's (``gridnav.envs.grid_env.step_reward``): ``-step_cost * length``,
     ``-collision_penalty`` on a collision, ``+arrival_reward`` on the goal, optional
     potential-based shaping on the distance field. Terminated on the goal cell, and on a
-    collision with ``end_on_collision``; truncated after ``max_episode_steps`` (4 * size).
+    collision with ``end_on_collision``; truncated after ``max_steps`` (4 * size).
 
     ## Info
     ``is_success``, ``collision``, ``optimal_actions`` (bitmask at the cell, under the env's
@@ -342,7 +342,7 @@ class PhysicsNavContinuousEnv(PhysicsNavEnv):
 
     ## Episode end
     Terminated on arrival, and on a collision with ``end_on_collision``; truncated after
-    ``max_episode_steps`` commands (4 * size). Info, seeding, attributes: as PhysicsNav-v0.
+    ``max_steps`` commands (4 * size). Info, seeding, attributes: as PhysicsNav-v0.
     """
 
     continuous = True
@@ -359,8 +359,10 @@ class PhysicsNavVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8, "autoreset_mode": AutoresetMode.NEXT_STEP}
     env_class = PhysicsNavEnv
 
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs):
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None,
+                 **kwargs):
         self.num_envs = check_int("num_envs", num_envs, 1)
+        kwargs = with_time_limit(kwargs, max_episode_steps)
         self.envs = [self.env_class(render_mode=render_mode, **kwargs) for _ in range(num_envs)]
         self.render_mode = render_mode
         self.config = self.envs[0].config

@@ -85,7 +85,7 @@ def _rollout(env, seed, steps, action_seed=0):
 
 @pytest.mark.parametrize("kwargs", [dict(features="dist+dir"), dict(features="patch", end_on_collision=False,
                                                                      diagonal="no-corner-cut", walls=3,
-                                                                     max_episode_steps=30)])
+                                                                     max_steps=30)])
 def test_same_seed_same_actions_same_trajectory(kwargs):
     a = _rollout(gym.make(GRID_ENV_ID, **kwargs), seed=7, steps=150)
     b = _rollout(gym.make(GRID_ENV_ID, **kwargs), seed=7, steps=150)
@@ -128,7 +128,7 @@ def test_vector_env_equals_scalar_envs(features):
 
 @pytest.mark.parametrize("kwargs", [
     dict(num_worlds=0, walls=3, diagonal="no-corner-cut"),
-    dict(num_worlds=0, end_on_collision=False, max_episode_steps=25, features="patch", patch_size=9),
+    dict(num_worlds=0, end_on_collision=False, max_steps=25, features="patch", patch_size=9),
 ])
 def test_vector_env_equals_scalar_envs_fresh_worlds(kwargs):
     _compare_vector_to_scalar(kwargs, n=4, seed=5, steps=80)
@@ -192,14 +192,55 @@ def test_optimal_actions_reach_the_goal_and_shaping_telescopes():
         assert total == pytest.approx(1.0 + (0.1 - 0.01) * d0, abs=1e-9)
 
 
-def test_truncation_at_max_episode_steps():
-    env = GridNavEnv(end_on_collision=False, max_episode_steps=5)
+def test_truncation_at_max_steps():
+    env = GridNavEnv(end_on_collision=False, max_steps=5)
     env.reset(seed=2)
     flags = []
     for _ in range(5):
         _, _, term, trunc, _ = env.step(0 if env.cell[1] == 0 else 4)  # shuttle N/S along the start column
         flags.append((term, trunc))
     assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+
+
+def _steps_to_truncation(env, cap=1000):
+    """Steps until the episode ends, shuttling east and west by the start of an open world
+    whose goal is far away, and whether it was truncated."""
+    world = GridWorld(np.zeros((20, 20), dtype=bool), (0, 0), (19, 19))
+    env.reset(seed=0, options={"world": world})
+    east = next(a for a in range(8) if (DX[a], DY[a]) == (1, 0))
+    west = next(a for a in range(8) if (DX[a], DY[a]) == (-1, 0))
+    for t in range(1, cap + 1):
+        _, _, term, trunc, _ = env.step(east if t % 2 else west)
+        if term or trunc:
+            return t, bool(trunc)
+    return cap, False
+
+
+@pytest.mark.parametrize("kwargs, limit", [({}, 80), ({"max_episode_steps": 5}, 5), ({"max_steps": 150}, 150),
+                                           ({"max_steps": 150, "max_episode_steps": 120}, 120),
+                                           ({"max_steps": 30, "max_episode_steps": 120}, 30)])
+def test_the_env_limit_and_gymnasiums_time_limit_do_not_collide(kwargs, limit):
+    """``max_steps`` is the env's own limit (4 * size by default); ``gymnasium.make``'s
+    ``max_episode_steps`` is Gymnasium's TimeLimit on top: the episode ends at the smaller."""
+    assert _steps_to_truncation(gym.make(GRID_ENV_ID, **kwargs)) == (limit, True)
+
+
+@pytest.mark.parametrize("num_envs", [1, 5])
+def test_make_vec_time_limit_is_the_same_in_every_mode(num_envs):
+    """``make_vec(..., max_episode_steps=n)`` hands n to the vector entry point, and to
+    ``make`` (a TimeLimit) per env in sync mode: the same truncations either way."""
+    kw = dict(end_on_collision=False, max_steps=40, max_episode_steps=7, walls=1)
+    envs = [gym.make_vec(GRID_ENV_ID, num_envs, vectorization_mode=mode, **kw) for mode in ("vector_entry_point", "sync")]
+    results = [e.reset(seed=11)[0] for e in envs]
+    np.testing.assert_array_equal(*results)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a = rng.integers(0, 8, num_envs)
+        (o1, r1, t1, u1, _), (o2, r2, t2, u2, _) = (e.step(a) for e in envs)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_allclose(r1, r2, atol=1e-6)
+        assert (t1 == t2).all() and (u1 == u2).all()
+    assert envs[0].unwrapped.config.max_steps == 7
 
 
 def test_env_worlds_are_disjoint_from_evaluation_worlds():

@@ -59,7 +59,7 @@ def _rollout(env, seed, steps, rng_seed=3):
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_same_seed_same_actions_same_trajectory(env_id):
-    kw = dict(walls=2, physics={"sensor_noise_std": 0.05, "speed_noise_std": 0.1}, max_episode_steps=20)
+    kw = dict(walls=2, physics={"sensor_noise_std": 0.05, "speed_noise_std": 0.1}, max_steps=20)
     a = _rollout(gym.make(env_id, **kw), seed=7, steps=60)
     b = _rollout(gym.make(env_id, **kw), seed=7, steps=60)
     assert len(a) == len(b) > 61  # episodes ended and reset
@@ -152,7 +152,7 @@ def test_noise_streams_per_episode_and_from_options():
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_vector_env_equals_scalar_envs(env_id):
-    kw = dict(walls=1, max_episode_steps=12, size=12, min_distance=4.0)
+    kw = dict(walls=1, max_steps=12, size=12, min_distance=4.0)
     n, seed = 3, 4
     vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     ref = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **kw)
@@ -207,7 +207,7 @@ def test_rerun_recorder_logs_each_episode(tmp_path):
     from viz.env_recorder import RerunRecorder
 
     path = tmp_path / "env.rrd"
-    env = RerunRecorder(gym.make(CONTINUOUS_ENV_ID, walls=1, max_episode_steps=6), path)
+    env = RerunRecorder(gym.make(CONTINUOUS_ENV_ID, walls=1, max_steps=6), path)
     rng = np.random.default_rng(0)
     env.reset(seed=2)
     lengths, positions = [], [[env.unwrapped.position]]

@@ -191,7 +191,7 @@ def _env_observations(env_id, env_kwargs, n=150, seed=9):
 
 @pytest.mark.parametrize("algo,env_id", [("sac", CONT), ("ppo", CONT), ("ppo", PHYS)])
 def test_physics_train_save_reload_acts_identically(tmp_path, algo, env_id):
-    env = {"features": "dist+dir", "max_episode_steps": 25}
+    env = {"features": "dist+dir", "max_steps": 25}
     cfg = RLConfig(algo=algo, env_id=env_id, env=env, steps=1200, n_envs=2, n_steps=128, batch_size=64,
                    n_epochs=1, learning_starts=200)
     res = train(cfg)
@@ -238,7 +238,7 @@ def test_physics_evaluation_drives_the_body_the_policy_was_trained_with(tmp_path
     from gridnav.world import WorldConfig
 
     phys = {"agent_radius": 0.45, "sensor_noise_std": 0.5}
-    env = {"features": "dist+dir", "max_episode_steps": 25, "physics": phys}
+    env = {"features": "dist+dir", "max_steps": 25, "physics": phys}
     res = train(RLConfig(algo="ppo", env_id=PHYS, env=env, steps=256, n_envs=2, n_steps=128, batch_size=64, n_epochs=1))
     out = res.save(tmp_path / "pol")
     assert RLPolicy.load(out).env_extras["physics"] == phys
@@ -262,7 +262,7 @@ def test_native_adapter_on_a_physics_env_steps_the_same_episodes_as_scalar_envs(
 
     from gridnav.rl.vec import NativeVecEnv
 
-    kw = {"features": "dist+dir", "max_episode_steps": 8}
+    kw = {"features": "dist+dir", "max_steps": 8}
     a = NativeVecEnv(3, kw, seed=5, env_id=CONT)
     b = make_vec_env(CONT, n_envs=3, seed=5, env_kwargs=kw)
     oa, ob = a.reset(), b.reset()

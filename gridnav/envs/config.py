@@ -59,8 +59,10 @@ class GridNavConfig:
     """Potential per world unit of cost-to-go."""
     end_on_collision: bool = True
     """True: a collision ends the episode (the paper's rule); False: the agent stays and goes on."""
-    max_episode_steps: int | None = None
-    """Steps before truncation (None: 4 * size)."""
+    max_steps: int | None = None
+    """The env's own step limit, truncating the episode (None: 4 * size). Gymnasium's
+    ``make(ID, max_episode_steps=n)`` adds a TimeLimit of its own on top, so an episode then
+    ends at the smaller of the two; pass ``max_steps`` to go past 4 * size."""
     num_worlds: int = 0
     """0: a fresh world every episode; K > 0: episodes draw from a fixed set of K worlds."""
     world_seed: int = 0
@@ -82,8 +84,8 @@ class GridNavConfig:
             check_number("shaping_gamma", self.shaping_gamma, 0.0, 1.0)
         if not isinstance(self.end_on_collision, (bool, np.bool_)):
             raise ConfigError("end_on_collision", self.end_on_collision, "True or False")
-        if self.max_episode_steps is not None:
-            check_int("max_episode_steps", self.max_episode_steps, 1)
+        if self.max_steps is not None:
+            check_int("max_steps", self.max_steps, 1)
         check_int("num_worlds", self.num_worlds, 0, 10_000_000)
         check_int("world_seed", self.world_seed, 0)
         check_rays(self.rays)
@@ -100,7 +102,7 @@ class GridNavConfig:
 
     @property
     def step_limit(self) -> int:
-        return 4 * self.size if self.max_episode_steps is None else self.max_episode_steps
+        return 4 * self.size if self.max_steps is None else self.max_steps
 
     @property
     def obs_size(self) -> int:
@@ -136,6 +138,17 @@ def split_env_kwargs(kwargs: dict) -> tuple[dict, dict]:
     environments take GridNavConfig's plus their own (see physics.envs.PhysicsNavConfig)."""
     names = set(grid_fields())
     return ({k: v for k, v in kwargs.items() if k in names}, {k: v for k, v in kwargs.items() if k not in names})
+
+
+def with_time_limit(kwargs: dict, max_episode_steps: int | None) -> dict:
+    """A vector env's keyword arguments with Gymnasium's ``max_episode_steps`` (which
+    ``gymnasium.make_vec`` hands a vector entry point) folded into ``max_steps``: the episode
+    ends at the smaller of the two, as a TimeLimit around each scalar env does in sync mode."""
+    if max_episode_steps is None:
+        return kwargs
+    check_int("max_episode_steps", max_episode_steps, 1)
+    own = GridNavConfig(**split_env_kwargs(kwargs)[0]).step_limit
+    return {**kwargs, "max_steps": min(own, max_episode_steps)}
 
 
 _MOVES = "an integer in [0, 7], one of the 8 moves (" + " ".join(NAMES) + ")"

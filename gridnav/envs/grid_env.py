@@ -79,9 +79,10 @@ class GridNavEnv(gym.Env):
 
     ## Episode end
     Terminated on the goal, and on a collision with ``end_on_collision`` (the paper's rule;
-    otherwise the agent stays and the episode goes on). Truncated after ``max_episode_steps``
-    (default 4 * size). ``gymnasium.make(ID, max_episode_steps=n)`` adds Gymnasium's TimeLimit
-    on top; pass it in ``kwargs`` of the vector env instead.
+    otherwise the agent stays and the episode goes on). Truncated after ``max_steps``
+    (default 4 * size); ``gymnasium.make(ID, max_episode_steps=n)`` adds Gymnasium's TimeLimit
+    on top (the episode ends at the smaller), and the vector envs take ``max_episode_steps`` the
+    same way (see :func:`gridnav.envs.config.with_time_limit`).
 
     ## Info
     ``is_success`` (bool, on the goal), ``collision`` (bool, this step's move was blocked),

@@ -27,7 +27,7 @@ from ..directions import DX, DY, STEP_LENGTH, rule_code
 from ..errors import ResetNeeded
 from ..expert import legal
 from ..validate import check_int
-from .config import GridNavConfig, check_moves
+from .config import GridNavConfig, check_moves, with_time_limit
 from .render import top_down
 from .reward import reward
 from .worlds import PATCH_GOAL_FEATURES, WorldPool, draw_world_index, goal_table, shared_pool
@@ -147,9 +147,10 @@ class GridNavVectorEnv(VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs):
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None,
+                 **kwargs):
         self.num_envs = check_int("num_envs", num_envs, 1)
-        self.config = cfg = GridNavConfig(**kwargs)
+        self.config = cfg = GridNavConfig(**with_time_limit(kwargs, max_episode_steps))
         self.render_mode = render_mode
         self.single_action_space = spaces.Discrete(8)
         low, high = cfg.obs_bounds()
