@@ -431,6 +431,10 @@ NUMBER_CASES = {  # id -> (argv, words)
     "train-test-size-1.5": (["train", "--test-size", 1.5], ["--test-size"]),
     "train-seed-2**40": (["train", "--seed", 2**40], ["--seed"]),
     "train-jobs-1e6": (["train", "--jobs", 10**6], ["--jobs"]),
+    # numbers that were inside the stated range and crashed: the ranges now say what works
+    "rl-seed-2**32": (["rl", "--seed", 2**32], ["--seed", "4294967295"]),
+    "fidelity-seed-2**32": (["fidelity", "--preset", "paper-3k", "--seed", 2**32], ["--seed", "4294967295"]),
+    "video-fps-0.0001": (["video", "--fps", 0.0001], ["--fps"]),
 }
 
 
@@ -443,7 +447,7 @@ def test_huge_and_negative_numbers(env, tmp_path, capsys, case):
              "demo": ["--out", tmp_path / "o"], "fidelity": ["--out", tmp_path / "o"],
              "reproduce": ["--out", tmp_path / "o", "--data-dir", tmp_path / "dd"],
              "train": ["--data", env / "d.parquet", "--model", "nb", "--out", tmp_path / "o"],
-             "evaluate": ["--json", tmp_path / "o.json"], "world": []}[argv[0]]
+             "evaluate": ["--json", tmp_path / "o.json"], "world": [], "rl": ["--out", tmp_path / "o"]}[argv[0]]
     refused(capsys, argv + needs, [*words, "out of range"], [env], [tmp_path / "o", tmp_path / "o.parquet",
                                                                     tmp_path / "o.rrd", tmp_path / "o.mp4",
                                                                     tmp_path / "o.json", tmp_path / "dd"])

@@ -112,3 +112,16 @@ def test_rays_reach_the_policy_and_its_evaluation(tmp_path, capsys):
     assert json.loads(js.read_text())["episodes"] == 5
     assert main(["evaluate", "--policy", str(out), "--worlds", "5", "--rays", "8"]) == 2
     assert "trained on 16 rays" in _err(capsys)
+
+
+def test_rl_reports_the_steps_it_trained_not_the_steps_asked(tmp_path, capsys):
+    """PPO collects whole rollouts (n_steps x n_envs), so `--steps 1` trains one rollout: the
+    summary and policy.json say how many steps were trained, beside the number asked."""
+    from gridnav.rl.config import default_config
+
+    out = tmp_path / "one"
+    assert main(["rl", "--steps", "1", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    base = default_config("ppo")
+    assert summary["steps_asked"] == 1 and summary["steps"] == base.n_steps * base.n_envs
+    assert json.loads((out / "policy.json").read_text())["info"]["steps_done"] == summary["steps"]

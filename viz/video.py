@@ -55,6 +55,10 @@ PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "sl
 """libx264's speed presets, fastest first."""
 
 
+MIN_FPS, MAX_FPS = 1.0, 240.0
+"""The frame rates a video may have: at least one frame a second (a player shows it), at most 240."""
+
+
 @dataclass(frozen=True)
 class VideoConfig:
     """What a video shows and how it is encoded. Validated on construction."""
@@ -66,7 +70,7 @@ class VideoConfig:
     height: int = 480
     """Frame height, pixels (even), text band included."""
     fps: float = 10.0
-    """Frames per second of the file."""
+    """Frames per second of the file, in [MIN_FPS, MAX_FPS]."""
     frames_per_step: int = 1
     """Frames per move: 1 shows each state once; more adds in-between frames of the motion."""
     hold_frames: int = 5
@@ -103,7 +107,7 @@ class VideoConfig:
             v = values[name] = check_int(name, getattr(self, name), 64, 8192)
             if v % 2:
                 raise ConfigError(name, v, "an even integer in [64, 8192]")
-        values["fps"] = check_number("fps", self.fps, 0.0, 240.0, lo_open=True)
+        values["fps"] = check_number("fps", self.fps, MIN_FPS, MAX_FPS)
         for name, lo, hi in (("frames_per_step", 1, 120), ("hold_frames", 0, 10000), ("crf", 0, 51),
                              ("threads", 0, 64)):
             values[name] = check_int(name, getattr(self, name), lo, hi)

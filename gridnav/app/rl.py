@@ -10,7 +10,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .args import Progress, UsageError, add_ray_flag, add_rays_flag, check_out_folder, executor_from_args, int_in, seed, walls
+from .args import (
+    Progress, UsageError, add_ray_flag, add_rays_flag, check_out_folder, executor_from_args, int_in, model_seed, walls,
+)
 
 CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
 
@@ -22,8 +24,9 @@ def parser_rl(sub):
     p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves) or sac (a Box action env)")
     p.add_argument("--env", help=f"Gymnasium ID (default {GRID_ENV_ID}; with --algo sac {CONTINUOUS_ENV_ID}); "
                                  "also gridnav/PhysicsNav-v0")
-    p.add_argument("--steps", type=int_in(1, 10**9, "steps"), help="training env steps (default: the algorithm's, see gridnav.rl.config)")
-    p.add_argument("--seed", type=seed, default=0, help="network, algorithm and training-env seed (default 0)")
+    p.add_argument("--steps", type=int_in(1, 10**9, "steps"), help="training env steps, rounded up to the algorithm's whole rollouts (default: the "
+                   "algorithm's, see gridnav.rl.config)")
+    p.add_argument("--seed", type=model_seed, default=0, help="network, algorithm and training-env seed (default 0)")
     p.add_argument("--walls", type=walls, default=0, help="walls per world (default 0)")
     p.add_argument("--out", required=True, type=Path, help="folder for policy.json + policy.safetensors + curve.*")
     add_rays_flag(p, "the policy observes (default 8; `evaluate` then drives it with as many)")
@@ -81,7 +84,8 @@ def cmd_rl(args) -> int:
         write_curve(result.curve, tmp)
     w = result.curve.windowed()
     last = f"{w['success'][-1]:.3f}" if len(w["success"]) else "n/a"
-    print(json.dumps({"algo": config.algo, "env": config.env_id, "steps": config.steps, "seed": config.seed,
+    print(json.dumps({"algo": config.algo, "env": config.env_id, "steps": result.steps_done,
+                      "steps_asked": config.steps, "seed": config.seed,
                       "episodes": int(len(result.curve.returns)), "train_success_last100": last,
                       "wall_s": round(result.wall_time, 1), "out": str(args.out)}))
     return 0

@@ -213,7 +213,7 @@ def parser_video(sub):
     p = sub.add_parser("video", help="render episodes to an H.264 mp4 (top-down and/or 3D)")
     _rollout_flags(p, 2, 1000)
     p.add_argument("--view", default="both", help="topdown, 3d or both (default, side by side)")
-    p.add_argument("--fps", type=number_in(0.0, 240.0, lo_open=True), default=10.0)
+    p.add_argument("--fps", type=number_in(1.0, 240.0), default=10.0, help="frames per second, in [1, 240] (default 10)")
     p.add_argument("--width", type=int_in(64, 8192), help="frame width (even; default 960 for both, else 640)")
     p.add_argument("--height", type=int_in(64, 8192), default=480, help="frame height (even; default 480)")
     p.add_argument("--frames-per-step", type=int_in(1, 120), default=1, help="frames per move (more: smoother motion)")

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..validate import MIN_DT
 from .args import (
     Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
-    executor_from_args, int_in, model_seed, number_in, out_file, runs, seed, workers,
+    executor_from_args, int_in, model_seed, number_in, out_file, runs, workers,
 )
 
 
@@ -61,7 +61,8 @@ def parser_fidelity(sub):
     src.add_argument("--data", type=Path, help="a Parquet dataset written by `gridnav generate`")
     src.add_argument("--map", type=Path, help="an ASCII map file (# blocked, . free, S start, G goal; north up)")
     p.add_argument("--runs", type=runs, help="with --preset: only this many runs")
-    p.add_argument("--seed", type=seed, help="with --preset: the dataset seed; it also seeds sampling and noise")
+    p.add_argument("--seed", type=model_seed, help="with --preset: the dataset seed; it also seeds sampling, noise and "
+                   "the closed loop's models")
     for dest, (fname, kind, text) in _PHYSICS_FLAGS.items():
         action = p.add_argument("--" + dest.replace("_", "-"), type=kind, help=text + " (default %(physics_default)s)")
         action.physics_default = _PhysicsDefault(fname)

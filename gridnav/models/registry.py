@@ -26,6 +26,7 @@ import os
 import numpy as np
 
 from ..errors import ConfigError
+from ..validate import MAX_MODEL_SEED, check_int
 from .mlp import TorchMLPClassifier
 from .svc import blas_predict_applies, svc_predict_blas
 
@@ -105,6 +106,8 @@ def make_model(name: str, random_state: int | None = 0, n_jobs: int | None = Non
     :mod:`gridnav.experiments.jobs`.
     """
     check_model_name(name)
+    if random_state is not None:
+        check_int("random_state", random_state, 0, MAX_MODEL_SEED)  # scikit-learn's bound
     n_jobs = 1 if n_jobs is None else n_jobs
     est = _estimator(name, random_state, n_jobs)
     if params:

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field
 
 from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID, register_envs
 from ..errors import ConfigError
-from ..validate import check_choice, check_int, check_number
+from ..validate import MAX_MODEL_SEED, check_choice, check_int, check_number
 
 ALGOS = ("ppo", "dqn", "sac")
 """Algorithms of stable-baselines3 the ``gridnav rl`` command accepts."""
@@ -122,7 +122,7 @@ class RLConfig:
         if not isinstance(self.env, dict):
             raise ConfigError("env", self.env, "a dict of the environment's keyword arguments")
         check_int("steps", self.steps, 1)
-        check_int("seed", self.seed, 0)
+        check_int("seed", self.seed, 0, MAX_MODEL_SEED)  # SB3 seeds numpy's legacy MT19937: 32 bits
         check_int("n_envs", self.n_envs, 1, 1024)
         if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
             raise ConfigError("hidden", self.hidden, "a non-empty tuple of positive integers")

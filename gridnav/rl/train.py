@@ -58,10 +58,14 @@ class TrainResult:
     """Seconds the training took."""
     model: object
     """The stable-baselines3 model (in memory only; gridnav never saves its zip)."""
+    steps_done: int = 0
+    """Env steps trained: ``config.steps`` rounded up to the algorithm's whole rollouts (PPO
+    collects n_steps x n_envs at a time)."""
 
     def save(self, out_dir):
         """safetensors + JSON into ``out_dir`` (see gridnav.rl.policy.save_policy)."""
         info = {"algo": self.config.algo, "config": self.config.to_dict(), "wall_time_s": self.wall_time,
+                "steps_done": self.steps_done,
                 "episodes": int(len(self.curve.returns)),
                 "final_success": float(self.curve.windowed()["success"][-1]) if len(self.curve.returns) else None}
         return save_policy(self.net, out_dir, self.config.env, info, env_id=self.config.env_id)
@@ -190,7 +194,7 @@ def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = 
         torch.set_num_threads(threads)
     curve = LearningCurve(np.asarray(ts, dtype=np.int64), np.asarray(rets, dtype=np.float64),
                           np.asarray(lens, dtype=np.int64), np.asarray(succ, dtype=np.bool_))
-    return TrainResult(config, from_sb3(model, config.algo), curve, wall, model)
+    return TrainResult(config, from_sb3(model, config.algo), curve, wall, model, int(model.num_timesteps))
 
 
 def train_elsewhere(config: RLConfig) -> TrainResult:
