@@ -3,6 +3,7 @@ and the one conversion of values to JSON."""
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -217,6 +218,49 @@ class AtomicFile:
         if renamed is not None:
             raise renamed from exc
         return False
+
+
+JSON_MAX_BYTES = 2**24
+"""The largest JSON metadata file gridnav reads (manifests, policy.json): 16 MiB."""
+JSON_MAX_DEPTH = 64
+"""The deepest nesting a JSON metadata file may have."""
+
+
+def read_json(path, error: type[Exception], what: str, owner: str):
+    """The parsed contents of the JSON file ``path`` (a ``what`` of a ``owner`` folder), at most
+    :data:`JSON_MAX_BYTES` and :data:`JSON_MAX_DEPTH` deep (both checked before parsing);
+    ``error`` (one line naming the file) when it is missing, unreadable, not UTF-8, not JSON, too
+    large or too deep."""
+    path = Path(path)
+    try:
+        if path.stat().st_size > JSON_MAX_BYTES:
+            raise error(f"{owner}: {str(path)!r} is larger than {JSON_MAX_BYTES} bytes; not a gridnav {what}")
+        text = path.read_text(encoding="utf-8")
+        if _nesting_exceeds(text):
+            raise error(f"{owner}: {str(path)!r} is nested deeper than {JSON_MAX_DEPTH}; not a gridnav {what}")
+        return json.loads(text)
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        if isinstance(exc, error):  # raised above (gridnav's file errors are ValueErrors)
+            raise
+        raise error(f"{owner}: {str(path)!r} is not a readable {what} ({type(exc).__name__})") from None
+
+
+def _nesting_exceeds(text: str) -> bool:
+    """Whether brackets outside strings nest deeper than :data:`JSON_MAX_DEPTH` (before parsing,
+    so a deep file cannot exhaust the parser's recursion)."""
+    depth, in_string, escaped = 0, False, False
+    for ch in text:
+        if in_string:
+            escaped, in_string = (not escaped and ch == "\\"), in_string and (escaped or ch != '"')
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > JSON_MAX_DEPTH:
+                return True
+        elif ch in "]}":
+            depth -= 1
+    return False
 
 
 def write_text_atomic(path, text: str) -> Path:

@@ -291,10 +291,14 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
         return MappingPolicy() if spec == "mapping" else Bug2Policy()
     if not Path(spec).is_dir():
         raise UsageError(f"--policy: {spec!r} is not {', '.join(POLICY_KINDS)}, or a model, DAgger or RL folder")
-    if _is_rl_policy(Path(spec)):  # a folder from `gridnav rl`: its JSON names the format
-        from ..rl.policy import RLPolicy
+    if _is_rl_policy(Path(spec)):  # a folder from `gridnav rl`
+        from ..rl.policy import RLPolicy, load_policy as load_rl_policy
 
-        policy = RLPolicy.load(spec)
+        net, meta = load_rl_policy(spec)
+        if net.kind != "discrete":
+            raise UsageError(f"--policy: {spec!r} is a continuous-command policy ({meta['env']}); the closed loop "
+                             "takes the 8 moves: score it with physics.continuous.evaluate_continuous")
+        policy = RLPolicy.of(net, meta)
         if features is not None and features != policy.env_config.features:
             raise UsageError(f"--features: the RL policy in {spec!r} observes {policy.env_config.features!r}, not {features!r}")
         return policy
@@ -322,14 +326,11 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
 
 
 def _is_rl_policy(folder: Path) -> bool:
-    """Whether ``folder`` holds a gridnav RL policy (policy.json of format gridnav-rl-policy)."""
-    import json
+    """Whether ``folder`` is meant as a gridnav RL policy: it holds either of its files (their
+    contents are checked when it loads)."""
+    from ..rl.policy import META, WEIGHTS
 
-    try:
-        meta = json.loads((folder / "policy.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(meta, dict) and meta.get("format") == "gridnav-rl-policy"
+    return (folder / META).exists() or (folder / WEIGHTS).exists()
 
 
 PARAM_LIMITS: dict[str, tuple[int, int]] = {

@@ -44,7 +44,6 @@ def cmd_evaluate(args) -> int:
     check_out_file(args.out, "--out", ".md", inputs=[args.policy])
     check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
     register_backends()
-    _refuse_continuous(args.policy)
     policy = load_policy(args.policy, args.seed, args.features)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
                         loop_window=args.loop_window, rays=policy_rays(policy, args.rays),
@@ -78,21 +77,6 @@ def _trained_physics(policy):
     from physics import PhysicsConfig
 
     return settings if isinstance(settings, PhysicsConfig) else PhysicsConfig(**settings)
-
-
-def _refuse_continuous(spec: str) -> None:
-    """UsageError for an RL policy of continuous commands: evaluate's closed loop takes moves."""
-    import json
-
-    from .args import UsageError
-
-    try:
-        meta = json.loads((Path(spec) / "policy.json").read_text())
-    except (OSError, ValueError):
-        return
-    if isinstance(meta, dict) and meta.get("format") == "gridnav-rl-policy" and meta.get("kind") == "box":
-        raise UsageError(f"--policy: {spec!r} is a continuous-command policy ({meta.get('env')}); evaluate's closed "
-                         "loop takes the 8 moves: score it with physics.continuous.evaluate_continuous")
 
 
 def _rollout_flags(p, episodes: int, most: int = 10**5):

@@ -22,7 +22,7 @@ from .._version import __version__
 from ..errors import FeatureSetMismatchError, ModelFileError
 from ..features import check_feature_set, feature_columns, feature_matrix, rays_of
 from ..sensors import RAYS
-from ..files import atomic_folder, jsonable
+from ..files import atomic_folder, jsonable, read_json
 from .manifest import check_manifest, check_shapes
 from .mlp import TorchMLPClassifier
 from .registry import check_model_name, final_estimator, model_name_of
@@ -30,8 +30,6 @@ from .registry import check_model_name, final_estimator, model_name_of
 MANIFEST = "manifest.json"
 FORMAT = "gridnav-model"
 FORMAT_VERSION = 1
-MANIFEST_MAX_BYTES = 2**24
-"""Largest manifest read (a saved one is a few kB)."""
 PICKLE_SUFFIXES = (".pkl", ".pickle", ".joblib", ".pt", ".pth", ".sav")
 
 SKOPS_TRUSTED: tuple[str, ...] = (
@@ -232,12 +230,7 @@ class LoadedModel:
 
 def _read_manifest(folder: Path) -> dict:
     path = folder / MANIFEST
-    if path.stat().st_size > MANIFEST_MAX_BYTES:
-        raise ModelFileError(f"model: {str(path)!r} is larger than {MANIFEST_MAX_BYTES} bytes; not a gridnav manifest")
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ModelFileError(f"model: {str(path)!r} is not a readable manifest ({type(exc).__name__})") from None
+    manifest = read_json(path, ModelFileError, "manifest", "model")
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise ModelFileError(f"model: {str(path)!r} is not a gridnav model manifest")
     if manifest.get("format_version") != FORMAT_VERSION:

@@ -10,15 +10,19 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..envs import GRID_ENV_ID
+from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID
 from ..envs.config import GridNavConfig, split_env_kwargs
 from ..envs.grid_env import observe
 from ..envs.worlds import world_tables
 from ..errors import ConfigError, ModelFileError
 from ..features import feature_matrix
-from ..files import write_text_atomic
+from ..files import read_json, write_text_atomic
 from ..policy import Policy
+from .config import validate_env_kwargs
 from .preprocess import ObsTransform
+
+ENV_IDS = (GRID_ENV_ID, PHYSICS_ENV_ID, CONTINUOUS_ENV_ID)
+"""The environments a policy folder may name."""
 
 FORMAT = "gridnav-rl-policy"
 FORMAT_VERSION = 1
@@ -129,32 +133,97 @@ def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = N
     return out
 
 
-def load_policy(path) -> tuple[PolicyNet, dict]:
-    """(net, metadata) from a directory written by :func:`save_policy`; ModelFileError when
-    the files are missing or are not a gridnav RL policy."""
+MAX_OBS_DIM = 2**22
+"""The largest observation a policy folder may declare (a 2001 x 2001 patch fits)."""
+MAX_HIDDEN, MAX_LAYERS, MAX_PARAMETERS = 4096, 8, 2**26
+"""Bounds of a policy folder's network, checked before anything is allocated: units per
+hidden layer, hidden layers, and weights in all (256 MiB of float32)."""
+_META_FIELDS = ("format", "version", "kind", "squash", "obs_dim", "n_out", "hidden", "activation", "obs_transform",
+                "env", "env_kwargs", "info")
+
+
+def _is_int(v, lo: int, hi: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
+
+
+def check_policy_meta(meta, d: Path) -> None:
+    """Every field of a ``policy.json`` typed and ranged, and the network it declares bounded;
+    ModelFileError naming the first bad field."""
+    def bad(name, why):
+        return ModelFileError(f"{d}: {META} field {name!r} {why}")
+
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
+        raise ModelFileError(f"{d}: not a {FORMAT} v{FORMAT_VERSION} directory")
+    for name in sorted(set(_META_FIELDS) ^ set(meta)):
+        raise bad(name, "is unknown" if name in meta else "is missing")
+    if (meta["kind"], meta["squash"]) not in (("discrete", None), ("box", "tanh"), ("box", "clip")):
+        raise ModelFileError(f"{d}: policy kind {meta['kind']!r} (squash {meta['squash']!r}) is not supported by this gridnav")
+    if meta["activation"] not in ACTIVATIONS:
+        raise bad("activation", f"is {meta['activation']!r}, not one of " + ", ".join(ACTIVATIONS))
+    if not _is_int(meta["obs_dim"], 1, MAX_OBS_DIM):
+        raise bad("obs_dim", f"is not an integer in [1, {MAX_OBS_DIM}]")
+    if not (_is_int(meta["n_out"], 8, 8) if meta["kind"] == "discrete" else _is_int(meta["n_out"], 1, 8)):
+        raise bad("n_out", "is not 8 (a discrete policy) or an integer in [1, 8] (a continuous one)")
+    hidden = meta["hidden"]
+    if not (isinstance(hidden, list) and len(hidden) <= MAX_LAYERS and all(_is_int(h, 1, MAX_HIDDEN) for h in hidden)):
+        raise bad("hidden", f"is not a list of at most {MAX_LAYERS} integers in [1, {MAX_HIDDEN}]")
+    widths = [2 * meta["obs_dim"], *hidden, meta["n_out"]]  # an angle input can double the input width
+    if sum((a + 1) * b for a, b in zip(widths, widths[1:])) > MAX_PARAMETERS:
+        raise bad("hidden", f"declares a network of more than {MAX_PARAMETERS} weights")
+    for name, kind in (("env", str), ("env_kwargs", dict), ("info", dict)):
+        if not isinstance(meta[name], kind):
+            raise bad(name, f"is not a {kind.__name__}")
+    if not (meta["obs_transform"] is None or isinstance(meta["obs_transform"], dict)):
+        raise bad("obs_transform", "is not an object or null")
+    if meta["env"] not in ENV_IDS:
+        raise bad("env", f"is {meta['env']!r}, not one of " + ", ".join(ENV_IDS))
+    try:
+        validate_env_kwargs(meta["env"], meta["env_kwargs"])
+        grid = GridNavConfig(**split_env_kwargs(meta["env_kwargs"])[0])
+    except (ConfigError, TypeError) as e:
+        raise bad("env_kwargs", f"is not {meta['env']}'s ({e})") from None
+    if meta["kind"] == "discrete" and grid.obs_size != meta["obs_dim"]:
+        raise bad("obs_dim", f"is {meta['obs_dim']}, but its env_kwargs observe {grid.obs_size} values")
+
+
+def _load_weights(net: PolicyNet, path: Path, d: Path) -> None:
+    """The weights file into ``net``, after its header shows the shapes and dtype ``net``
+    expects; ModelFileError for anything else (truncated, pickled, other shapes, non-finite)."""
+    from safetensors import SafetensorError, safe_open
     from safetensors.torch import load_file
 
+    want = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    try:
+        with safe_open(str(path), "pt") as f:
+            have = {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}
+            dtypes = {f.get_slice(k).get_dtype() for k in f.keys()}
+        if have != want or dtypes != {"F32"}:
+            raise ModelFileError(f"{d}: {WEIGHTS} holds other tensors than its {META} declares")
+        state = load_file(str(path))
+    except (OSError, RuntimeError, ValueError, SafetensorError) as e:
+        if isinstance(e, ModelFileError):
+            raise
+        raise ModelFileError(f"{d}: cannot load {WEIGHTS} ({type(e).__name__})") from None
+    if not all(torch.isfinite(t).all() for t in state.values()):
+        raise ModelFileError(f"{d}: {WEIGHTS} holds NaN or infinite weights")
+    net.load_state_dict(state)
+
+
+def load_policy(path) -> tuple[PolicyNet, dict]:
+    """(net, metadata) from a directory written by :func:`save_policy`; ModelFileError when
+    the files are missing, are not a gridnav RL policy, or disagree with each other."""
     d = Path(path)
+    meta = read_json(d / META, ModelFileError, META, "policy")
+    check_policy_meta(meta, d)
     try:
-        meta = json.loads((d / META).read_text())
-    except (OSError, ValueError) as e:
-        raise ModelFileError(f"{d}: no readable {META} ({e})") from None
-    if meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
-        raise ModelFileError(f"{d}: not a {FORMAT} v{FORMAT_VERSION} directory")
-    if meta.get("activation") not in ACTIVATIONS:
-        raise ModelFileError(f"{d}: unknown activation {meta.get('activation')!r}")
-    kind, squash = meta.get("kind", "discrete"), meta.get("squash")
-    if (kind, squash) not in (("discrete", None), ("box", "tanh"), ("box", "clip")):
-        raise ModelFileError(f"{d}: policy kind {kind!r} (squash {squash!r}) is not supported by this gridnav")
-    try:
-        net = PolicyNet(int(meta["obs_dim"]), tuple(int(h) for h in meta["hidden"]), meta["activation"],
-                        meta["obs_transform"], int(meta.get("n_out", 8)), squash)
+        net = PolicyNet(meta["obs_dim"], tuple(meta["hidden"]), meta["activation"], meta["obs_transform"],
+                        meta["n_out"], meta["squash"])
     except (KeyError, TypeError, ValueError, ConfigError) as e:
-        raise ModelFileError(f"{d}: bad {META} ({e})") from None
-    try:
-        net.load_state_dict(load_file(str(d / WEIGHTS)))
-    except (OSError, RuntimeError) as e:
-        raise ModelFileError(f"{d}: cannot load {WEIGHTS} ({e})") from None
+        raise ModelFileError(f"{d}: bad {META} field 'obs_transform' ({e})") from None
+    if net.transform.in_dim != meta["obs_dim"]:
+        raise ModelFileError(f"{d}: bad {META} field 'obs_transform' (it transforms {net.transform.in_dim} values, "
+                             f"obs_dim is {meta['obs_dim']})")
+    _load_weights(net, d / WEIGHTS, d)
     return net.eval(), meta
 
 
@@ -178,7 +247,11 @@ class RLPolicy(Policy):
 
     @classmethod
     def load(cls, path, name: str | None = None) -> "RLPolicy":
-        net, meta = load_policy(path)
+        return cls.of(*load_policy(path), name)
+
+    @classmethod
+    def of(cls, net: PolicyNet, meta: dict, name: str | None = None) -> "RLPolicy":
+        """The policy of a loaded folder (:func:`load_policy`'s net and metadata)."""
         return cls(net, meta["env_kwargs"], name or f"rl-{meta['info'].get('algo', 'policy')}")
 
     def reset(self, worlds, diagonal, first_index=0):

@@ -63,6 +63,8 @@ class ObsTransform(nn.Module):
         kinds = list(spec["kinds"])
         if not (offset.ndim == 1 and offset.shape == scale.shape and len(kinds) == offset.shape[0]):
             raise ConfigError("obs_transform", {k: len(v) for k, v in spec.items()}, "offset, scale, kinds of one length")
+        if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(scale))):
+            raise ConfigError("obs_transform", "a non-finite offset or scale", "finite offsets and scales")
         if not np.all(scale != 0) or any(k not in KINDS for k in kinds):
             raise ConfigError("obs_transform", kinds, "non-zero scales and kinds among " + ", ".join(KINDS))
         self.spec = {"offset": [float(v) for v in offset], "scale": [float(v) for v in scale], "kinds": kinds}

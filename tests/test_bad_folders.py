@@ -1,0 +1,137 @@
+"""Tampered RL policy folders: every one refused by ``gridnav evaluate --policy`` with exit 2
+and one line naming the problem, before any network is built from it, the folder unchanged
+(the refusal contract of tests/test_bad_input.py)."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from gridnav.rl.policy import META, WEIGHTS, PolicyNet, load_policy, save_policy
+from gridnav.errors import ModelFileError
+from test_bad_input import refused
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory):
+    """A valid policy folder (an untrained 10 -> 16 -> 16 -> 8 net on dist+dir observations)."""
+    torch.manual_seed(0)
+    return save_policy(PolicyNet(10, (16, 16), "tanh"), tmp_path_factory.mktemp("p") / "ppo",
+                       {"features": "dist+dir"}, {"algo": "ppo"})
+
+
+def _meta(edit):
+    def apply(d):
+        meta = json.loads((d / META).read_text())
+        edit(meta)
+        (d / META).write_text(json.dumps(meta))
+    return apply
+
+
+def _text(text: str | bytes):
+    def apply(d):
+        (d / META).write_bytes(text if isinstance(text, bytes) else text.encode())
+    return apply
+
+
+def _weights(make):
+    def apply(d):
+        make(d / WEIGHTS)
+    return apply
+
+
+def _save_tensors(tensors: dict):
+    from safetensors.torch import save_file
+
+    return lambda path: save_file(tensors, str(path))
+
+
+def _state(edit):
+    from safetensors.torch import load_file, save_file
+
+    def apply(path):
+        state = load_file(str(path))
+        edit(state)
+        save_file(state, str(path))
+    return apply
+
+
+def _nan(state):
+    state["net.0.weight"][0, 0] = float("nan")
+
+
+def _double(state):
+    for k in state:
+        state[k] = state[k].double()
+
+
+CASES = {  # id -> (tamper, words in the one line)
+    "hidden-negative": (_meta(lambda m: m.update(hidden=[-1, 64])), ["hidden"]),
+    "hidden-10**12": (_meta(lambda m: m.update(hidden=[10**12, 64])), ["hidden"]),
+    "hidden-a-string": (_meta(lambda m: m.update(hidden="16,16")), ["hidden"]),
+    "hidden-9-layers": (_meta(lambda m: m.update(hidden=[16] * 9)), ["hidden"]),
+    "hidden-too-many-weights": (_meta(lambda m: m.update(hidden=[4096] * 8)), ["hidden", "weights"]),
+    "obs-dim-0": (_meta(lambda m: m.update(obs_dim=0)), ["obs_dim"]),
+    "obs-dim-a-float": (_meta(lambda m: m.update(obs_dim=10.0)), ["obs_dim"]),
+    "obs-dim-not-the-envs": (_meta(lambda m: m.update(obs_dim=12)), ["obs_dim"]),
+    "rays-not-the-obs-dim": (_meta(lambda m: m["env_kwargs"].update(rays=16)), ["obs_dim", "18"]),
+    "n-out-7": (_meta(lambda m: m.update(n_out=7)), ["n_out"]),
+    "info-removed": (_meta(lambda m: m.pop("info")), ["info", "missing"]),
+    "unknown-field": (_meta(lambda m: m.update(extra=1)), ["extra", "unknown"]),
+    "env-kwargs-a-list": (_meta(lambda m: m.update(env_kwargs=[1, 2])), ["env_kwargs"]),
+    "env-kwargs-bad-value": (_meta(lambda m: m["env_kwargs"].update(size=-3)), ["env_kwargs", "size"]),
+    "env-kwargs-unknown-key": (_meta(lambda m: m["env_kwargs"].update(colour=1)), ["env_kwargs"]),
+    "info-a-list": (_meta(lambda m: m.update(info=[])), ["info"]),
+    "env-a-number": (_meta(lambda m: m.update(env=3)), ["env"]),
+    "activation-sigmoid": (_meta(lambda m: m.update(activation="sigmoid")), ["activation"]),
+    "format-other": (_meta(lambda m: m.update(format="sb3")), ["not a gridnav-rl-policy"]),
+    "version-2": (_meta(lambda m: m.update(version=2)), ["not a gridnav-rl-policy"]),
+    "box-without-squash": (_meta(lambda m: m.update(kind="box")), ["kind", "squash"]),
+    "transform-infinite-offset": (_meta(lambda m: m.update(obs_transform={"offset": [float("inf")] + [0.0] * 9,
+                                                                          "scale": [1.0] * 10, "kinds": ["linear"] * 10})),
+                                  ["obs_transform"]),
+    "transform-zero-scale": (_meta(lambda m: m.update(obs_transform={"offset": [0.0] * 10, "scale": [0.0] * 10,
+                                                                     "kinds": ["linear"] * 10})), ["obs_transform"]),
+    "transform-other-length": (_meta(lambda m: m.update(obs_transform={"offset": [0.0] * 9, "scale": [1.0] * 9,
+                                                                       "kinds": ["linear"] * 9})), ["obs_transform"]),
+    "transform-a-list": (_meta(lambda m: m.update(obs_transform=[1])), ["obs_transform"]),
+    "meta-a-json-list": (_text("[1, 2, 3]"), ["not a gridnav-rl-policy"]),
+    "meta-nested-100k-deep": (_text("[" * 100_000 + "]" * 100_000), ["nested deeper"]),
+    "meta-empty": (_text(""), ["not a readable"]),
+    "meta-not-utf8": (_text(b'{"format": "\xff"}'), ["not a readable"]),
+    "meta-too-large": (_text(" " * (2**24 + 1)), ["larger than"]),
+    "meta-missing": (lambda d: (d / META).unlink(), ["not a readable"]),
+    "weights-missing": (lambda d: (d / WEIGHTS).unlink(), [WEIGHTS]),
+    "weights-truncated": (_weights(lambda p: p.write_bytes(p.read_bytes()[:200])), [WEIGHTS]),
+    "weights-pickled": (_weights(lambda p: p.write_bytes(pickle.dumps({"net.0.weight": np.zeros((16, 10))}))), [WEIGHTS]),
+    "weights-nan": (_weights(_state(_nan)), [WEIGHTS, "NaN"]),
+    "weights-float64": (_weights(_state(_double)), [WEIGHTS]),
+    "weights-other-shapes": (_weights(_save_tensors({"net.0.weight": torch.zeros(32, 10)})), [WEIGHTS]),
+    "weights-of-a-wider-net": (_weights(_save_tensors(PolicyNet(10, (32, 16), "tanh").state_dict())), [WEIGHTS]),
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_a_tampered_policy_folder_is_refused_in_one_line(policy, tmp_path, capsys, case):
+    tamper, words = CASES[case]
+    d = tmp_path / "ppo"
+    shutil.copytree(policy, d)
+    tamper(d)
+    with pytest.raises(ModelFileError):
+        load_policy(d)
+    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
+            [tmp_path / "e.json"])
+
+
+def test_the_untampered_folder_loads_and_scores(policy, tmp_path, capsys):
+    """The fixture itself is valid: the refusals above come from the tampering alone."""
+    from gridnav.app.cli import main
+
+    net, meta = load_policy(policy)
+    assert net.obs_dim == 10 and meta["info"] == {"algo": "ppo"}
+    assert main(["evaluate", "--policy", str(policy), "--worlds", "3", "--json", str(tmp_path / "e.json")]) == 0
