@@ -1,8 +1,11 @@
-"""Bit-exact numba port of ``Generator(PCG64(SeedSequence(seed).spawn(n)[run_id])).random()``.
+"""Bit-exact numba port of ``Generator(PCG64(SeedSequence(seed).spawn(n)[run_id])).random()``,
+and of the two-word spawn keys ``SeedSequence(seed, spawn_key=(k0, k1))`` (the environments'
+worlds, :mod:`gridnav.streams`).
 
 NumPy's SeedSequence costs ~25 us per child in Python, half of a whole run's budget, so dataset
-generation seeds each run's stream here instead. The port is checked word for word against
-NumPy in ``tests/test_rng.py``; nothing else in gridnav depends on it being a port.
+generation (and the vector environment's fresh worlds) seed each stream here instead. The port
+is checked word for word against NumPy in ``tests/test_rng.py`` (one-word keys) and
+``tests/test_envs.py`` (two-word keys).
 """
 
 from __future__ import annotations
@@ -52,13 +55,8 @@ def _words(value, out, n):
 
 
 @njit(cache=True)
-def child_state(seed, run_id):
-    """The 4 uint64 words ``SeedSequence(seed, spawn_key=(run_id,)).generate_state(4, uint64)``."""
-    ent = np.zeros(8, dtype=np.uint32)
-    n = _words(seed, ent, 0)
-    if n < _POOL:  # entropy is zero-padded to the pool size when a spawn key follows
-        n = _POOL
-    n = _words(run_id, ent, n)
+def _generate_state(ent, n):
+    """``generate_state(4, uint64)`` of a SeedSequence whose assembled entropy is ``ent[:n]``."""
     pool = np.zeros(_POOL, dtype=np.uint32)
     hc = np.array([_INIT_A], dtype=np.uint32)
     for i in range(_POOL):
@@ -81,6 +79,43 @@ def child_state(seed, run_id):
     for i in range(4):
         out[i] = uint64(words[2 * i]) | (uint64(words[2 * i + 1]) << uint64(32))
     return out
+
+
+@njit(cache=True)
+def child_state(seed, run_id):
+    """The 4 uint64 words ``SeedSequence(seed, spawn_key=(run_id,)).generate_state(4, uint64)``."""
+    ent = np.zeros(8, dtype=np.uint32)
+    n = _words(seed, ent, 0)
+    if n < _POOL:  # entropy is zero-padded to the pool size when a spawn key follows
+        n = _POOL
+    n = _words(run_id, ent, n)
+    return _generate_state(ent, n)
+
+
+def entropy_words(seed: int) -> np.ndarray:
+    """uint32 words of a non-negative int ``seed`` (any size) as SeedSequence assembles them ahead
+    of a spawn key: little-endian, at least one, zero-padded to the pool size. The ``root`` of
+    :func:`key_state`, computed once per seed."""
+    seed = int(seed)
+    if seed < 0:
+        raise ValueError(f"seed: {seed} is negative")
+    words = [seed & 0xFFFFFFFF]
+    seed >>= 32
+    while seed:
+        words.append(seed & 0xFFFFFFFF)
+        seed >>= 32
+    return np.array(words + [0] * (_POOL - len(words)), dtype=np.uint32)
+
+
+@njit(cache=True)
+def key_state(root, k0, k1):
+    """The 4 uint64 words ``SeedSequence(seed, spawn_key=(k0, k1)).generate_state(4, uint64)``
+    with ``root = entropy_words(seed)`` (``k0``, ``k1`` in [0, 2**63))."""
+    m = root.shape[0]
+    ent = np.zeros(m + 4, dtype=np.uint32)
+    ent[:m] = root
+    n = _words(k1, ent, _words(k0, ent, m))
+    return _generate_state(ent, n)
 
 
 @njit(cache=True, inline="always")
@@ -107,9 +142,8 @@ def _step(st):
 
 
 @njit(cache=True)
-def pcg64_seeded(seed, run_id):
-    """PCG64 state as NumPy seeds it from the child SeedSequence of ``run_id``."""
-    w = child_state(seed, run_id)
+def _pcg64_from(w):
+    """PCG64 state as NumPy seeds it from the SeedSequence words ``w`` (generate_state(4, uint64))."""
     st = np.zeros(4, dtype=np.uint64)
     # inc = (initseq << 1) | 1 with initseq = (w[2] << 64) | w[3]
     st[2] = (w[2] << uint64(1)) | (w[3] >> uint64(63))
@@ -121,6 +155,19 @@ def pcg64_seeded(seed, run_id):
     st[1] = lo
     _step(st)
     return st
+
+
+@njit(cache=True)
+def pcg64_seeded(seed, run_id):
+    """PCG64 state as NumPy seeds it from the child SeedSequence of ``run_id``."""
+    return _pcg64_from(child_state(seed, run_id))
+
+
+@njit(cache=True)
+def pcg64_keyed(root, k0, k1):
+    """PCG64 state of ``Generator(PCG64(SeedSequence(seed, spawn_key=(k0, k1))))``, ``root =
+    entropy_words(seed)``: the two-word streams of :mod:`gridnav.streams` (environment worlds)."""
+    return _pcg64_from(key_state(root, k0, k1))
 
 
 @njit(cache=True)
