@@ -1,6 +1,6 @@
-"""Tampered RL policy folders: every one refused by ``gridnav evaluate --policy`` with exit 2
-and one line naming the problem, before any network is built from it, the folder unchanged
-(the refusal contract of tests/test_bad_input.py)."""
+"""Tampered RL policy and GRU folders: every one refused by ``gridnav evaluate --policy`` with
+exit 2 and one line naming the problem, before any network is built from it, the folder
+unchanged (the refusal contract of tests/test_bad_input.py)."""
 
 from __future__ import annotations
 
@@ -135,3 +135,95 @@ def test_the_untampered_folder_loads_and_scores(policy, tmp_path, capsys):
     net, meta = load_policy(policy)
     assert net.obs_dim == 10 and meta["info"] == {"algo": "ppo"}
     assert main(["evaluate", "--policy", str(policy), "--worlds", "3", "--json", str(tmp_path / "e.json")]) == 0
+
+
+# ----------------------------------------------------------------------------- GRU folders
+
+@pytest.fixture(scope="module")
+def gru(tmp_path_factory):
+    """A valid GRU folder (an untrained 8-unit GRU)."""
+    from gridnav.models.gru import CONTINUOUS, STEP_FEATURES, GRUConfig, GRUModel, _net, save_gru
+
+    torch.manual_seed(0)
+    config = GRUConfig(hidden=8, embed=4)
+    model = GRUModel(_net(len(STEP_FEATURES), config), np.zeros(len(CONTINUOUS)), np.ones(len(CONTINUOUS)), config)
+    return save_gru(model, tmp_path_factory.mktemp("g") / "gru", {"dagger": {"iteration": 0}})
+
+
+def _gru_manifest(edit):
+    def apply(d):
+        m = json.loads((d / "manifest.json").read_text())
+        edit(m)
+        (d / "manifest.json").write_text(json.dumps(m))
+    return apply
+
+
+def _gru_weights(edit):
+    """Edit the GRU's tensors, then record the new file's sha256 (a tamperer who re-hashes)."""
+    import hashlib
+
+    from safetensors.numpy import load_file, save_file
+
+    def apply(d):
+        w = d / "gru.safetensors"
+        arrays = load_file(str(w))
+        edit(arrays)
+        save_file(arrays, str(w))
+        _gru_manifest(lambda m: m["sha256"].update({"gru.safetensors": hashlib.sha256(w.read_bytes()).hexdigest()}))(d)
+    return apply
+
+
+def _gru_truncate(d):
+    import hashlib
+
+    w = d / "gru.safetensors"
+    w.write_bytes(w.read_bytes()[:300])
+    _gru_manifest(lambda m: m["sha256"].update({"gru.safetensors": hashlib.sha256(w.read_bytes()).hexdigest()}))(d)
+
+
+GRU_CASES = {  # id -> (tamper, words in the one line)
+    "sha256-missing": (_gru_manifest(lambda m: m.pop("sha256")), ["sha256", "missing"]),
+    "sha256-a-string": (_gru_manifest(lambda m: m.update(sha256="abc")), ["sha256"]),
+    "sha256-of-other-bytes": (_gru_manifest(lambda m: m.update(sha256={"gru.safetensors": "0" * 64})), ["sha256"]),
+    "config-unknown-key": (_gru_manifest(lambda m: m["config"].update(layers=3)), ["config"]),
+    "config-hidden-10**7": (_gru_manifest(lambda m: m["config"].update(hidden=10**7)), ["config", "hidden"]),
+    "config-hidden-not-the-weights": (_gru_manifest(lambda m: m["config"].update(hidden=16)), ["gru.safetensors"]),
+    "config-a-list": (_gru_manifest(lambda m: m.update(config=[8, 4])), ["config"]),
+    "step-features-other": (_gru_manifest(lambda m: m["step_features"].reverse()), ["step_features"]),
+    "model-name-other": (_gru_manifest(lambda m: m.update(model_name="rf")), ["model_name"]),
+    "train-config-a-list": (_gru_manifest(lambda m: m.update(train_config=[1])), ["train_config"]),
+    "unknown-field": (_gru_manifest(lambda m: m.update(extra=True)), ["extra", "unknown"]),
+    "manifest-a-json-list": (lambda d: (d / "manifest.json").write_text("[]"), ["not a GRU model"]),
+    "manifest-nested-100k-deep": (lambda d: (d / "manifest.json").write_text("{\"a\":" * 100_000 + "1" + "}" * 100_000),
+                                  ["nested deeper"]),
+    "manifest-missing": (lambda d: (d / "manifest.json").unlink(), ["manifest.json"]),
+    "weights-missing": (lambda d: (d / "gru.safetensors").unlink(), ["gru.safetensors"]),
+    "weights-truncated-rehashed": (_gru_truncate, ["gru.safetensors"]),
+    "weights-nan-rehashed": (_gru_weights(lambda a: a["head.weight"].__setitem__((0, 0), np.nan)), ["NaN"]),
+    "input-scale-zero-rehashed": (_gru_weights(lambda a: a["input_scale"].__setitem__(0, 0.0)), ["zero input scale"]),
+    "weights-float64-rehashed": (_gru_weights(lambda a: a.update({"head.bias": a["head.bias"].astype(np.float64)})),
+                                 ["gru.safetensors"]),
+    "weights-a-tensor-missing-rehashed": (_gru_weights(lambda a: a.pop("head.bias")), ["gru.safetensors"]),
+}
+
+
+@pytest.mark.parametrize("case", GRU_CASES, ids=list(GRU_CASES))
+def test_a_tampered_gru_folder_is_refused_in_one_line(gru, tmp_path, capsys, case):
+    from gridnav.models.gru import load_gru
+
+    tamper, words = GRU_CASES[case]
+    d = tmp_path / "gru"
+    shutil.copytree(gru, d)
+    tamper(d)
+    with pytest.raises(ModelFileError):
+        load_gru(d)
+    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
+            [tmp_path / "e.json"])
+
+
+def test_the_untampered_gru_folder_loads_and_scores(gru, tmp_path):
+    from gridnav.app.cli import main
+    from gridnav.models.gru import load_gru
+
+    assert load_gru(gru).config.hidden == 8
+    assert main(["evaluate", "--policy", str(gru), "--worlds", "3", "--json", str(tmp_path / "e.json")]) == 0

@@ -28,13 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelFileError
+from ..errors import ConfigError, ModelFileError
 from ..directions import rule_code
-from ..files import jsonable, write_text_atomic
+from ..files import jsonable, read_json, write_text_atomic
 from ..legality import mask_illegal
 from ..policy import Policy
 from ..sensors import lattice_readings
-from ..validate import check_int, check_number
+from ..validate import MAX_MODEL_SEED, check_int, check_number
 
 KIND = "gridnav-gru"
 WEIGHTS = "gru.safetensors"
@@ -63,11 +63,12 @@ class GRUConfig:
     """torch CPU threads while fitting (restored afterwards)."""
 
     def __post_init__(self):
-        for f in ("hidden", "embed", "epochs", "batch", "tbptt", "threads"):
-            check_int(f, getattr(self, f), 1)
-        check_number("lr", self.lr, 0.0, lo_open=True)
-        check_number("clip", self.clip, 0.0, lo_open=True)
-        check_int("seed", self.seed, 0)
+        for f, most in (("hidden", 1024), ("embed", 1024), ("epochs", 10_000), ("batch", 10**6), ("tbptt", 10_000),
+                        ("threads", 256)):
+            check_int(f, getattr(self, f), 1, most)
+        check_number("lr", self.lr, 0.0, 10.0, lo_open=True)
+        check_number("clip", self.clip, 0.0, 1e6, lo_open=True)
+        check_int("seed", self.seed, 0, MAX_MODEL_SEED)
 
 
 def step_features(obs, start_x, start_y, previous) -> np.ndarray:
@@ -279,36 +280,74 @@ def save_gru(model: GRUModel, folder, train_config: dict | None = None) -> Path:
 
 
 def is_gru_folder(folder) -> bool:
-    p = Path(folder) / MANIFEST
-    if not p.is_file():
-        return False
+    """Whether ``folder`` is meant as a GRU model: it holds the GRU's weights file, or a
+    manifest of the GRU's format (the contents are checked when it loads)."""
+    folder = Path(folder)
+    if (folder / WEIGHTS).exists():
+        return True
     try:
-        return json.loads(p.read_text()).get("format") == KIND
-    except (json.JSONDecodeError, UnicodeDecodeError):
+        manifest = read_json(folder / MANIFEST, ModelFileError, MANIFEST, "GRU model")
+    except ModelFileError:
         return False
+    return isinstance(manifest, dict) and manifest.get("format") == KIND
+
+
+_MANIFEST_FIELDS = ("format", "format_version", "model_name", "feature_set", "step_features", "config",
+                    "train_config", "sha256")
+
+
+def _check_manifest(m, folder: Path) -> GRUConfig:
+    """Every field of a GRU manifest typed and ranged; its GRUConfig. ModelFileError naming
+    the first bad field."""
+    def bad(name, why):
+        return ModelFileError(f"{folder}: {MANIFEST} field {name!r} {why}")
+
+    if not isinstance(m, dict) or m.get("format") != KIND:
+        raise ModelFileError(f"{folder}: not a GRU model ({MANIFEST} is not a {KIND} manifest)")
+    for name in sorted(set(_MANIFEST_FIELDS) ^ set(m)):
+        raise bad(name, "is unknown" if name in m else "is missing")
+    for name, want in (("format_version", 1), ("model_name", "gru"), ("feature_set", "gru"),
+                       ("step_features", STEP_FEATURES)):
+        if m[name] != want:
+            raise bad(name, f"is not {want!r}" if name != "step_features" else "differs from this gridnav's step features")
+    sha = m["sha256"]
+    if not (isinstance(sha, dict) and set(sha) == {WEIGHTS} and isinstance(sha[WEIGHTS], str)
+            and len(sha[WEIGHTS]) == 64 and all(c in "0123456789abcdef" for c in sha[WEIGHTS])):
+        raise bad("sha256", f"is not {{{WEIGHTS!r}: a sha256 hex digest}}")
+    if not (m["train_config"] is None or isinstance(m["train_config"], dict)):
+        raise bad("train_config", "is not an object or null")
+    if not isinstance(m["config"], dict) or set(m["config"]) - set(GRUConfig.__dataclass_fields__):
+        raise bad("config", "is not an object of GRUConfig fields (" + ", ".join(GRUConfig.__dataclass_fields__) + ")")
+    try:
+        return GRUConfig(**m["config"])
+    except ConfigError as e:
+        raise bad("config", f"holds a bad value ({e})") from None
 
 
 def load_gru(folder) -> GRUModel:
     """A :class:`GRUModel` from :func:`save_gru`'s folder (the weights' hash is checked)."""
+    from safetensors import SafetensorError
     from safetensors.numpy import load_file
 
     folder = Path(folder)
-    try:
-        manifest = json.loads((folder / MANIFEST).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise ModelFileError(f"{folder}: no readable {MANIFEST} ({e})") from None
-    if manifest.get("format") != KIND:
-        raise ModelFileError(f"{folder}: not a GRU model (format {manifest.get('format')!r})")
-    if manifest.get("step_features") != STEP_FEATURES:
-        raise ModelFileError(f"{folder}: step features differ from this gridnav's")
+    manifest = read_json(folder / MANIFEST, ModelFileError, MANIFEST, "GRU model")
+    config = _check_manifest(manifest, folder)
     w = folder / WEIGHTS
     if not w.is_file() or _sha256(w) != manifest["sha256"][WEIGHTS]:
         raise ModelFileError(f"{folder}: {WEIGHTS} is missing or does not match the manifest's sha256")
     import torch
 
-    arrays = load_file(str(w))
-    config = GRUConfig(**manifest["config"])
-    net = _net(len(STEP_FEATURES), config)
+    net = _net(len(STEP_FEATURES), config)  # bounded by GRUConfig: at most a few million weights
+    want = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    want.update(input_mean=(len(CONTINUOUS),), input_scale=(len(CONTINUOUS),))
+    try:
+        arrays = load_file(str(w))
+    except (OSError, ValueError, SafetensorError) as e:
+        raise ModelFileError(f"{folder}: cannot load {WEIGHTS} ({type(e).__name__})") from None
+    if {k: a.shape for k, a in arrays.items()} != want or any(a.dtype != np.float32 for a in arrays.values()):
+        raise ModelFileError(f"{folder}: {WEIGHTS} holds other tensors than its {MANIFEST}'s config declares")
+    if not all(np.isfinite(a).all() for a in arrays.values()) or not np.all(arrays["input_scale"] != 0):
+        raise ModelFileError(f"{folder}: {WEIGHTS} holds NaN or infinite weights, or a zero input scale")
     net.load_state_dict({k: torch.from_numpy(v) for k, v in arrays.items() if not k.startswith("input_")})
     net.eval()
     return GRUModel(net, arrays["input_mean"], arrays["input_scale"], config, manifest.get("train_config"))
