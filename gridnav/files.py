@@ -3,13 +3,13 @@ and the one conversion of values to JSON."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
 import os
 import re
 import shutil
-import tempfile
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
@@ -109,10 +109,18 @@ def check_out_dir(path, flag: str = "out", inputs=(), replaced: bool = False) ->
 _TEMP = re.compile(r"\.(?P<pid>[0-9]+)\.[0-9a-f]{8}\.part")
 
 
+def _temp_stem(path: Path) -> str:
+    """``.{name}``, or for a name too long to take the temporary's tail within the file system's
+    255-byte limit, ``.`` and 32 hex digits of the name's sha256."""
+    stem = f".{path.name}"
+    return stem if len(os.fsencode(stem)) <= 200 else "." + hashlib.sha256(os.fsencode(path.name)).hexdigest()[:32]
+
+
 def temp_name(path: Path, suffix: str = "") -> Path:
     """The temporary beside ``path`` that this process writes: ``.{name}.{pid}.{8 hex}.part{suffix}``
-    (hidden, with the writer's process id, so that a killed writer's leftovers are recognisable)."""
-    return path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part{suffix}"
+    (hidden, with the writer's process id, so that a killed writer's leftovers are recognisable;
+    a long name is replaced by its hash, so the temporary fits whenever ``path`` does)."""
+    return path.parent / f"{_temp_stem(path)}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part{suffix}"
 
 
 def _writer_alive(pid: int, mtime: float) -> bool:
@@ -142,7 +150,7 @@ def _writer_alive(pid: int, mtime: float) -> bool:
 def stale_temporaries(path) -> list[Path]:
     """Temporaries beside ``path`` left by writers that no longer run (SIGKILL, power loss)."""
     path = Path(path)
-    prefix = f".{path.name}"
+    prefix = _temp_stem(path)
     out = []
     try:
         names = [e.name for e in os.scandir(path.parent)] if path.parent.is_dir() else []
@@ -154,7 +162,7 @@ def stale_temporaries(path) -> list[Path]:
             continue
         f = path.parent / name
         try:
-            mtime = f.lstat().st_mtime
+            mtime = f.lstat().st_mtime  # a staging folder's: its creation or last entry
         except OSError:
             continue
         if not _writer_alive(int(m["pid"]), mtime):
@@ -168,7 +176,10 @@ def remove_stale_temporaries(path) -> list[Path]:
     removed = []
     for f in stale_temporaries(path):
         try:
-            f.unlink()
+            if f.is_dir() and not f.is_symlink():
+                shutil.rmtree(f)
+            else:
+                f.unlink()
         except OSError as exc:
             log.warning("%s: partial file of a killed run, not removed (%s)", f, exc.strerror or exc)
             continue
@@ -290,15 +301,19 @@ def jsonable(value):
 
 @contextmanager
 def atomic_folder(path):
-    """A fresh hidden folder beside ``path`` to fill; on success it replaces ``path`` (a folder,
-    swapped in with renames), on any failure or interrupt it is removed and ``path`` is untouched."""
+    """A fresh hidden folder beside ``path`` to fill (named as :func:`temp_name`, so the next
+    write removes it if this run is killed); on success it replaces ``path`` (a folder, swapped
+    in with renames), on any failure or interrupt it is removed and ``path`` is untouched."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent))
+    remove_stale_temporaries(path)  # staging folders of killed runs
+    tmp = temp_name(path)
+    tmp.mkdir()
     try:
         yield tmp
+        check()
         if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
+            old = temp_name(path, ".old")
             os.replace(path, old)
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)
@@ -321,7 +336,9 @@ def file_set(folder):
         folder.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
         raise OutputPathError(f"out: {str(folder)!r} is not a folder (a file is in the way)") from None
-    tmp = Path(tempfile.mkdtemp(prefix=f".files.{os.getpid()}.", suffix=".part", dir=folder))
+    remove_stale_temporaries(folder / "files")  # staging folders of killed runs
+    tmp = temp_name(folder / "files")
+    tmp.mkdir()
     try:
         yield tmp
         check()

@@ -191,6 +191,57 @@ def test_cli_dagger_writes_models_metrics_and_plot(tmp_path):
     assert (out / "success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _dagger_cli(capsys, out, model, iterations, *extra):
+    from gridnav.app.cli import main
+
+    rc = main(["dagger", "--model", model, "--iterations", str(iterations), "--runs", "20", "--eval-worlds", "5",
+               "--out", str(out), *extra])
+    return rc, capsys.readouterr().err
+
+
+def test_dagger_owns_its_out_folder_and_replaces_it_whole_only_when_forced(tmp_path, capsys):
+    """A second run on the first's --out is refused in one line (it would have mixed the two:
+    the first run's iteration_1 left beside the second's metrics); --force replaces the folder
+    whole, so only the second run's files remain; a model folder as --out is refused too."""
+    import json
+
+    from gridnav.models import make_model, save_model
+
+    out = tmp_path / "d"
+    assert _dagger_cli(capsys, out, "rf", 1)[0] == 0
+    before = sorted(p.name for p in out.iterdir())
+    assert "iteration_1" in before
+    rc, err = _dagger_cli(capsys, out, "nb", 0)
+    assert rc == 2 and err.count("\n") == 1 and "already holds files" in err and "--force" in err
+    assert sorted(p.name for p in out.iterdir()) == before
+    assert _dagger_cli(capsys, out, "nb", 0, "--force")[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == ["iteration_0", "metrics.json", "report.md", "success.png"]
+    assert json.loads((out / "metrics.json").read_text())["model"] == "nb"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # no staging or old folder left
+    model = tmp_path / "model"
+    save_model(make_model("nb").fit(np.zeros((4, 10)), np.arange(4) % 2), model, "dist+dir")
+    rc, err = _dagger_cli(capsys, model, "nb", 0)
+    assert rc == 2 and "already holds files" in err
+
+
+def test_an_interrupted_dagger_leaves_nothing_at_its_out(tmp_path):
+    """SIGTERM after the first iteration is saved: exit 130, and no folder (nor staging) that
+    `evaluate --policy` could take for a result."""
+    import signal
+
+    out = tmp_path / "d"
+    p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", "dagger", "--model", "nb", "--iterations", "50",
+                          "--runs", "30", "--eval-worlds", "5", "--out", str(out)], cwd=ROOT, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    for line in p.stdout:
+        if line.startswith("iteration 1 "):
+            break
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_closed_loop_example_runs():
     r = subprocess.run([sys.executable, "examples/closed_loop.py", "--preset", "paper-3k", "--runs", "60",
                         "--worlds", "10", "--physics-worlds", "5", "--models", "nb,rf"],

@@ -135,6 +135,51 @@ def test_a_dead_writers_temporary_is_removed_once_and_reported(tmp_path, caplog)
     assert caplog.records == []  # reported once
 
 
+def test_staging_folders_of_killed_runs_are_removed_by_the_next_write(tmp_path, caplog):
+    """A killed multi-file write (a model folder, a report's file set) leaves a hidden staging
+    folder named like a temporary; the next write to the same place removes it and says so."""
+    from gridnav.files import atomic_folder, file_set
+
+    model, report = tmp_path / "m", tmp_path / "r"
+    report.mkdir()
+    dead_model = tmp_path / f".m.{_dead_pid()}.0123abcd.part"
+    dead_files = report / f".files.{_dead_pid()}.89abcdef.part"
+    for d in (dead_model, dead_files):
+        (d / "sub").mkdir(parents=True)
+        (d / "sub" / "half.bin").write_bytes(b"x" * 100)
+    with caplog.at_level("WARNING", logger="gridnav"):
+        with atomic_folder(model) as tmp:
+            (tmp / "manifest.json").write_text("{}")
+        with file_set(report) as tmp:
+            (tmp / "report.md").write_text("# r")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m", "r"]
+    assert sorted(p.name for p in report.iterdir()) == ["report.md"]
+    assert sorted(r.getMessage() for r in caplog.records) == sorted(
+        f"removed {d}, a partial file left by a killed run" for d in (dead_model, dead_files))
+
+
+@pytest.mark.parametrize("length", [200, 247, 255])
+def test_a_temporary_fits_whenever_its_final_name_does(tmp_path, length):
+    """A legal name of up to 255 bytes can be written: its temporary's name is shortened (a
+    hash of the name) where the tail would pass the limit, and is still found as stale."""
+    from gridnav.files import atomic_folder
+
+    name = "é" * ((length - 5) // 2) + "x" * ((length - 5) % 2) + ".json"
+    assert len(os.fsencode(name)) == length
+    target = tmp_path / name
+    with AtomicFile(target) as tmp:
+        assert len(os.fsencode(tmp.name)) <= 255
+        tmp.write_text("{}")
+    assert target.read_text() == "{}" and [p.name for p in tmp_path.iterdir()] == [name]
+    dead = temp_name(target).with_name(temp_name(target).name.replace(f".{os.getpid()}.", f".{_dead_pid()}.", 1))
+    dead.write_text("half")
+    assert stale_temporaries(target) == [dead]
+    folder = tmp_path / name.replace(".json", "")
+    with atomic_folder(folder) as tmp:
+        (tmp / "a").write_text("1")
+    assert (folder / "a").read_text() == "1"
+
+
 def test_a_killed_generate_is_cleaned_by_the_next_run(tmp_path):
     out = tmp_path / "d.parquet"
     p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", "generate", "--runs", "2000000", "--workers", "2",

@@ -201,6 +201,18 @@ def check_out_folder(path: Path, flag: str = "--out", inputs=()) -> None:
     check_out_dir(path, flag=flag, inputs=_inputs(inputs))
 
 
+def check_run_folder(path: Path, force: bool, flag: str = "--out", inputs=()) -> None:
+    """Refuse an output folder that one run fills whole (its files, models and report belong
+    together) when it already holds files, unless ``force``: the command then replaces it whole
+    when it has finished. Also :func:`check_out_folder`'s checks."""
+    from ..files import check_out_dir
+
+    check_out_dir(path, flag=flag, inputs=_inputs(inputs), replaced=True)
+    if not force and path.is_dir() and next(path.iterdir(), None) is not None:
+        raise UsageError(f"{flag}: {str(path)!r} already holds files (another run's output?); give a new or "
+                         "empty folder, or --force to replace it whole")
+
+
 def check_out_file(path: Path | None, flag: str, suffix: str | tuple[str, ...] = "", inputs=()) -> None:
     """Refuse, before any work, an output file path that is not a regular file or a new path,
     ends in ``/``, has another suffix than the format written, or is an input of the command

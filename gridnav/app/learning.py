@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from .args import (
-    UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_out_folder, executor_from_args, int_in,
+    UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_run_folder, executor_from_args, int_in,
     model_params, model_seed, number_in, out_file, register_backends, runs, trainable_split, walls, workers, worlds,
 )
 from .reports import dagger_report, write_dagger_report
@@ -122,7 +122,9 @@ def parser_dagger(sub):
     p.add_argument("--decay", type=number_in(0.0, 1.0), default=0.5, help="beta's factor per iteration")
     p.add_argument("--full-coverage", action="store_true", help="also train on every free cell of the training worlds")
     p.add_argument("--seed", type=model_seed, default=0)
-    p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot")
+    p.add_argument("--out", type=Path, required=True, help="folder for each iteration's model, metrics and plot "
+                   "(new or empty; written whole when the run ends)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that already holds files")
     add_rays_flag(p, "of the classifier's data and rollouts (default 8; the memory learners read the 8 lattice rays)")
     add_ray_flag(p)
 
@@ -147,15 +149,15 @@ def _dagger_learner(args, memory: bool):
 
 
 def cmd_dagger(args) -> int:
-    from ..dagger import DaggerConfig, dagger, fit, full_coverage_dataset
+    from ..dagger import DaggerConfig
     from ..dataset import DatasetConfig
-    from ..evaluate import EvalConfig, evaluate
-    from ..models import save_model
+    from ..evaluate import EvalConfig
+    from ..files import atomic_folder
     from ..models.registry import SEQUENCE_MODEL_NAMES
     from ..policies.imitation import make_expert
     from ..world import WorldConfig
 
-    check_out_folder(args.out)
+    check_run_folder(args.out, args.force)
     make_expert(args.expert)
     memory = args.model in SEQUENCE_MODEL_NAMES or args.features == "egomap" or args.expert != "astar"
     if args.runs is None:
@@ -176,19 +178,34 @@ def cmd_dagger(args) -> int:
                           seed=args.seed, rays=ev.rays)
     config = DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
                           eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
+    with atomic_folder(args.out) as stage:  # nothing at --out until the whole run is written
+        result, report = _run_dagger(args, learner, config, stage)
+        write_dagger_report(stage, result, report)
+    print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
+    return 0
+
+
+def _run_dagger(args, learner, config, out: Path) -> tuple[dict, str]:
+    """Train and score every iteration into ``out`` (iteration_N/, full_coverage/); the
+    metrics and the report's text."""
+    from ..dagger import dagger, fit, full_coverage_dataset
+    from ..evaluate import evaluate
+    from ..models import save_model
+
+    train, ev = config.train, config.eval
     rows: list[dict] = []
     t0 = time.perf_counter()
 
     def done(it):
-        out = args.out / f"iteration_{it.iteration}"
+        folder = out / f"iteration_{it.iteration}"
         tc = {"dagger": {"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "expert": args.expert},
               "dataset": train.to_dict()}
         if args.model == "gru":
             from ..models.gru import save_gru
 
-            save_gru(it.model, out, tc)
+            save_gru(it.model, folder, tc)
         else:
-            save_model(it.model, out, args.features, train_config=tc)
+            save_model(it.model, folder, args.features, train_config=tc)
         rows.append({"iteration": it.iteration, "beta": it.beta, "rows": it.rows, "seconds": time.perf_counter() - t0,
                      **it.summary})
         print(f"iteration {it.iteration}  beta {it.beta:.3f}  rows {it.rows:>8}  success {it.summary['success_rate']:.3f}"
@@ -204,12 +221,10 @@ def cmd_dagger(args) -> int:
             full, _ = evaluate(learner.policy(model), train.world, args.eval_worlds, args.seed, ev, executor=executor)
             full["rows"] = len(df)
     if full is not None:
-        save_model(model, args.out / "full_coverage", args.features, train_config={"dataset": train.to_dict(),
-                                                                                   "full_coverage": True})
+        save_model(model, out / "full_coverage", args.features,
+                   train_config={"dataset": train.to_dict(), "full_coverage": True})
         print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
     features = "gru" if args.model == "gru" else args.features
     result = {"model": args.model, "features": features, "expert": args.expert, "backend": args.backend,
               "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": full}
-    write_dagger_report(args.out, result, dagger_report(rows, full, args.model, features, args.backend))
-    print(f"-> {args.out}/ (metrics.json, report.md, success.png, iteration_*/)")
-    return 0
+    return result, dagger_report(rows, full, args.model, features, args.backend)
