@@ -43,7 +43,7 @@ from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, astar, optimal_mask_at, optimal_moves, trace_path
 from .paper_expert import paper_astar, paper_clean, paper_scratch, paper_search_optimal
 from .datafile import METADATA_KEY, read_dataset
-from .files import AtomicFile, check_out_path
+from .files import AtomicFile, check_out_path, utf8_name
 from .interrupts import check as check_interrupt
 from .parallel import local_or
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
@@ -460,6 +460,8 @@ def load_dataset(path) -> pd.DataFrame:
     :class:`DatasetConfig`; DatasetError (naming the file, the row and the column, or the
     metadata key) otherwise. A file with no rows is a valid, empty dataset."""
     path = Path(path)
+    if utf8_name(path):
+        raise DatasetError(f"data: {utf8_name(path)}")
     if not path.exists():
         raise DatasetError(f"data: no such file {str(path)!r}")
     if path.is_dir():

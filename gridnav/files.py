@@ -39,6 +39,17 @@ def _inside(p: Path, folder: Path) -> bool:
     return True
 
 
+def utf8_name(path) -> str | None:
+    """Why ``path`` cannot be handed to the file formats' libraries (pyarrow, Rerun, PyAV take
+    UTF-8 names): a line saying so, or None when it can."""
+    text = os.fsdecode(os.fspath(path))
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return f"{repr(os.fsencode(text))[1:]} is not a UTF-8 name (gridnav's file formats need one)"
+    return None
+
+
 def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", inputs=()) -> Path:
     """``path`` as a Path, if a command may write a file there; OutputPathError (one line)
     otherwise, checked before any work starts. Refused: a name ending in ``/`` (a folder, not a
@@ -51,6 +62,8 @@ def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", 
         text = os.fsdecode(text)
     if not text:
         raise OutputPathError(f"{flag}: an empty path is not a file name")
+    if utf8_name(text):
+        raise OutputPathError(f"{flag}: {utf8_name(text)}")
     if text.endswith(("/", os.sep)):
         raise OutputPathError(f"{flag}: {text!r} ends in '/', so it names a folder; give a file path")
     p = Path(text)
@@ -85,6 +98,8 @@ def check_out_dir(path, flag: str = "out", inputs=(), replaced: bool = False) ->
     is an input of the command or an input folder (or lies inside one); with ``replaced`` (the
     folder is replaced as a whole, as a model folder is) also when an input lies inside it."""
     p = Path(path)
+    if utf8_name(p):
+        raise OutputPathError(f"{flag}: {utf8_name(p)}")
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{flag}: {str(p)!r} exists and is not a folder")
     if p.is_symlink() and (replaced or not p.exists()):  # a link to a folder is fine to fill, not to replace

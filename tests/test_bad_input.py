@@ -545,3 +545,37 @@ def test_valid_param_overrides_pass_the_same_checks(model, items, want):
     from gridnav.app.args import model_params
 
     assert model_params(model, items) == want
+
+
+# ----------------------------------------------------------------------------- names
+
+BAD_NAME = os.fsdecode(b"bad\xff")  # a name that is not UTF-8 (a surrogate once decoded)
+
+
+@pytest.mark.parametrize("argv, suffix", [(["generate", "--runs", 5], ".parquet"), (["record", "--episodes", 1], ".rrd"),
+                                          (["video", "--episodes", 1], ".mp4"), (["dagger", "--iterations", 0], ""),
+                                          (["evaluate", "--policy", "expert", "--worlds", 2, "--json"], ".json")])
+def test_an_output_name_that_is_not_utf8_is_refused_in_one_line(tmp_path, capsys, argv, suffix):
+    out = tmp_path / (BAD_NAME + suffix)
+    argv = argv + [out] if argv[-1] == "--json" else argv + ["--out", out]
+    refused(capsys, argv, ["not a UTF-8 name", "bad\\xff"], [], [out])
+
+
+def test_an_input_name_that_is_not_utf8_is_refused_in_one_line(env, tmp_path, capsys):
+    data = tmp_path / (BAD_NAME + ".parquet")
+    shutil.copy(env / "d.parquet", data)
+    refused(capsys, ["info", data], ["not a UTF-8 name"], [tmp_path])
+
+
+def test_printing_after_the_commit_cannot_fail_on_a_narrow_terminal_encoding(tmp_path):
+    """With an ASCII-only stdout, the summary line naming 'é.parquet' is escaped, not a
+    UnicodeEncodeError after the file was written."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "é.parquet"
+    r = subprocess.run([sys.executable, "-m", "gridnav.app.cli", "generate", "--runs", "5", "--out", str(out)],
+                       capture_output=True, env={**os.environ, "PYTHONIOENCODING": "ascii"},
+                       cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0 and r.stderr == b"", r.stderr
+    assert b"\\xe9.parquet" in r.stdout and out.is_file()

@@ -135,6 +135,8 @@ def _program() -> NoReturn:
     ``atexit`` functions run as Python's exit would run them, then ``os._exit`` ends the process.
     An interrupt after the command committed its output thus also exits 130, the file complete."""
     interrupts.install()
+    for stream in (sys.stdout, sys.stderr):  # a line that the terminal's encoding cannot show is
+        stream.reconfigure(errors="backslashreplace")  # escaped, never a failure after the commit
     try:
         rc = _command(None)
         interrupts.on_late = _exit_now  # no call: nothing between the command and this can be lost
