@@ -6,8 +6,13 @@ expected near sync: its gain is one call and batched numpy, not compiled steppin
 
 Random actions (pre-drawn), the default reward and end-on-collision rule, so episodes are short
 and resets frequent. Both modes run with the same kwargs; ``--num-worlds 0`` draws a fresh world
-at every reset (~0.3 ms each), ``--num-worlds K`` a fixed pool of K worlds generated before the
-timing (the same pool serves both modes).
+at every reset (the vector env in compiled batches, the scalar env in Python, ~0.3 ms each),
+``--num-worlds K`` a fixed pool of K worlds generated before the timing (the same pool serves
+both modes).
+
+The figure is CPU time (``time.process_time``) per env-step, so other load on a shared machine
+does not count against it; the reset and a warm-up (numba compilation, pool fill) are untimed.
+The ratio is vector over sync.
 
     PYTHONPATH=$PWD python benchmarks/bench_envs.py --envs 256 --steps 2000
     PYTHONPATH=$PWD python benchmarks/bench_envs.py --num-worlds --physics-envs 16 --physics-steps 100
@@ -23,10 +28,14 @@ import numpy as np
 import gymnasium as gym
 import gridnav  # noqa: F401  (registers the environments)
 from gridnav.envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID
+from gridnav.envs.config import GridNavConfig
+from gridnav.envs.worlds import shared_pool
 
 
 def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID,
         warmup: int = 50) -> tuple[float, int]:
+    """(env-steps per CPU second, episodes ended) of ``steps`` timed vector steps of ``n`` envs,
+    after an untimed reset and ``warmup`` steps."""
     env = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode, **kwargs)
     rng = np.random.default_rng(seed)
     if env_id == CONTINUOUS_ENV_ID:
@@ -37,11 +46,11 @@ def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0, env_id: str 
     for t in range(warmup):  # warm-up: numba compilation, pool fill
         env.step(actions[t])
     episodes = 0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for t in range(warmup, warmup + steps):
         _, _, term, trunc, _ = env.step(actions[t])
         episodes += int(np.count_nonzero(term | trunc))
-    dt = time.perf_counter() - t0
+    dt = time.process_time() - t0
     env.close()
     return n * steps / dt, episodes
 
@@ -56,17 +65,13 @@ def main(argv=None):
     ap.add_argument("--physics-envs", type=int, default=16, help="envs of the physics runs (0: skip them)")
     ap.add_argument("--physics-steps", type=int, default=200, help="vector steps timed per physics mode")
     args = ap.parse_args(argv)
-    print(f"gridnav/GridNav-v0, {args.envs} envs, features={args.features}, random actions, 1 process")
+    print(f"gridnav/GridNav-v0, {args.envs} envs, features={args.features}, random actions, 1 process,"
+          " CPU time per env-step")
     for k in args.num_worlds:
         kwargs = dict(features=args.features, num_worlds=k)
         if k:  # fill the pool once, outside the timing (both modes share it)
-            from gridnav.envs.worlds import shared_pool
-            from gridnav.envs.config import GridNavConfig
-
             cfg = GridNavConfig(**kwargs)
-            pool = shared_pool(cfg.world_config, cfg.world_seed, k)
-            for i in range(k):
-                pool.get(i)
+            shared_pool(cfg.world_config, cfg.world_seed, k, cfg.rays).fill(np.arange(k))
         vec, ep_v = run("vector_entry_point", args.envs, args.steps, kwargs)
         sync, ep_s = run("sync", args.envs, args.sync_steps, kwargs)
         label = f"pool of {k} worlds" if k else "fresh world per episode"

@@ -14,11 +14,15 @@ from gridnav.directions import DX, DY  # noqa: E402
 from gridnav.envs import GRID_ENV_ID  # noqa: E402
 from gridnav.envs.grid_env import GridNavEnv  # noqa: E402
 from gridnav.envs.grid_vector import GridNavVectorEnv  # noqa: E402
-from gridnav.envs.worlds import ENV_STREAM, env_rng  # noqa: E402
-from gridnav.errors import ConfigError  # noqa: E402
+from gridnav._rng import entropy_words, fill_random, key_state, pcg64_keyed  # noqa: E402
+from gridnav.envs.world_batch import WorldSlots  # noqa: E402
+from gridnav.envs.worlds import (ENV_STREAM, FRESH_KEYS, WorldPool, draw_world_index, draw_world_indices,  # noqa: E402
+                                 env_rng, env_world, world_tables)
+from gridnav.errors import ConfigError, WorldGenerationError  # noqa: E402
 from gridnav.evaluate import EVAL_STREAM, eval_worlds  # noqa: E402
 from gridnav.expert import distance_field, optimal_moves  # noqa: E402
-from gridnav.world import GridWorld  # noqa: E402
+from gridnav.sensors import grid_sensors  # noqa: E402
+from gridnav.world import GridWorld, WorldConfig  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 OBSERVATIONS = ["dist", "dist+dir", "dist+dir-sincos", "patch"]
@@ -132,6 +136,13 @@ def test_vector_env_equals_scalar_envs(features):
 ])
 def test_vector_env_equals_scalar_envs_fresh_worlds(kwargs):
     _compare_vector_to_scalar(kwargs, n=4, seed=5, steps=80)
+
+
+def test_vector_env_equals_scalar_envs_fresh_worlds_rays_and_shaping():
+    """Fresh worlds of another size, 16 rays and shaping (which reads the cost-to-go the batch
+    computed): the same steps as the scalar env's Python worlds."""
+    _compare_vector_to_scalar(dict(num_worlds=0, size=13, min_distance=5.0, obstacle_prob=0.2, rays=16,
+                                   shaping_gamma=0.9, features="dist+dir-sincos"), n=5, seed=3, steps=80)
 
 
 def test_vector_env_after_reset_seed_list_and_mask():
@@ -266,3 +277,129 @@ def test_import_gridnav_registers_without_torch():
             "[m for m in ('torch', 'xgboost', 'physics', 'viz', 'pymunk', 'rerun') if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "True []"
+
+
+# ----------------------------------------------------------------------------- batched worlds
+
+@pytest.mark.parametrize("seed", [0, 1, 2**32 - 1, 2**32 + 7, 2**63 - 1, 2**64 + 3, 3**50])
+def test_two_word_spawn_keys_match_numpy(seed):
+    """The numba SeedSequence port with a key (ENV_STREAM, k), k across the 32-bit word
+    boundaries, gives NumPy's state words and its first draws."""
+    root = entropy_words(seed)
+    for k in (0, 1, 2**31, 2**32 - 1, 2**32, 2**40 + 5, FRESH_KEYS - 1):
+        want = np.random.SeedSequence(seed, spawn_key=(ENV_STREAM, k)).generate_state(4, np.uint64)
+        assert np.array_equal(key_state(root, ENV_STREAM, k), want), k
+        draws = np.empty(7)
+        fill_random(pcg64_keyed(root, ENV_STREAM, k), draws)
+        assert np.array_equal(draws, env_rng(seed, k).random(7)), k
+
+
+def _keys(n, seed=0):
+    """n world indices: small ones and uniform ones of [0, 2**62), as the envs draw them."""
+    big = np.random.default_rng(seed).integers(FRESH_KEYS, size=n - n // 4)
+    return np.concatenate([np.arange(n // 4), big]).astype(np.int64)
+
+
+BATCH_CONFIGS = [
+    (WorldConfig(), 8),
+    (WorldConfig(size=13, obstacle_prob=0.3, wall_count=3, wall_max_len=6, min_start_goal_distance=5.0,
+                 diagonal="no-corner-cut"), 16),
+    (WorldConfig(size=27, obstacle_prob=0.05, wall_count=6, diagonal="no-corner-cut"), 8),
+    (WorldConfig(size=9, obstacle_prob=0.35, min_start_goal_distance=4.0), 32),
+    (WorldConfig(size=20, obstacle_prob=0.0, wall_count=4, wall_min_len=5, wall_max_len=20), 8),
+]
+
+
+@pytest.mark.parametrize("config, rays", BATCH_CONFIGS)
+def test_batched_worlds_equal_the_python_reference(config, rays):
+    """World k of the compiled batch is env_world(config, seed, k) bit for bit, and its tables
+    (with and without the per-cell ones) are distance_field / optimal_moves / grid_sensors of
+    that world, for 200 k per config (sizes, walls, obstacle densities, both diagonal rules)."""
+    n, seed = 200, 5
+    keys = _keys(n)
+    full = WorldSlots(config, seed, n, rays, tables=True)
+    full.build(keys, np.arange(n))
+    reused = [WorldSlots(config, seed, 3, rays, tables=t) for t in (True, False)]  # 3 slots rewritten in turn
+    unreachable = 0
+    for j, k in enumerate(keys):
+        w = env_world(config, seed, int(k))
+        assert np.array_equal(full.occ[j], w.occupancy) and (tuple(full.start[j]), tuple(full.goal[j])) == (w.start, w.goal)
+        dist = distance_field(w.occupancy, w.goal, config.diagonal)
+        assert full.dist[j].tobytes() == dist.tobytes(), k  # the same float64 bits, inf included
+        assert np.array_equal(full.reach[j], np.isfinite(dist).ravel())
+        assert np.array_equal(full.moves[j], optimal_moves(w.occupancy, w.goal, config.diagonal, dist))
+        ys, xs = np.nonzero(~w.occupancy)
+        sens = np.zeros_like(full.sensors[j])
+        sens[ys, xs] = grid_sensors(w.occupancy, np.stack([xs, ys], axis=1), rays)
+        assert full.sensors[j].tobytes() == sens.tobytes(), k
+        unreachable += int((np.isinf(dist) & ~w.occupancy).any())
+        for again in reused:
+            again.build(keys[j:j + 1], [j % 3])
+            assert np.array_equal(again.occ[j % 3], w.occupancy) and again.dist[j % 3].tobytes() == dist.tobytes()
+        assert reused[0].sensors[j % 3].tobytes() == sens.tobytes()
+        assert np.array_equal(reused[0].moves[j % 3], full.moves[j])
+    if config.obstacle_prob >= 0.3:
+        assert unreachable > 0  # free cells cut off from the goal were among them
+
+
+def test_batched_worlds_fail_as_generate_world_does():
+    """Where generate_world gives up, the batch raises the same WorldGenerationError (either
+    constraint), and the worlds before it in the batch are written."""
+    config = WorldConfig(size=10, obstacle_prob=0.45, min_start_goal_distance=6.0, diagonal="no-corner-cut",
+                         max_attempts=2)
+    slots = WorldSlots(config, 3, 1, 8)
+    outcomes = set()
+    for k in range(60):
+        try:
+            want = env_world(config, 3, k)
+        except WorldGenerationError as e:
+            with pytest.raises(WorldGenerationError) as got:
+                slots.build([k], [0])
+            assert str(got.value) == str(e)
+            outcomes.add(str(e).split()[1])
+        else:
+            slots.build([k], [0])
+            assert np.array_equal(slots.occ[0], want.occupancy) and tuple(slots.goal[0]) == want.goal
+            outcomes.add("ok")
+    assert outcomes == {"ok", "free", "start"}  # successes and both failures were drawn
+    ok = next(k for k in range(60) if _generates(config, k))
+    bad = next(k for k in range(60) if not _generates(config, k))
+    two = WorldSlots(config, 3, 2, 8)
+    with pytest.raises(WorldGenerationError):
+        two.build([ok, bad], [1, 0])
+    assert np.array_equal(two.occ[1], env_world(config, 3, ok).occupancy)
+
+
+def _generates(config, k):
+    try:
+        env_world(config, 3, k)
+    except WorldGenerationError:
+        return False
+    return True
+
+
+def test_pool_tables_equal_world_tables():
+    """A pool (compiled batch) serves the tables world_tables computes in Python."""
+    config = WorldConfig(size=11, obstacle_prob=0.2, wall_count=2, min_start_goal_distance=5.0)
+    pool = WorldPool(config, 9, 30, rays=16)
+    pool.fill([3, 7, 3, 29])
+    assert pool.filled.sum() == 3
+    for k in (3, 7, 29, 12):
+        got, want = pool.get(k), world_tables(env_world(config, 9, k), config.diagonal, 16)
+        assert got.world == want.world and got.sensors.dtype == want.sensors.dtype
+        for a, b in ((got.dist, want.dist), (got.moves, want.moves), (got.sensors, want.sensors)):
+            assert a.tobytes() == b.tobytes()
+    assert pool.get(12) is pool.get(12)
+
+
+def test_draw_world_indices_is_draw_world_index():
+    """The vector env's batched draw gives each generator's draw_world_index and leaves it in
+    the same state, for fresh worlds (PCG64's raw word, or another bit generator) and pools."""
+    for make in (np.random.PCG64, np.random.Philox):
+        for num_worlds in (0, 1000):
+            a = [np.random.Generator(make(s)) for s in range(20)]
+            b = [np.random.Generator(make(s)) for s in range(20)]
+            for _ in range(50):
+                got = draw_world_indices(a, num_worlds)
+                assert got.dtype == np.int64 and got.tolist() == [draw_world_index(r, num_worlds) for r in b]
+            assert [r.random() for r in a] == [r.random() for r in b]

@@ -7,11 +7,13 @@ Gymnasium 1.x ``NEXT_STEP``: the step after a sub-environment terminates or trun
 (a new world drawn from its ``np_random``) and returns the reset observation and info with
 reward 0 and neither flag set; the action given for it on that step is ignored.
 
-Cost: a step is one numba call over all N envs; a reset draws one world index in Python. With
-``num_worlds=0`` every reset also generates a fresh world (~0.3 ms: the world, its distance field
-and sensor tables), which dominates when episodes are short; ``num_worlds=K`` draws from a fixed
-set of K worlds generated once per process (the pool of :mod:`gridnav.envs.worlds`), so resets
-cost microseconds.
+Cost: a step is a few numba calls over all N envs; a reset draws one world index per env in
+Python. With ``num_worlds=0`` the resets of a step then generate their fresh worlds in one
+compiled batch (:mod:`gridnav.envs.world_batch`: ~17 us a 20x20 world with its distance field,
+the scalar env's worlds bit for bit), and each step reads the sensors and optimal moves of the
+agents' cells with the grid ray caster and the optimal-move rule; ``num_worlds=K`` draws from a
+fixed set of K worlds generated once per process (the pool of :mod:`gridnav.envs.worlds`, whose
+per-cell tables it reads).
 """
 
 from __future__ import annotations
@@ -25,12 +27,14 @@ from numba import njit
 
 from ..directions import DX, DY, STEP_LENGTH, rule_code
 from ..errors import ResetNeeded
-from ..expert import legal
+from ..expert import legal, optimal_mask_at
 from ..validate import check_int
+from ..world import GridWorld
 from .config import GridNavConfig, check_moves, with_time_limit
 from .render import top_down
 from .reward import reward
-from .worlds import PATCH_GOAL_FEATURES, WorldPool, draw_world_index, goal_table, shared_pool
+from .world_batch import WorldSlots, ray_arrays, read_rays
+from .worlds import PATCH_GOAL_FEATURES, draw_world_indices, goal_table, shared_pool
 
 _DX = DX.copy()
 _DY = DY.copy()
@@ -77,27 +81,49 @@ def _step_kernel(actions, resetting, widx, occ, dist, goal, cell, steps, rule, e
 
 
 @njit(cache=True)
-def _features_kernel(widx, cell, sensors, goal, gtab, moves, obs, success, optimal):
+def _masks_kernel(widx, cell, occ, dist, reach, moves, tables, rule, optimal):
+    """The optimal-move bitmask of each agent's cell: from the pool's ``moves`` table, or (fresh
+    worlds) :func:`gridnav.expert.optimal_mask_at` on the world's cost-to-go."""
+    for i in range(widx.shape[0]):
+        w = widx[i]
+        if tables:
+            optimal[i] = moves[w, cell[i, 1], cell[i, 0]]
+        else:
+            optimal[i] = optimal_mask_at(occ[w], dist[w], reach[w], cell[i, 0], cell[i, 1], rule)
+
+
+@njit(cache=True)
+def _features_kernel(widx, cell, occ, sensors, tables, vx, vy, goal, gtab, readings, obs, success):
+    """Feature-set observations: the sensors of each agent's cell (from the pool's table, or
+    read there with the grid ray caster), then the goal columns of ``gtab``. (Separate loops:
+    the fused loop ran at half the speed.)"""
     n = widx.shape[0]
-    size = sensors.shape[1]
+    size = occ.shape[1]
     g = gtab.shape[2]
-    nr = sensors.shape[3]
+    nr = readings.shape[1]
+    if tables:
+        for i in range(n):
+            for j in range(nr):
+                obs[i, j] = np.float32(sensors[widx[i], cell[i, 1], cell[i, 0], j])
+    else:
+        for i in range(n):
+            read_rays(occ[widx[i]], cell[i:i + 1, 0], cell[i:i + 1, 1], vx, vy, readings[i:i + 1])
+        for i in range(n):
+            for j in range(nr):
+                obs[i, j] = np.float32(readings[i, j])
     for i in range(n):
         w = widx[i]
         x = cell[i, 0]
         y = cell[i, 1]
-        for j in range(nr):
-            obs[i, j] = np.float32(sensors[w, y, x, j])
         oy = goal[w, 1] - y + size - 1
         ox = goal[w, 0] - x + size - 1
         for j in range(g):
             obs[i, nr + j] = np.float32(gtab[oy, ox, j])
         success[i] = x == goal[w, 0] and y == goal[w, 1]
-        optimal[i] = moves[w, y, x]
 
 
 @njit(cache=True)
-def _patch_kernel(widx, cell, occ, goal, gtab, moves, half, obs, success, optimal):
+def _patch_kernel(widx, cell, occ, goal, gtab, half, obs, success):
     n = widx.shape[0]
     size = occ.shape[1]
     k = 2 * half + 1
@@ -117,8 +143,6 @@ def _patch_kernel(widx, cell, occ, goal, gtab, moves, half, obs, success, optima
         for j in range(g):
             obs[i, k * k + j] = np.float32(gtab[oy, ox, j])
         success[i] = x == goal[w, 0] and y == goal[w, 1]
-        optimal[i] = moves[w, y, x]
-
 
 
 def reset_args(n: int, seed, options) -> tuple[list, np.ndarray]:
@@ -157,16 +181,22 @@ class GridNavVectorEnv(VectorEnv):
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        n, s = num_envs, cfg.size
-        self._pool = shared_pool(cfg.world_config, cfg.world_seed, cfg.num_worlds, cfg.rays)
-        # Fresh worlds live in N slots of their own; pooled worlds are read from the pool.
-        self._store = self._pool if cfg.num_worlds > 0 else WorldPool(cfg.world_config, cfg.world_seed, n, cfg.rays)
+        n = num_envs
+        # Pooled worlds are read from the pool's slots (slot = world index, with tables); fresh
+        # worlds are built into N slots of their own (slot = env, no per-cell tables).
+        self._pool = shared_pool(cfg.world_config, cfg.world_seed, cfg.num_worlds, cfg.rays) if cfg.num_worlds else None
+        self._store = self._pool.slots if self._pool is not None else WorldSlots(
+            cfg.world_config, cfg.world_seed, n, cfg.rays, tables=False)
         self._rule = rule_code(cfg.diagonal)
-        self._gtab = np.ascontiguousarray(goal_table(s, PATCH_GOAL_FEATURES if cfg.features == "patch" else cfg.features))
+        goal_set = PATCH_GOAL_FEATURES if cfg.features == "patch" else cfg.features
+        self._gtab = np.ascontiguousarray(goal_table(cfg.size, goal_set))
+        self._rays = ray_arrays(cfg.rays)
+        self._readings = np.zeros((n, cfg.rays), dtype=np.int64 if cfg.rays == 8 else np.float64)
         self._rngs: list[np.random.Generator | None] = [None] * n
-        self._tables = [None] * n
+        self._worlds: list[GridWorld | None] = [None] * n
+        self._live = np.zeros(n, dtype=np.bool_)
         self.world_indices = np.zeros(n, dtype=np.int64)
-        self._widx = np.zeros(n, dtype=np.int64)
+        self._widx = np.arange(n, dtype=np.int64)
         self.cells = np.zeros((n, 2), dtype=np.int64)
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
@@ -182,36 +212,53 @@ class GridNavVectorEnv(VectorEnv):
 
     @property
     def worlds(self):
-        return [None if t is None else t.world for t in self._tables]
+        return [self._world(i) for i in range(self.num_envs)]
 
     # -- internals -----------------------------------------------------------
-    def _reset_one(self, i: int) -> None:
-        rng = self._rngs[i]
-        if rng is None:
-            rng, _ = seeding.np_random(None)
-            self._rngs[i] = rng
-        k = draw_world_index(rng, self.config.num_worlds)
-        t = self._pool.get(k)
-        if self.config.num_worlds > 0:
-            self._widx[i] = k
-        else:
+    def _world(self, i: int):
+        """Env i's GridWorld (built from the slots on first access after its reset)."""
+        if not self._live[i]:
+            return None
+        if self._pool is not None:
+            return self._pool.get(int(self.world_indices[i])).world
+        if self._worlds[i] is None:
             st = self._store
-            st.occ[i], st.dist[i], st.moves[i], st.sensors[i] = t.world.occupancy, t.dist, t.moves, t.sensors
-            st.start[i], st.goal[i] = t.world.start, t.world.goal
-            self._widx[i] = i
-        self._tables[i] = t
-        self.world_indices[i] = k
-        self.cells[i] = t.world.start
-        self._steps[i] = 0
+            self._worlds[i] = GridWorld(st.occ[i].copy(), (int(st.start[i, 0]), int(st.start[i, 1])),
+                                        (int(st.goal[i, 0]), int(st.goal[i, 1])))
+        return self._worlds[i]
+
+    def _reset_envs(self, idx: np.ndarray) -> None:
+        """Reset envs ``idx``: each draws its world index from its own ``np_random``, then the
+        worlds are generated (fresh) or looked up (pool) in one batch."""
+        rngs, nw = self._rngs, self.config.num_worlds
+        envs = idx.tolist()
+        for i in envs:
+            if rngs[i] is None:
+                rngs[i], _ = seeding.np_random(None)
+        keys = draw_world_indices([rngs[i] for i in envs], nw)
+        if self._pool is not None:
+            self._pool.fill(keys)
+            self._widx[idx] = keys
+            self.cells[idx] = self._store.start[keys]
+        else:
+            self._store.build(keys, idx)
+            self.cells[idx] = self._store.start[idx]
+            for i in envs:
+                self._worlds[i] = None
+        self.world_indices[idx] = keys
+        self._steps[idx] = 0
+        self._live[idx] = True
 
     def _observe(self) -> None:
-        st = self._store
-        if self.config.features == "patch":
-            _patch_kernel(self._widx, self.cells, st.occ, st.goal, self._gtab, st.moves,
-                          self.config.patch_size // 2, self._obs, self._success, self._optimal)
+        st, cfg = self._store, self.config
+        if cfg.features == "patch":
+            _patch_kernel(self._widx, self.cells, st.occ, st.goal, self._gtab, cfg.patch_size // 2, self._obs,
+                          self._success)
         else:
-            _features_kernel(self._widx, self.cells, st.sensors, st.goal, self._gtab, st.moves,
-                             self._obs, self._success, self._optimal)
+            _features_kernel(self._widx, self.cells, st.occ, st.sensors, st.tables, *self._rays, st.goal,
+                             self._gtab, self._readings, self._obs, self._success)
+        _masks_kernel(self._widx, self.cells, st.occ, st.dist_flat, st.reach, st.moves, st.tables, self._rule,
+                      self._optimal)
 
     def _infos(self) -> dict:
         return {"is_success": self._success.copy(), "_is_success": self._all.copy(),
@@ -221,10 +268,11 @@ class GridNavVectorEnv(VectorEnv):
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
         seeds, mask = reset_args(self.num_envs, seed, options)
-        for i in np.flatnonzero(mask):
+        idx = np.flatnonzero(mask)
+        for i in idx:
             if seeds[i] is not None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
-            self._reset_one(int(i))
+        self._reset_envs(idx)
         self._autoreset[mask] = False
         self._collision[mask] = False
         self._started = True
@@ -239,8 +287,9 @@ class GridNavVectorEnv(VectorEnv):
         if acts.size == self.num_envs and resetting.any():
             acts = np.where(resetting, 0, acts.reshape(self.num_envs))  # a resetting env's action is unused
         acts = check_moves(acts, self.num_envs)
-        for i in np.flatnonzero(resetting):
-            self._reset_one(int(i))
+        idx = np.flatnonzero(resetting)
+        if idx.size:
+            self._reset_envs(idx)
         cfg, st = self.config, self._store
         shaping = cfg.shaping_gamma is not None
         _step_kernel(acts, resetting, self._widx, st.occ, st.dist, st.goal, self.cells, self._steps,
@@ -256,5 +305,5 @@ class GridNavVectorEnv(VectorEnv):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        return tuple(None if t is None else top_down(t.world.occupancy, t.world.start, t.world.goal, c)
-                     for t, c in zip(self._tables, self.cells))
+        return tuple(None if w is None else top_down(w.occupancy, w.start, w.goal, c)
+                     for w, c in zip(self.worlds, self.cells))

@@ -9,7 +9,10 @@ An environment draws ``k`` with its own ``np_random`` at every reset: uniformly 
 ``[0, 2**62)`` (a fresh world each episode, ``num_worlds=0``) or in ``[0, num_worlds)`` (a fixed
 training set of worlds, as Procgen's ``num_levels``). The pool of a (config, world seed) pair is
 shared by every environment of the process and filled lazily, so a world is generated once and
-the scalar and vector environments read the very same tables.
+the scalar and vector environments read the very same tables. The pool and the vector
+environment's fresh worlds are built in compiled batches (:mod:`gridnav.envs.world_batch`, the
+same worlds and tables bit for bit); the scalar environment's fresh worlds go through
+:func:`env_world` and :func:`world_tables` here.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from ..expert import distance_field, optimal_moves
 from ..features import FEATURE_SETS, SENSORS, feature_matrix
 from ..sensors import goal_features, grid_sensors
 from ..world import GridWorld, WorldConfig, generate_world
+from .world_batch import WorldSlots
 
 
 FRESH_KEYS = 2 ** 62
@@ -70,11 +74,14 @@ def world_tables(world: GridWorld, diagonal: str, rays: int = 8) -> WorldTables:
 
 
 class WorldPool:
-    """Lazily generated worlds ``k`` of one (config, world seed, diagonal), stacked in arrays
-    indexed [k, ...] so a vector environment can read them from compiled code.
+    """Lazily generated worlds ``k`` of one (config, world seed, rays), their tables stacked in
+    ``slots`` (a :class:`~gridnav.envs.world_batch.WorldSlots`, slot = k) so a vector
+    environment reads them from compiled code.
 
     ``capacity`` > 0 allocates that many slots (untouched slots cost no memory: the arrays come
-    from ``np.zeros``); ``capacity`` = 0 is a fresh-world source with no cache.
+    from ``np.zeros``), filled by :meth:`fill` in compiled batches; ``capacity`` = 0 is a
+    fresh-world source with no cache, whose :meth:`get` builds each world in Python (the
+    reference the compiled worlds are tested against).
     """
 
     def __init__(self, config: WorldConfig, world_seed: int, capacity: int, rays: int = 8):
@@ -82,14 +89,17 @@ class WorldPool:
         self.world_seed = world_seed
         self.capacity = capacity
         self.rays = rays
+        self.slots = WorldSlots(config, world_seed, max(capacity, 0), rays, tables=True)
+        self.filled = np.zeros(max(capacity, 0), dtype=np.bool_)
         self._worlds: dict[int, WorldTables] = {}
-        s, n = config.size, max(capacity, 0)
-        self.occ = np.zeros((n, s, s), dtype=np.bool_)
-        self.dist = np.zeros((n, s, s), dtype=np.float64)
-        self.moves = np.zeros((n, s, s), dtype=np.uint8)
-        self.sensors = np.zeros((n, s, s, rays), dtype=np.int32 if rays == 8 else np.float64)
-        self.start = np.zeros((n, 2), dtype=np.int64)
-        self.goal = np.zeros((n, 2), dtype=np.int64)
+
+    def fill(self, keys) -> None:
+        """Generate the worlds of ``keys`` (indices below ``capacity``) not generated yet."""
+        keys = np.asarray(keys, dtype=np.int64)
+        missing = np.unique(keys[~self.filled[keys]])
+        if missing.size:
+            self.slots.build(missing, missing)
+            self.filled[missing] = True
 
     def get(self, k: int) -> WorldTables:
         """World ``k``'s tables (generated on first use when the pool caches)."""
@@ -97,10 +107,11 @@ class WorldPool:
             return world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal, self.rays)
         t = self._worlds.get(k)
         if t is None:
-            t = world_tables(env_world(self.config, self.world_seed, k), self.config.diagonal, self.rays)
-            self.occ[k], self.dist[k], self.moves[k], self.sensors[k] = t.world.occupancy, t.dist, t.moves, t.sensors
-            self.start[k], self.goal[k] = t.world.start, t.world.goal
-            self._worlds[k] = t
+            self.fill([k])
+            s = self.slots
+            world = GridWorld(s.occ[k].copy(), (int(s.start[k, 0]), int(s.start[k, 1])),
+                              (int(s.goal[k, 0]), int(s.goal[k, 1])))
+            t = self._worlds[k] = WorldTables(world, s.dist[k], s.moves[k], s.sensors[k])
         return t
 
 
@@ -123,6 +134,21 @@ def shared_pool(config: WorldConfig, world_seed: int, num_worlds: int, rays: int
 def draw_world_index(rng: np.random.Generator, num_worlds: int) -> int:
     """The world index a reset draws from the environment's ``np_random``."""
     return int(rng.integers(num_worlds if num_worlds > 0 else FRESH_KEYS))
+
+
+_FRESH_SHIFT = 64 - (FRESH_KEYS.bit_length() - 1)
+
+
+def draw_world_indices(rngs, num_worlds: int) -> np.ndarray:
+    """(len(rngs),) int64: :func:`draw_world_index` of each generator, in turn. For fresh
+    worlds a PCG64 generator's draw is read as its raw 64-bit word shifted right by 2, at a
+    fifth of the cost: ``Generator.integers(2**62)`` draws one word and, Lemire's bounded
+    method with a power-of-two range having nothing to reject, returns its top 62 bits (the
+    same value and the same generator state after it; tested)."""
+    if num_worlds > 0:
+        return np.array([int(r.integers(num_worlds)) for r in rngs], dtype=np.int64)
+    return np.array([r.bit_generator.random_raw() >> _FRESH_SHIFT if type(r.bit_generator) is np.random.PCG64
+                     else int(r.integers(FRESH_KEYS)) for r in rngs], dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- goal features
