@@ -13,10 +13,14 @@ Ray traceback.
 from __future__ import annotations
 
 import logging
+import os
 import signal
+import sys
+import tempfile
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 from typing import Any, Callable, Iterable, Iterator
 
 from ..errors import ExecutorError, GridnavError
@@ -52,7 +56,8 @@ class RayExecutor:
                     ray.init(num_cpus=num_cpus, **kw)
                 else:
                     _check_reachable(address)
-                    ray.init(address=address, **kw)
+                    with _quiet_stderr():  # Ray's C++ client logs each retry on fd 2
+                        ray.init(address=address, **kw)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise ExecutorError(f"--ray: cannot connect to {address!r}: {_first_line(exc)}") from None
             finally:
@@ -114,6 +119,26 @@ def _restore(handlers: dict) -> None:
     for sig, handler in handlers.items():
         if handler is not None:
             signal.signal(sig, handler)
+
+
+@contextmanager
+def _quiet_stderr():
+    """File descriptor 2 to a scratch file for the block (Ray's C++ core writes its log lines
+    there, past Python's logging), unless ``GRIDNAV_RAY_LOGS=1`` asks for them."""
+    if os.environ.get("GRIDNAV_RAY_LOGS") == "1":
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with tempfile.TemporaryFile() as scratch:
+            os.dup2(scratch.fileno(), 2)
+            try:
+                yield
+            finally:
+                os.dup2(saved, 2)
+    finally:
+        os.close(saved)
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
