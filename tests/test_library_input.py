@@ -113,3 +113,18 @@ def test_a_step_before_reset_is_refused(env_id):
         venv.step(np.array([0, 1]))  # it stepped the zero-initialised envs
     venv.reset(seed=0)
     venv.step(np.array([0, 1]))
+
+
+def test_random_arrays_and_arguments_work_or_raise_gridnavs_errors():
+    """tests/library_properties.py (Hypothesis, 300 examples per property over the top-level
+    API) in a child process: a segfault or hang of compiled code fails this test instead of
+    killing the runner; any error other than gridnav's fails the property."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "tests" / "library_properties.py"), "300"], cwd=root,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, (r.returncode, r.stdout[-3000:], r.stderr[-3000:])
+    assert r.stdout.startswith("ok: 300 examples per property")
