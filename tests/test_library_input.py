@@ -128,3 +128,13 @@ def test_random_arrays_and_arguments_work_or_raise_gridnavs_errors():
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, (r.returncode, r.stdout[-3000:], r.stderr[-3000:])
     assert r.stdout.startswith("ok: 300 examples per property")
+
+
+@pytest.mark.parametrize("make, field", [
+    (lambda: gym.make(GRID_ENV_ID, num_worlds=10**7), "num_worlds"),  # its tables: 168 GB
+    (lambda: gym.make_vec(GRID_ENV_ID, 10**7), "num_envs"),
+    (lambda: gym.make(GRID_ENV_ID, size=1000, num_worlds=1000), "num_worlds"),
+])
+def test_env_sizes_are_bounded_by_the_memory_their_tables_take(make, field):
+    with pytest.raises(ConfigError, match=field):
+        make()

@@ -64,7 +64,8 @@ class GridNavConfig:
     ``make(ID, max_episode_steps=n)`` adds a TimeLimit of its own on top, so an episode then
     ends at the smaller of the two; pass ``max_steps`` to go past 4 * size."""
     num_worlds: int = 0
-    """0: a fresh world every episode; K > 0: episodes draw from a fixed set of K worlds."""
+    """0: a fresh world every episode; K > 0: episodes draw from a fixed set of K worlds (at most
+    :func:`max_worlds`: 429,496 of 20 x 20 with 8 rays, their tables in 8 GiB)."""
     world_seed: int = 0
     """Seed of the environment's world stream (see gridnav.envs.worlds)."""
     rays: int = 8
@@ -86,7 +87,7 @@ class GridNavConfig:
             raise ConfigError("end_on_collision", self.end_on_collision, "True or False")
         if self.max_steps is not None:
             check_int("max_steps", self.max_steps, 1)
-        check_int("num_worlds", self.num_worlds, 0, 10_000_000)
+        check_int("num_worlds", self.num_worlds, 0, max_worlds(self.size, self.rays))
         check_int("world_seed", self.world_seed, 0)
         check_rays(self.rays)
         self.world_config  # validates the world fields (ConfigError names the field)
@@ -124,6 +125,26 @@ class GridNavConfig:
             low = np.array([bounds.get(c, (0.0, self.size - 1))[0] for c in cols])
             high = np.array([bounds.get(c, (0.0, self.size - 1))[1] for c in cols])
         return low.astype(np.float32), high.astype(np.float32)
+
+
+TABLE_BYTES = 2**33
+"""Memory the stacked world tables of one environment (a pool of ``num_worlds`` worlds, or a
+vector env's ``num_envs`` slots) may take: 8 GiB."""
+MAX_ENVS = 2**16
+"""The most envs a vector environment steps."""
+
+
+def max_worlds(size: int, rays: int) -> int:
+    """The most worlds of side ``size`` whose tables fit in :data:`TABLE_BYTES` (occupancy,
+    cost-to-go, optimal moves and the sensors of every cell)."""
+    per_cell = 1 + 8 + 1 + 8 + rays * (4 if rays == 8 else 8)
+    return max(1, TABLE_BYTES // (size * size * per_cell))
+
+
+def check_num_envs(num_envs, config: "GridNavConfig") -> int:
+    """``num_envs`` of a vector environment: an integer in [1, MAX_ENVS] whose worlds' tables
+    fit (:func:`max_worlds`)."""
+    return check_int("num_envs", num_envs, 1, min(MAX_ENVS, max_worlds(config.size, config.rays)))
 
 
 def grid_fields() -> tuple[str, ...]:

@@ -30,7 +30,7 @@ from ..errors import ResetNeeded
 from ..expert import legal, optimal_mask_at
 from ..validate import check_int
 from ..world import GridWorld
-from .config import GridNavConfig, check_moves, with_time_limit
+from .config import GridNavConfig, check_moves, check_num_envs, with_time_limit
 from .render import top_down
 from .reward import reward
 from .world_batch import WorldSlots, ray_arrays, read_rays
@@ -173,8 +173,8 @@ class GridNavVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None,
                  **kwargs):
-        self.num_envs = check_int("num_envs", num_envs, 1)
         self.config = cfg = GridNavConfig(**with_time_limit(kwargs, max_episode_steps))
+        self.num_envs = check_num_envs(num_envs, cfg)
         self.render_mode = render_mode
         self.single_action_space = spaces.Discrete(8)
         low, high = cfg.obs_bounds()
