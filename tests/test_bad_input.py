@@ -303,6 +303,29 @@ def test_score_refuses_a_forged_manifest(env, tmp_path, capsys, case):
         load_model(folder)
 
 
+def _forge_scaler(folder: Path, key: str, value: float) -> None:
+    """Set the MLP's scaler array ``key`` to ``value`` and re-sign the weights and the manifest,
+    as a tamperer who knows the format would."""
+    from safetensors.numpy import load_file, save_file
+
+    w = folder / "model.safetensors"
+    t = load_file(str(w))
+    t[key] = np.full_like(t[key], value)
+    save_file(t, str(w))
+    data = w.read_bytes()
+    _forge(folder, lambda m: m["files"]["model.safetensors"].update(sha256=hashlib.sha256(data).hexdigest(),
+                                                                     bytes=len(data)))
+
+
+@pytest.mark.parametrize("key, value", [("scaler.scale", 0.0), ("scaler.mean", np.inf), ("scaler.scale", -1.0),
+                                        ("scaler.var", np.nan)])
+def test_score_refuses_a_resigned_mlp_with_a_broken_scaler(env, tmp_path, capsys, key, value):
+    folder = tmp_path / "mlp"
+    shutil.copytree(env / "mlp", folder)
+    _forge_scaler(folder, key, value)
+    refused(capsys, ["score", "--model", folder, "--data", env / "d.parquet"], ["scaler"], [env, folder])
+
+
 def test_evaluate_refuses_an_unsigned_manifest_edit(env, tmp_path, capsys):
     shutil.copytree(env / "nb", tmp_path / "nb")
     m = json.loads((tmp_path / "nb" / MANIFEST).read_text())

@@ -307,6 +307,9 @@ def _load_mlp(path: Path, manifest: dict):
                 raise ValueError(f"layer {i} holds NaN or infinite weights")
         if fitted["scaled"] and any(t[k].shape != (widths[0],) for k in ("scaler.mean", "scaler.scale", "scaler.var")):
             raise ValueError(f"the scaler's arrays are not of length {widths[0]}")
+        if fitted["scaled"] and not (all(np.all(np.isfinite(t[k])) for k in ("scaler.mean", "scaler.scale", "scaler.var"))
+                                     and np.all(t["scaler.scale"] > 0) and np.all(t["scaler.var"] >= 0)):
+            raise ValueError("the scaler holds a non-finite value, a scale <= 0 or a negative variance")
     except Exception as exc:
         raise ModelFileError(f"model: {str(path)!r} is not a readable gridnav MLP ({type(exc).__name__}: {exc})") from None
     est.classes_ = np.asarray(manifest["classes"])
