@@ -15,118 +15,22 @@ Units: world units are cells, times simulated seconds, speeds cells per second.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
 
 from gridnav.errors import ConfigError, ResetNeeded
-from gridnav.envs.config import GridNavConfig, check_move, check_reset_options, split_env_kwargs, with_time_limit
+from gridnav.envs.config import check_move, check_reset_options
 from gridnav.envs.grid_env import observe, step_reward
-from gridnav.envs.grid_vector import reset_args
 from gridnav.envs.render import top_down
 from gridnav.envs.worlds import draw_world_index, shared_pool, world_tables
 from gridnav.features import FEATURE_SETS, feature_matrix
 from gridnav.sensors import goal_features
-from gridnav.validate import check_int, check_number
 
-from .config import PhysicsConfig
+from .envconfig import CONTINUOUS_FIELDS, INFO_KEYS, NOISE_KEYS, PhysicsNavConfig, cost_to_go  # noqa: F401
+from .vector import PhysicsNavContinuousVectorEnv, PhysicsNavVectorEnv  # noqa: F401  (the entry points)
 from .world import PhysicsWorld, noise_streams
-
-CONTINUOUS_FIELDS = ("control_period", "goal_radius", "progress_scale")
-"""Keyword arguments only the continuous environment takes."""
-NOISE_KEYS = 2 ** 62
-"""Range of the per-episode noise key drawn from ``np_random`` (see PhysicsNavEnv, Seeding)."""
-INFO_KEYS = ("is_success", "collision", "optimal_actions", "sim_time")
-
-
-@dataclass(frozen=True)
-class PhysicsNavConfig:
-    """Every setting of a physics environment: the grid env's, the physics', the continuous
-    env's own. Build it from keyword arguments with :meth:`from_kwargs`."""
-
-    grid: GridNavConfig
-    """World, observation, reward and episode settings (GridNav-v0's keyword arguments; the
-    diagonal rule defaults to ``no-corner-cut`` here, the rule a circle can follow)."""
-    physics: PhysicsConfig
-    """The agent's body, controller, sensors and noise."""
-    continuous: bool = False
-    """True: the Box(2) velocity-command environment."""
-    control_period: float = 0.2
-    """Continuous env: simulated seconds one velocity command is held (whole pymunk steps)."""
-    goal_radius: float = 0.5
-    """Continuous env: the episode succeeds when the agent's centre is within this distance of
-    the goal cell's centre, world units, in (0, 1]."""
-    progress_scale: float = 1.0
-    """Continuous env: reward per world unit by which the cost-to-go shrinks in a step (as
-    PointGoal navigation's reward; at 0.1 the -1 of a crash outweighs all progress, and SAC
-    learned to creep about: 0.000 success at 10k steps against 0.067 at 1.0)."""
-
-    @classmethod
-    def from_kwargs(cls, kwargs: dict, continuous: bool) -> "PhysicsNavConfig":
-        grid_kw, rest = split_env_kwargs(dict(kwargs))
-        grid_kw.setdefault("diagonal", "no-corner-cut")
-        phys = rest.pop("physics", None)
-        if phys is None:
-            phys = PhysicsConfig()
-        elif isinstance(phys, dict):
-            try:
-                phys = PhysicsConfig(**phys)
-            except TypeError as e:
-                raise ConfigError("physics", sorted(phys), "fields of physics.PhysicsConfig") from e
-        elif not isinstance(phys, PhysicsConfig):
-            raise ConfigError("physics", type(phys).__name__, "a physics.PhysicsConfig, a dict of its fields or None")
-        allowed = CONTINUOUS_FIELDS if continuous else ()
-        for k in rest:
-            if k not in allowed:
-                raise ConfigError(k, rest[k], "a keyword argument of GridNavConfig, physics"
-                                  + (", " + ", ".join(CONTINUOUS_FIELDS) if continuous else
-                                     f" ({', '.join(CONTINUOUS_FIELDS)}: continuous env only)"))
-        return cls(GridNavConfig(**grid_kw), phys, continuous, **rest)
-
-    def __post_init__(self):
-        check_number("control_period", self.control_period, 0.0, 60.0, lo_open=True)
-        check_number("goal_radius", self.goal_radius, 0.0, 1.0, lo_open=True)
-        check_number("progress_scale", self.progress_scale, 0.0)
-
-    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """float32 (low, high): GridNav-v0's, widened for readings off a cell centre (a physics
-        reading is distance / step length - 0.5 >= -0.5, and < size) and for a continuous
-        distance to the goal (< size * sqrt 2)."""
-        g = self.grid
-        low, high = g.obs_bounds()
-        n_sens = 0 if g.features == "patch" else g.rays
-        low[:n_sens], high[:n_sens] = -0.5, g.size
-        k = g.patch_size ** 2 if g.features == "patch" else g.rays
-        high[k] = np.float32(g.size * math.sqrt(2.0))
-        return low, high
-
-    @property
-    def step_cost(self) -> float:
-        """Continuous env: cost of one command, ``step_cost`` per world unit the agent could
-        cover at ``max_speed`` in a control period (so full speed costs what the grid's moves do)."""
-        return self.grid.step_cost * self.physics.max_speed * self.control_period
-
-
-def cost_to_go(dist: np.ndarray, occupancy: np.ndarray, position) -> float:
-    """Approximate geodesic cost from a continuous ``position`` to the goal, world units: the
-    least ``dist[c] + |position - centre(c)|`` over the free cells c of the 3x3 block around the
-    cell holding the position (``dist``: the expert's distance field). Exact (``dist``) at a
-    cell centre; continuous except where the block changes."""
-    h, w = occupancy.shape
-    px, py = float(position[0]), float(position[1])
-    cx, cy = min(max(int(math.floor(px)), 0), w - 1), min(max(int(math.floor(py)), 0), h - 1)
-    best = math.inf
-    for y in range(max(cy - 1, 0), min(cy + 2, h)):
-        for x in range(max(cx - 1, 0), min(cx + 2, w)):
-            d = dist[y, x]
-            if not occupancy[y, x] and math.isfinite(d):
-                best = min(best, d + math.hypot(px - x - 0.5, py - y - 0.5))
-    return best
 
 
 class PhysicsNavEnv(gym.Env):
@@ -346,101 +250,3 @@ class PhysicsNavContinuousEnv(PhysicsNavEnv):
     """
 
     continuous = True
-
-
-class PhysicsNavVectorEnv(VectorEnv):
-    """``num_envs`` physics environments stepped in one call: a Python loop over their pymunk
-    spaces (pymunk steps one space per call), the observations, rewards and infos batched in
-    numpy. Sub-env i is a :class:`PhysicsNavEnv` (or the continuous one) seeded ``seed + i``,
-    so it gives exactly what that scalar env gives with the same actions (tested). Autoreset is
-    Gymnasium 1.x ``NEXT_STEP`` (as GridNav-v0's vector env); ``reset(options={"reset_mask":
-    m})`` resets only the envs where ``m`` is True."""
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 8, "autoreset_mode": AutoresetMode.NEXT_STEP}
-    env_class = PhysicsNavEnv
-
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None,
-                 **kwargs):
-        self.num_envs = check_int("num_envs", num_envs, 1)
-        kwargs = with_time_limit(kwargs, max_episode_steps)
-        self.envs = [self.env_class(render_mode=render_mode, **kwargs) for _ in range(num_envs)]
-        self.render_mode = render_mode
-        self.config = self.envs[0].config
-        self.single_action_space = self.envs[0].action_space
-        self.single_observation_space = self.envs[0].observation_space
-        self.action_space = batch_space(self.single_action_space, num_envs)
-        self.observation_space = batch_space(self.single_observation_space, num_envs)
-        n = num_envs
-        self._obs = np.zeros((n,) + self.single_observation_space.shape, dtype=np.float32)
-        self._rew = np.zeros(n)
-        self._term = np.zeros(n, dtype=np.bool_)
-        self._trunc = np.zeros(n, dtype=np.bool_)
-        self._autoreset = np.zeros(n, dtype=np.bool_)
-        self._started = False
-        self._info = {k: np.zeros(n, dtype=d) for k, d in zip(INFO_KEYS, (np.bool_, np.bool_, np.int64, np.float64))}
-        self._seeded = [False] * n
-
-    @property
-    def worlds(self):
-        return [e.world for e in self.envs]
-
-    @property
-    def positions(self) -> np.ndarray:
-        """(N, 2) agent centres, world units."""
-        return np.array([e.position for e in self.envs])
-
-    def _put(self, i: int, obs, info) -> None:
-        self._obs[i] = obs
-        for k in INFO_KEYS:
-            self._info[k][i] = info[k]
-
-    def _infos(self) -> dict:
-        out = {}
-        for k in INFO_KEYS:
-            out[k] = self._info[k].copy()
-            out["_" + k] = np.ones(self.num_envs, dtype=np.bool_)
-        return out
-
-    def _reset_one(self, i: int, seed=None) -> None:
-        if seed is None and not self._seeded[i]:  # an unseeded env: fresh entropy, as Gymnasium
-            seed = int(seeding.np_random(None)[0].integers(2 ** 31))
-        self._seeded[i] = True
-        self._put(i, *self.envs[i].reset(seed=seed))
-
-    def reset(self, *, seed=None, options=None):
-        seeds, mask = reset_args(self.num_envs, seed, options)
-        for i in np.flatnonzero(mask):
-            self._reset_one(int(i), seeds[i])
-        self._autoreset[mask] = False
-        self._started = True
-        return self._obs.copy(), self._infos()
-
-    def step(self, actions):
-        if not self._started:
-            raise ResetNeeded("step() before reset(): call reset() first")
-        acts = np.asarray(actions)
-        for i, env in enumerate(self.envs):
-            if self._autoreset[i]:
-                self._reset_one(i)
-                self._rew[i], self._term[i], self._trunc[i] = 0.0, False, False
-                continue
-            obs, r, te, tr, info = env.step(acts[i])
-            self._put(i, obs, info)
-            self._rew[i], self._term[i], self._trunc[i] = r, te, tr
-        self._autoreset = self._term | self._trunc
-        return self._obs.copy(), self._rew.copy(), self._term.copy(), self._trunc.copy(), self._infos()
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        return tuple(e.render() for e in self.envs)
-
-    def close_extras(self, **kwargs):
-        for e in self.envs:
-            e.close()
-
-
-class PhysicsNavContinuousVectorEnv(PhysicsNavVectorEnv):
-    """The vector version of ``gridnav/PhysicsNavContinuous-v0`` (see PhysicsNavVectorEnv)."""
-
-    env_class = PhysicsNavContinuousEnv

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pymunk
+from numba import njit
 
 OBSTACLE_CATEGORY = 0b01
 """Collision category of the static shapes (obstacles and boundary)."""
@@ -66,6 +67,43 @@ def merged_rectangles(occupancy) -> list[tuple[int, int, int, int]]:
     return sorted((tuple(b) for b in done), key=lambda b: (b[1], b[0]))  # type: ignore[misc]
 
 
+def _static(shapes):
+    for shape in shapes:
+        shape.filter = OBSTACLE_FILTER
+        shape.friction = STATIC_FRICTION
+        shape.elasticity = STATIC_ELASTICITY
+    return shapes
+
+
+def box_shapes(body: pymunk.Body, rectangles) -> tuple[pymunk.Poly, ...]:
+    """One box on ``body`` per rectangle (x0, y0, x1, y1) (:func:`merged_rectangles`), with the
+    static shapes' filter, friction and elasticity."""
+    return _static(tuple(pymunk.Poly.create_box_bb(body, pymunk.BB(*r)) for r in rectangles))
+
+
+def reshape_box(shape: pymunk.Poly, rectangle) -> None:
+    """Make a box of :func:`box_shapes` (out of any space) the box of another rectangle: the
+    vertices ``pymunk.Poly.create_box_bb`` gives (east-south, east-north, west-north,
+    west-south), so the shape is the one :func:`box_shapes` would build (tested)."""
+    x0, y0, x1, y1 = rectangle
+    shape.unsafe_set_vertices([(x1, y0), (x1, y1), (x0, y1), (x0, y0)])
+
+
+def edge_shapes(body: pymunk.Body, width: int, height: int) -> tuple[pymunk.Segment, ...]:
+    """The four segments closing a ``width`` x ``height`` world (south, east, north, west) on
+    ``body``, with the static shapes' filter, friction and elasticity."""
+    w, h = width, height
+    edges = (((0, 0), (w, 0)), ((w, 0), (w, h)), ((w, h), (0, h)), ((0, h), (0, 0)))
+    return _static(tuple(pymunk.Segment(body, a, b, 0.0) for a, b in edges))
+
+
+def edge_regions(width: int, height: int) -> tuple[tuple[float, float, float, float], ...]:
+    """The region beyond each edge segment of :func:`edge_shapes` (x0, y0, x1, y1; infinite
+    sides)."""
+    return ((-_INF, -_INF, _INF, 0.0), (float(width), -_INF, _INF, _INF),
+            (-_INF, float(height), _INF, _INF), (-_INF, -_INF, 0.0, _INF))
+
+
 def add_static_geometry(space: pymunk.Space, occupancy: np.ndarray):
     """Add the boxes of the blocked cells and the four edge segments (south, east, north, west)
     to ``space.static_body``. Returns (rectangles, obstacles, boundary, box): ``box`` maps each
@@ -73,19 +111,51 @@ def add_static_geometry(space: pymunk.Space, occupancy: np.ndarray):
     h, w = occupancy.shape
     static = space.static_body
     rectangles = merged_rectangles(occupancy)
-    obstacles = tuple(pymunk.Poly.create_box_bb(static, pymunk.BB(*r)) for r in rectangles)
-    edges = (((0, 0), (w, 0)), ((w, 0), (w, h)), ((w, h), (0, h)), ((0, h), (0, 0)))
-    boundary = tuple(pymunk.Segment(static, a, b, 0.0) for a, b in edges)
-    beyond = ((-_INF, -_INF, _INF, 0.0), (float(w), -_INF, _INF, _INF),
-              (-_INF, float(h), _INF, _INF), (-_INF, -_INF, 0.0, _INF))
+    obstacles = box_shapes(static, rectangles)
+    boundary = edge_shapes(static, w, h)
     box: dict[pymunk.Shape, tuple[float, float, float, float]] = {}
     for shape, r in zip(obstacles, rectangles):
         box[shape] = tuple(float(v) for v in r)  # type: ignore[assignment]
-    for shape, r in zip(boundary, beyond):
+    for shape, r in zip(boundary, edge_regions(w, h)):
         box[shape] = r
-    for shape in box:
-        shape.filter = OBSTACLE_FILTER
-        shape.friction = STATIC_FRICTION
-        shape.elasticity = STATIC_ELASTICITY
     space.add(*obstacles, *boundary)
     return rectangles, obstacles, boundary, box
+
+
+@njit(cache=True)
+def _boxes_kernel(occ, out):
+    h, w = occ.shape
+    open_x1 = np.full(w, -1, dtype=np.int64)
+    open_id = np.zeros(w, dtype=np.int64)
+    n = 0
+    for y in range(h):
+        next_x1 = np.full(w, -1, dtype=np.int64)
+        next_id = np.zeros(w, dtype=np.int64)
+        x = 0
+        while x < w:
+            if not occ[y, x]:
+                x += 1
+                continue
+            x0 = x
+            while x < w and occ[y, x]:
+                x += 1
+            if open_x1[x0] == x:  # the run below has the same extent: stack onto its box
+                b = open_id[x0]
+                out[b, 3] = y + 1
+            else:
+                b = n
+                out[b, 0], out[b, 1], out[b, 2], out[b, 3] = x0, y, x, y + 1
+                n += 1
+            next_x1[x0] = x
+            next_id[x0] = b
+        open_x1, open_id = next_x1, next_id
+    return n
+
+
+def merged_boxes(occupancy) -> np.ndarray:
+    """:func:`merged_rectangles` as an (R, 4) int64 array, in compiled code (the same boxes in
+    the same order, tested): a box is created at its lowest row, rows in order and runs west to
+    east, which is the (y0, x0) order."""
+    occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
+    out = np.empty((occ.size, 4), dtype=np.int64)
+    return out[:_boxes_kernel(occ, out)]

@@ -103,6 +103,32 @@ def noise_streams(seed: int, index: int) -> tuple[np.random.Generator, np.random
     return np.random.default_rng(s), np.random.default_rng(a)
 
 
+def agent_bodies(config: PhysicsConfig) -> tuple[pymunk.Body, pymunk.Circle, pymunk.Body]:
+    """(agent body, its circle, control body) of a world with ``config``, not in any space: the
+    DYNAMIC disc of ``agent_radius`` and ``mass`` (filter, collision type, friction, elasticity
+    set) and the KINEMATIC body that pulls it (:func:`control_joints`)."""
+    r = config.agent_radius
+    body = pymunk.Body(config.mass, pymunk.moment_for_circle(config.mass, 0.0, r))
+    circle = pymunk.Circle(body, r)
+    circle.filter = AGENT_FILTER
+    circle.collision_type = AGENT_TYPE
+    circle.friction = config.friction
+    circle.elasticity = config.elasticity
+    return body, circle, pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+
+
+def control_joints(control: pymunk.Body, body: pymunk.Body, config: PhysicsConfig):
+    """(pivot, gear): the joints by which ``control`` pulls ``body``, force-bounded, new (no
+    accumulated impulse), not in any space."""
+    pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+    pivot.max_bias = 0.0  # velocity matching only: no pull toward the control body's position
+    pivot.max_force = config.max_force
+    gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+    gear.max_bias = 0.0
+    gear.max_force = config.max_force * config.agent_radius  # a torque: keeps the disc from spinning up on contacts
+    return pivot, gear
+
+
 MAX_DRIVE_STEPS = 200_000
 """The most pymunk steps one :meth:`PhysicsWorld.drive` runs (seconds / (dt / substeps); a few
 seconds of CPU), so no command can run without bound."""
@@ -147,20 +173,8 @@ class PhysicsWorld:
         space = pymunk.Space()
         space.collision_slop = config.slop
         self.rectangles, self.obstacles, self.boundary, self._box = add_static_geometry(space, occ)
-        r = config.agent_radius
-        body = pymunk.Body(config.mass, pymunk.moment_for_circle(config.mass, 0.0, r))
-        circle = pymunk.Circle(body, r)
-        circle.filter = AGENT_FILTER
-        circle.collision_type = AGENT_TYPE
-        circle.friction = config.friction
-        circle.elasticity = config.elasticity
-        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
-        pivot.max_bias = 0.0  # velocity matching only: no pull toward the control body's position
-        pivot.max_force = config.max_force
-        gear = pymunk.GearJoint(control, body, 0.0, 1.0)
-        gear.max_bias = 0.0
-        gear.max_force = config.max_force * r  # a torque: keeps the disc from spinning up on contacts
+        body, circle, control = agent_bodies(config)
+        pivot, gear = control_joints(control, body, config)
         space.add(body, circle, control, pivot, gear)
         self.space, self.agent_body, self.agent_shape, self.control_body = space, body, circle, control
         self.joints = (pivot, gear)

@@ -150,30 +150,139 @@ def test_noise_streams_per_episode_and_from_options():
     assert np.array_equal(a[:8], ref.astype(np.float32))
 
 
-@pytest.mark.parametrize("env_id", IDS)
-def test_vector_env_equals_scalar_envs(env_id):
-    kw = dict(walls=1, max_steps=12, size=12, min_distance=4.0)
-    n, seed = 3, 4
-    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
-    ref = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **kw)
+def _parity(env_id, kw, n, steps, seed=4, max_episode_steps=None):
+    """Step the native vector env and SyncVectorEnv over the scalar env with the same seeds and
+    actions; assert the contract at every step (observations and rewards within 1e-6, the ends
+    and infos identical) and that the agents' positions are the same floats. Returns (ends,
+    collisions, the vector env)."""
+    extra = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw, **extra)
+    ref = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **kw, **extra)
     assert isinstance(vec.unwrapped, PhysicsNavVectorEnv)
     assert vec.single_observation_space == ref.single_observation_space
     assert vec.single_action_space == ref.single_action_space
-    (ov, _), (orf, _) = vec.reset(seed=seed), ref.reset(seed=seed)
-    assert np.array_equal(ov, orf)
+    (ov, iv), (orf, irf) = vec.reset(seed=seed), ref.reset(seed=seed)
+    np.testing.assert_allclose(ov, orf, rtol=0, atol=1e-6)
+    assert all(np.array_equal(iv[k], irf[k]) for k in ("is_success", "collision", "optimal_actions", "sim_time"))
     rng = np.random.default_rng(seed)
-    ends = 0
-    for _ in range(30):
+    ends = collisions = 0
+    for _ in range(steps):
         acts = _actions(env_id, rng, n)
-        got, want = vec.step(acts), ref.step(acts)
-        for g, w in zip(got[:4], want[:4]):
-            assert np.array_equal(g, w)
-        for key in ("is_success", "collision", "optimal_actions", "sim_time"):
-            assert np.array_equal(got[4][key], want[4][key]), key
+        (og, rg, tg, ug, ig), (ow, rw, tw, uw, iw) = vec.step(acts), ref.step(acts)
+        np.testing.assert_allclose(og, ow, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(rg, rw, rtol=0, atol=1e-6)
+        assert np.array_equal(tg, tw) and np.array_equal(ug, uw)
+        for key in ("is_success", "collision", "optimal_actions"):
+            assert np.array_equal(ig[key], iw[key]), key
+        np.testing.assert_allclose(ig["sim_time"], iw["sim_time"], rtol=0, atol=1e-9)
         assert np.array_equal(vec.unwrapped.positions, [e.unwrapped.position for e in ref.envs])
-        ends += int((got[2] | got[3]).sum())
-    assert ends > n  # autoreset was exercised
-    assert len(vec.render()) == n if vec.render_mode else vec.render() is None
+        ends += int((tg | ug).sum())
+        collisions += int(ig["collision"].sum())
+    assert vec.unwrapped.worlds == [e.unwrapped.world for e in ref.envs]
+    return ends, collisions, vec
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("num_worlds", [0, 5])
+def test_vector_env_equals_sync_env(env_id, num_worlds):
+    """The contract, over a few hundred steps with collisions and autoresets, fresh and pool
+    worlds (5 pool worlds for 6 envs: agents share a world's Space)."""
+    kw = dict(walls=2, size=12, min_distance=4.0, num_worlds=num_worlds)
+    steps = 150 if env_id == PHYSICS_ENV_ID else 300
+    ends, collisions, vec = _parity(env_id, kw, n=6, steps=steps)
+    assert ends > 40 and collisions > 30  # autoreset and the contacts were exercised
+    frames = vec.render() if vec.render_mode else None
+    assert frames is None
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_vector_env_equals_sync_env_with_noise_and_other_sensors(env_id):
+    """Sensor and actuation noise (the episode streams, drawn ahead in blocks), 16 thick rays
+    with a range (the scalar env's segment-query sensors), no end on a collision, shaping, a
+    time limit from make_vec."""
+    kw = dict(walls=2, size=10, min_distance=3.0, num_worlds=3, rays=16, end_on_collision=False,
+              shaping_gamma=0.99, physics={"sensor_noise_std": 0.05, "speed_noise_std": 0.1,
+                                           "heading_noise_std": 0.1, "ray_radius": 0.05, "sensor_range": 4.0})
+    ends, collisions, _ = _parity(env_id, kw, n=4, steps=60, max_episode_steps=9)
+    assert ends >= 4 * 6 and collisions > 5
+
+
+def test_vector_env_patch_observation_and_eviction(monkeypatch):
+    """More pool worlds than kept Spaces: the least recently used free one is rebuilt for the
+    next world, results unchanged; the patch observation."""
+    import physics.batched
+
+    monkeypatch.setattr(physics.batched, "MIN_CACHED", 4)
+    kw = dict(walls=1, size=8, min_distance=3.0, num_worlds=40, features="patch")
+    _, _, vec = _parity(PHYSICS_ENV_ID, kw, n=1, steps=60)
+    sim = vec.unwrapped._sim
+    assert sim.cached == 4 and len(sim._spaces) == 4  # the four Spaces served every world
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_vector_env_keeps_its_spaces_and_honours_reset_mask(env_id):
+    kw = dict(walls=1, size=10, min_distance=3.0)
+    vec = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point", render_mode="rgb_array", **kw)
+    obs, _ = vec.reset(seed=1)
+    sim = vec.unwrapped._sim
+    spaces = [ws.space for ws in sim._spaces]
+    worlds = vec.unwrapped.worlds
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        vec.step(_actions(env_id, rng, 3))
+    assert [ws.space for ws in sim._spaces] == spaces  # a reset swaps the shapes, never the Space
+    before = vec.unwrapped.worlds
+    obs2, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
+    after = vec.unwrapped.worlds
+    assert after[0] is before[0] and after[2] is before[2] and after[1] != before[1]
+    assert worlds[0] != before[0] or worlds[1] != before[1]  # 40 steps ended some episodes
+    frames = vec.render()
+    assert len(frames) == 3 and all(f.shape == (120, 120, 3) for f in frames)
+    bad = np.full((3, 2), np.nan, dtype=np.float32) if env_id == CONTINUOUS_ENV_ID else np.array([0, 9, 1])
+    with pytest.raises(ConfigError, match="actions"):
+        vec.step(bad)
+
+
+def test_compiled_ports_equal_the_python_they_port():
+    """CPython's math.hypot, pymunk's Vec2d.length, PhysicsWorld._command, the env's cost-to-go,
+    geometry's boxes: the compiled versions give the same floats."""
+    import pymunk
+
+    from physics import PhysicsConfig, PhysicsWorld, noise_streams
+    from physics.geometry import box_shapes, merged_boxes, merged_rectangles, reshape_box
+    from physics.lockstep import command, cost_to_go as compiled_cost, py_hypot, py_hypots, speed
+
+    rng = np.random.default_rng(0)
+    xs = np.concatenate([rng.normal(0, s, 20000) for s in (1e-3, 0.3, 3.0, 20.0)] + [[0.0, -0.0, 5e-324, 1e300]])
+    ys = rng.permutation(xs)
+    got = py_hypots(xs, ys)
+    assert [float(g) for g in got] == [math.hypot(x, y) for x, y in zip(xs.tolist(), ys.tolist())]
+    assert py_hypot(math.inf, math.nan) == math.inf and math.isnan(py_hypot(1.0, math.nan))
+    assert all(speed(x, y, 2.0) == pymunk.Vec2d(x, y).length for x, y in zip(xs[:3000].tolist(), ys[:3000].tolist()))
+    world = eval_worlds(GridNavConfigForTests.world_config, 1, 3)[0]
+    cfg = PhysicsConfig(speed_noise_std=0.2, heading_noise_std=0.3)
+    pw = PhysicsWorld(world, cfg, actuation_rng=noise_streams(1, 2)[1])
+    normals = noise_streams(1, 2)[1].normal(0.0, 1.0, 400)
+    for k, (vx, vy) in enumerate(rng.uniform(-5, 5, (200, 2)).tolist()):
+        want = pw._command(vx, vy)
+        assert command(vx, vy, True, normals[2 * k], normals[2 * k + 1], 0.2, 0.3, cfg.max_speed) == want
+    from gridnav.envs.worlds import world_tables
+
+    t = world_tables(world, "no-corner-cut")
+    for px, py in rng.uniform(0.3, world.size - 0.3, (2000, 2)).tolist():
+        assert compiled_cost(t.dist, world.occupancy, px, py) == cost_to_go(t.dist, world.occupancy, (px, py))
+    for occ in (rng.random((n, n)) < p for n, p in ((1, 0.5), (7, 0.3), (20, 0.5), (20, 0.9))):
+        assert merged_boxes(occ).tolist() == [list(r) for r in merged_rectangles(occ)]
+    space = pymunk.Space()
+    new, old = box_shapes(space.static_body, [(2, 3, 5, 4)])[0], box_shapes(space.static_body, [(0, 0, 1, 1)])[0]
+    reshape_box(old, (2, 3, 5, 4))
+    assert old.get_vertices() == new.get_vertices() and old.filter == new.filter and old.friction == new.friction
+
+
+class GridNavConfigForTests:
+    from gridnav.envs.config import GridNavConfig
+
+    world_config = GridNavConfig(size=12, walls=2, min_distance=4.0, diagonal="no-corner-cut").world_config
 
 
 def test_bad_keyword_arguments_raise_config_error():

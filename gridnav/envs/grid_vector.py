@@ -122,6 +122,21 @@ def _features_kernel(widx, cell, occ, sensors, tables, vx, vy, goal, gtab, readi
         success[i] = x == goal[w, 0] and y == goal[w, 1]
 
 
+@njit(cache=True, inline="always")
+def patch_window(occ, x, y, half, out):
+    """The ``patch`` observation's occupancy window around cell (x, y) of ``occ`` into
+    ``out[:k*k]`` (k = 2 * half + 1; 1 = blocked or outside, rows south to north), as
+    :func:`gridnav.envs.grid_env.observe` builds it."""
+    h, w = occ.shape
+    k = 2 * half + 1
+    for r in range(k):
+        yy = y + r - half
+        for c in range(k):
+            xx = x + c - half
+            inside = 0 <= xx < w and 0 <= yy < h
+            out[r * k + c] = 1.0 if (not inside or occ[yy, xx]) else 0.0
+
+
 @njit(cache=True)
 def _patch_kernel(widx, cell, occ, goal, gtab, half, obs, success):
     n = widx.shape[0]
@@ -132,12 +147,7 @@ def _patch_kernel(widx, cell, occ, goal, gtab, half, obs, success):
         w = widx[i]
         x = cell[i, 0]
         y = cell[i, 1]
-        for r in range(k):
-            yy = y + r - half
-            for c in range(k):
-                xx = x + c - half
-                inside = 0 <= xx < size and 0 <= yy < size
-                obs[i, r * k + c] = np.float32(1.0) if (not inside or occ[w, yy, xx]) else np.float32(0.0)
+        patch_window(occ[w], x, y, half, obs[i])
         oy = goal[w, 1] - y + size - 1
         ox = goal[w, 0] - x + size - 1
         for j in range(g):

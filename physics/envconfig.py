@@ -1,0 +1,106 @@
+"""The settings of the physics environments (:class:`PhysicsNavConfig`) and what their scalar and
+vector versions share: the info keys, the noise key range, the continuous env's cost-to-go."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gridnav.errors import ConfigError
+from gridnav.envs.config import GridNavConfig, split_env_kwargs
+from gridnav.validate import check_number
+
+from .config import PhysicsConfig
+
+CONTINUOUS_FIELDS = ("control_period", "goal_radius", "progress_scale")
+"""Keyword arguments only the continuous environment takes."""
+NOISE_KEYS = 2 ** 62
+"""Range of the per-episode noise key drawn from ``np_random`` (see PhysicsNavEnv, Seeding)."""
+INFO_KEYS = ("is_success", "collision", "optimal_actions", "sim_time")
+
+
+@dataclass(frozen=True)
+class PhysicsNavConfig:
+    """Every setting of a physics environment: the grid env's, the physics', the continuous
+    env's own. Build it from keyword arguments with :meth:`from_kwargs`."""
+
+    grid: GridNavConfig
+    """World, observation, reward and episode settings (GridNav-v0's keyword arguments; the
+    diagonal rule defaults to ``no-corner-cut`` here, the rule a circle can follow)."""
+    physics: PhysicsConfig
+    """The agent's body, controller, sensors and noise."""
+    continuous: bool = False
+    """True: the Box(2) velocity-command environment."""
+    control_period: float = 0.2
+    """Continuous env: simulated seconds one velocity command is held (whole pymunk steps)."""
+    goal_radius: float = 0.5
+    """Continuous env: the episode succeeds when the agent's centre is within this distance of
+    the goal cell's centre, world units, in (0, 1]."""
+    progress_scale: float = 1.0
+    """Continuous env: reward per world unit by which the cost-to-go shrinks in a step (as
+    PointGoal navigation's reward; at 0.1 the -1 of a crash outweighs all progress, and SAC
+    learned to creep about: 0.000 success at 10k steps against 0.067 at 1.0)."""
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict, continuous: bool) -> "PhysicsNavConfig":
+        grid_kw, rest = split_env_kwargs(dict(kwargs))
+        grid_kw.setdefault("diagonal", "no-corner-cut")
+        phys = rest.pop("physics", None)
+        if phys is None:
+            phys = PhysicsConfig()
+        elif isinstance(phys, dict):
+            try:
+                phys = PhysicsConfig(**phys)
+            except TypeError as e:
+                raise ConfigError("physics", sorted(phys), "fields of physics.PhysicsConfig") from e
+        elif not isinstance(phys, PhysicsConfig):
+            raise ConfigError("physics", type(phys).__name__, "a physics.PhysicsConfig, a dict of its fields or None")
+        allowed = CONTINUOUS_FIELDS if continuous else ()
+        for k in rest:
+            if k not in allowed:
+                raise ConfigError(k, rest[k], "a keyword argument of GridNavConfig, physics"
+                                  + (", " + ", ".join(CONTINUOUS_FIELDS) if continuous else
+                                     f" ({', '.join(CONTINUOUS_FIELDS)}: continuous env only)"))
+        return cls(GridNavConfig(**grid_kw), phys, continuous, **rest)
+
+    def __post_init__(self):
+        check_number("control_period", self.control_period, 0.0, 60.0, lo_open=True)
+        check_number("goal_radius", self.goal_radius, 0.0, 1.0, lo_open=True)
+        check_number("progress_scale", self.progress_scale, 0.0)
+
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """float32 (low, high): GridNav-v0's, widened for readings off a cell centre (a physics
+        reading is distance / step length - 0.5 >= -0.5, and < size) and for a continuous
+        distance to the goal (< size * sqrt 2)."""
+        g = self.grid
+        low, high = g.obs_bounds()
+        n_sens = 0 if g.features == "patch" else g.rays
+        low[:n_sens], high[:n_sens] = -0.5, g.size
+        k = g.patch_size ** 2 if g.features == "patch" else g.rays
+        high[k] = np.float32(g.size * math.sqrt(2.0))
+        return low, high
+
+    @property
+    def step_cost(self) -> float:
+        """Continuous env: cost of one command, ``step_cost`` per world unit the agent could
+        cover at ``max_speed`` in a control period (so full speed costs what the grid's moves do)."""
+        return self.grid.step_cost * self.physics.max_speed * self.control_period
+
+
+def cost_to_go(dist: np.ndarray, occupancy: np.ndarray, position) -> float:
+    """Approximate geodesic cost from a continuous ``position`` to the goal, world units: the
+    least ``dist[c] + |position - centre(c)|`` over the free cells c of the 3x3 block around the
+    cell holding the position (``dist``: the expert's distance field). Exact (``dist``) at a
+    cell centre; continuous except where the block changes."""
+    h, w = occupancy.shape
+    px, py = float(position[0]), float(position[1])
+    cx, cy = min(max(int(math.floor(px)), 0), w - 1), min(max(int(math.floor(py)), 0), h - 1)
+    best = math.inf
+    for y in range(max(cy - 1, 0), min(cy + 2, h)):
+        for x in range(max(cx - 1, 0), min(cx + 2, w)):
+            d = dist[y, x]
+            if not occupancy[y, x] and math.isfinite(d):
+                best = min(best, d + math.hypot(px - x - 0.5, py - y - 0.5))
+    return best
