@@ -358,3 +358,16 @@ def test_rerun_recorder_logs_each_episode(tmp_path):
         rays = [v for b in chunks[p + "/agent/rays/physics"] if "LineStrips3D:strips" in b.schema.names
                 for v in b.column("LineStrips3D:strips").to_pylist()]
         assert len(rays) == n + 1 and all(len(r) == 8 for r in rays)
+
+
+def test_vector_envs_example_runs_headless_and_agrees_with_sync():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "examples/vector_envs.py", "--envs", "4", "--steps", "12"], cwd=root,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 3 and all(line.endswith("same results: True") for line in lines), r.stdout
