@@ -220,6 +220,33 @@ def test_bad_address_is_one_line():
     assert lines and lines[-1].startswith("gridnav: error: --ray: cannot connect to '127.0.0.1:1'")
 
 
+def test_an_address_that_answers_but_is_not_ray_is_one_line_within_the_timeout():
+    """Something listens at the address but speaks no Ray: Ray's own client would retry for
+    minutes, printing its C++ log lines; gridnav gives up after the connect timeout, in one line,
+    with nothing of Ray's on stderr and no Ray process left."""
+    code = """
+import socket, sys, threading, time
+from gridnav.parallel.ray_executor import RayExecutor
+from gridnav.errors import ExecutorError
+srv = socket.socket(); srv.bind(("127.0.0.1", 0)); srv.listen(16)
+def serve():
+    while True:
+        c, _ = srv.accept(); c.sendall(b"HTTP/1.1 404 Not Found\\r\\n\\r\\n"); c.close()
+threading.Thread(target=serve, daemon=True).start()
+t0 = time.monotonic()
+try:
+    RayExecutor(f"127.0.0.1:{srv.getsockname()[1]}", connect_timeout=3)
+except ExecutorError as e:
+    print(f"{time.monotonic() - t0:.1f} {e}")
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert r.returncode == 0, r.stderr
+    seconds, _, message = r.stdout.strip().partition(" ")
+    assert float(seconds) < 15 and message.startswith("--ray: cannot connect to '127.0.0.1:"), r.stdout
+    assert "within 3 s" in message and r.stderr == "", r.stderr
+
+
 def test_without_the_flag_ray_is_never_imported(tmp_path):
     code = ("import sys; from gridnav.app.cli import main; "
             "assert main(['generate', '--runs', '20', '--workers', '2', '--out', sys.argv[1]]) == 0; "

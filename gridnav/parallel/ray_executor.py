@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -35,6 +36,26 @@ def _ray():
     return ray
 
 
+CONNECT_TIMEOUT = 60.0
+"""Seconds a connection to a Ray cluster may take before it is given up."""
+
+_PROBE = ("import logging, sys, ray; ray.init(address=sys.argv[1], include_dashboard=False, "
+          "logging_level=logging.ERROR, log_to_driver=False); ray.shutdown()")
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Join the cluster at ``address`` once in a child process, killed after ``timeout`` s:
+    ``ray.init`` against something that answers but is no Ray retries inside Ray's C++ client
+    for minutes, where no Python code runs to stop it. ConnectionError unless it joined."""
+    try:
+        r = subprocess.run([sys.executable, "-c", _PROBE, address], capture_output=True, timeout=timeout,
+                           start_new_session=True)
+    except subprocess.TimeoutExpired:
+        raise ConnectionError(f"no Ray cluster answered at {address} within {timeout:g} s") from None
+    if r.returncode != 0:
+        raise ConnectionError(f"Failed to connect to Ray cluster at {address}")
+
+
 class RayExecutor:
     """An executor (:mod:`gridnav.parallel`) on a Ray cluster.
 
@@ -43,7 +64,8 @@ class RayExecutor:
     cluster (``ray start --head``). If this process is already connected to Ray, that connection
     is used as it is and left open."""
 
-    def __init__(self, address: str = "local", num_cpus: int | None = None, max_in_flight: int | None = None):
+    def __init__(self, address: str = "local", num_cpus: int | None = None, max_in_flight: int | None = None,
+                 connect_timeout: float = CONNECT_TIMEOUT):
         self.address = address
         self._owned = False
         ray = _ray()
@@ -56,6 +78,7 @@ class RayExecutor:
                     ray.init(num_cpus=num_cpus, **kw)
                 else:
                     _check_reachable(address)
+                    _probe(address, connect_timeout)
                     with _quiet_stderr():  # Ray's C++ client logs each retry on fd 2
                         ray.init(address=address, **kw)
             except (ConnectionError, RuntimeError, ValueError) as exc:
