@@ -602,3 +602,13 @@ def test_printing_after_the_commit_cannot_fail_on_a_narrow_terminal_encoding(tmp
                        cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 0 and r.stderr == b"", r.stderr
     assert b"\\xe9.parquet" in r.stdout and out.is_file()
+
+
+def test_a_10_mb_csv_of_commas_is_refused_quickly_in_one_line(tmp_path, capsys):
+    """A header, one row, then 10^7 commas on one line: refused in one line (it once ran for
+    minutes at 5 GB of memory)."""
+    from gridnav.dataset import columns
+
+    path = tmp_path / "commas.csv"
+    path.write_text(",".join(columns(8)) + "\n" + ",".join(["0"] * len(columns(8))) + "\n" + "," * 10**7 + "\n")
+    refused(capsys, ["info", path], ["commas.csv"], [tmp_path])
