@@ -25,7 +25,7 @@ from gridnav.envs.config import check_move, check_reset_options
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.render import top_down
 from gridnav.envs.worlds import draw_world_index, shared_pool, world_tables
-from gridnav.features import FEATURE_SETS, feature_matrix
+from gridnav.features import feature_matrix
 from gridnav.sensors import goal_features
 
 from .envconfig import CONTINUOUS_FIELDS, INFO_KEYS, NOISE_KEYS, PhysicsNavConfig, cost_to_go  # noqa: F401

@@ -12,7 +12,7 @@ import pytest
 from gridnav import ConfigError, DatasetConfig, WorldConfig, distance_field, optimal_moves, rebuild_world
 from gridnav.dagger import DaggerConfig, DatasetLearner, Mixture, dagger, full_coverage_dataset, label_rows
 from gridnav.directions import closest_to_bearing
-from gridnav.evaluate import EvalConfig, ExpertPolicy, ModelPolicy, eval_worlds, run_episodes
+from gridnav.evaluate import EvalConfig, ExpertPolicy, eval_worlds, run_episodes
 from gridnav.models import make_model
 from gridnav.policy import Policy
 from gridnav.sensors import goal_features

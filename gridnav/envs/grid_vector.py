@@ -28,7 +28,6 @@ from numba import njit
 from ..directions import DX, DY, STEP_LENGTH, rule_code
 from ..errors import ResetNeeded
 from ..expert import legal, optimal_mask_at
-from ..validate import check_int
 from ..world import GridWorld
 from .config import GridNavConfig, check_moves, check_num_envs, with_time_limit
 from .render import top_down
