@@ -45,7 +45,7 @@ callbacks, installed on every Space, maps the agent's circle to its env and mark
 ``touched`` (a contact begun, or for the 8 moves also the solver pushing on one, as
 :class:`physics.contacts.ContactLog` counts them).
 
-**Sensors.** A line ray without noise or range reads :func:`physics.raycast.cast_rays_batch` on
+**Sensors.** A line ray without noise or range reads :func:`physics.raycast.cast_prepared` on
 the envs' occupancy (the readings of the scalar env's segment queries); any other, the scalar
 env's :class:`physics.sensors.RangeSensors` on the world's Space.
 """
@@ -61,13 +61,14 @@ from pymunk._chipmunk_cffi import ffi, lib
 
 from gridnav.directions import DX, DY
 from gridnav.errors import ConfigError
+from gridnav.sensors import ray_vectors
 from gridnav.world import GridWorld
 
 from .config import PhysicsConfig
 from .geometry import AGENT_TYPE, box_shapes, edge_regions, edge_shapes, merged_boxes, reshape_box
 from .lockstep import (ARRIVED, FORWARD, IDLE, drive_cells, drive_commands, gather_bodies, live_spaces, move_period,
                        scatter_bodies)
-from .raycast import cast_rays_batch
+from .raycast import cast_prepared
 from .sensors import RangeSensors
 from .spaceio import BodyIO, step_spaces
 from .world import MAX_DRIVE_STEPS, agent_bodies, control_joints
@@ -168,6 +169,7 @@ class BatchedSpace:
         self._h, self._substeps = physics.substep_dt, physics.substeps
         self._noisy = physics.actuation_noise
         self._plain = physics.ray_radius == 0.0 and physics.sensor_range is None and physics.sensor_noise_std == 0.0
+        self._ray_vec = ray_vectors(rays)
         self._noise = np.zeros((n, NOISE_BLOCK if self._noisy else 2))
         self._ptr = np.full(n, NOISE_BLOCK if self._noisy else 0, dtype=np.int64)
         self._actuation: list[np.random.Generator | None] = [None] * n
@@ -397,7 +399,9 @@ class BatchedSpace:
         """(len(idx), rays) sensor readings at the centres of agents ``idx`` (``rngs[i]``: env i's
         sensor noise stream, or None without noise)."""
         if self._plain:  # a line ray without noise or range: the exact caster, on the occupancy
-            return cast_rays_batch(self.store.occ, self.site[idx], self.pos[idx], self.rays)
+            out = np.empty((len(idx), self.rays))
+            cast_prepared(self.store.occ, self.site[idx], self.pos[idx], self._ray_vec, out)
+            return out
         out = np.empty((len(idx), self.rays))
         for j, i in enumerate(np.asarray(idx).tolist()):
             ws = self._spaces[self._home[i]]

@@ -230,7 +230,10 @@ def ray_steps(occ, ox, oy, vx, vy, scratch) -> float:
 
 
 @njit(cache=True)
-def _cast(occ, world, origins, vec, out):
+def cast_prepared(occ, world, origins, vec, out):
+    """:func:`cast_rays_batch` without its checks, into ``out`` (N, len(vec)): for a caller
+    whose arrays are already of the right shapes, dtypes and ranges (the batched vector envs),
+    with ``vec`` = :func:`gridnav.sensors.ray_vectors` of its ray count."""
     scratch = np.empty(16)
     for k in range(origins.shape[0]):
         g = occ[world[k]]
@@ -274,7 +277,7 @@ def cast_rays_batch(occupancy, world, origins, rays: int = 8) -> np.ndarray:
     if len(idx) and (idx.min() < 0 or idx.max() >= occ.shape[0]):
         raise ConfigError("world", int(idx.min() if idx.min() < 0 else idx.max()), f"indices in [0, {occ.shape[0]})")
     out = np.empty((pts.shape[0], n), dtype=np.float64)
-    _cast(occ, np.ascontiguousarray(idx, dtype=np.int64), pts, ray_vectors(n), out)
+    cast_prepared(occ, np.ascontiguousarray(idx, dtype=np.int64), pts, ray_vectors(n), out)
     return out
 
 
