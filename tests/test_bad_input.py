@@ -612,3 +612,23 @@ def test_a_10_mb_csv_of_commas_is_refused_quickly_in_one_line(tmp_path, capsys):
     path = tmp_path / "commas.csv"
     path.write_text(",".join(columns(8)) + "\n" + ",".join(["0"] * len(columns(8))) + "\n" + "," * 10**7 + "\n")
     refused(capsys, ["info", path], ["commas.csv"], [tmp_path])
+
+
+@pytest.mark.parametrize("command", ["eda", "fidelity"])
+def test_a_report_refuses_a_folder_of_another_kind_and_replaces_it_whole_when_forced(env, tmp_path, capsys, command):
+    """A report's --out that holds other files (here a model folder) is refused in one line,
+    the folder unchanged; a re-run over the report's own files is allowed (they are replaced
+    together); --force replaces the folder whole, so only the report's files remain."""
+    from gridnav.experiments.eda import EDA_FILES
+    from gridnav.experiments.fidelity_output import REPORT_FILES
+
+    own = EDA_FILES if command == "eda" else REPORT_FILES
+    argv = ["eda", "--data", env / "d.parquet"] if command == "eda" else \
+        ["fidelity", "--data", env / "d.parquet", "--closed-loop-worlds", "0"]
+    folder = tmp_path / "nb"
+    shutil.copytree(env / "nb", folder)
+    refused(capsys, argv + ["--out", folder], ["--out", "not this report's", "--force"], [env, folder])
+    assert main([str(a) for a in argv + ["--out", folder, "--force"]]) == 0
+    assert sorted(p.name for p in folder.iterdir()) == sorted(own)
+    assert main([str(a) for a in argv + ["--out", folder]]) == 0  # a re-run over its own files
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nb"]  # no staging or old folder left

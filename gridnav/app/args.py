@@ -213,6 +213,20 @@ def check_run_folder(path: Path, force: bool, flag: str = "--out", inputs=()) ->
                          "empty folder, or --force to replace it whole")
 
 
+def check_report_folder(path: Path, own: tuple[str, ...], force: bool, flag: str = "--out", inputs=()) -> bool:
+    """Refuse a report's output folder that holds anything but that report's own files
+    (``own``: another kind of output, such as a model or a dataset, would be mixed with it),
+    unless ``force``; True when the command must then replace the folder whole (a re-run over
+    the report's own files replaces them together). Also :func:`check_out_folder`'s checks."""
+    check_out_folder(path, flag, inputs)
+    staging = lambda name: name.startswith(".files.") and name.endswith(".part")  # noqa: E731 (file_set's)
+    foreign = sorted(e.name for e in path.iterdir() if e.name not in own and not staging(e.name)) if path.is_dir() else []
+    if foreign and not force:
+        raise UsageError(f"{flag}: {str(path)!r} holds {foreign[0]!r}, which is not this report's; give a new "
+                         "folder, or --force to replace it whole")
+    return bool(foreign)
+
+
 def check_out_file(path: Path | None, flag: str, suffix: str | tuple[str, ...] = "", inputs=()) -> None:
     """Refuse, before any work, an output file path that is not a regular file or a new path,
     ends in ``/``, has another suffix than the format written, or is an input of the command

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..validate import MIN_DT
 from .args import (
     Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
-    executor_from_args, int_in, model_seed, number_in, out_file, runs, workers,
+    check_report_folder, executor_from_args, int_in, model_seed, number_in, out_file, runs, workers,
 )
 
 
@@ -54,6 +55,19 @@ class _PhysicsDefault:
         return str({f.name: f.default for f in dataclasses.fields(PhysicsConfig)}[self.name])
 
 
+@contextmanager
+def _report_place(out: Path, replace_whole: bool):
+    """Where a report is written: ``out`` itself (its own files replaced together), or with
+    ``replace_whole`` a staging folder that replaces ``out`` whole at the end."""
+    if not replace_whole:
+        yield out
+        return
+    from ..files import atomic_folder
+
+    with atomic_folder(out) as stage:
+        yield stage
+
+
 def parser_fidelity(sub):
     p = sub.add_parser("fidelity", help="grid vs physics: sensor agreement, the expert in physics, label changes")
     src = p.add_mutually_exclusive_group(required=True)
@@ -76,6 +90,7 @@ def parser_fidelity(sub):
     p.add_argument("--samples-per-move", type=int_in(0, 1000, "samples_per_move"), default=1,
                    help="trajectory points per arrived move (default 1)")
     p.add_argument("--out", required=True, type=Path, help="report folder (created)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that holds other files")
     p.add_argument("--json", type=out_file, help="also write the summary JSON here")
 
 
@@ -87,7 +102,11 @@ def cmd_fidelity(args) -> int:
     from ..dataset import load_dataset
     from ..world import GridWorld
 
-    check_out_folder(args.out, inputs=[args.data, args.map])
+    from ..experiments.fidelity_output import REPORT_FILES
+
+    replace_whole = check_report_folder(args.out, REPORT_FILES, args.force, inputs=[args.data, args.map])
+    if replace_whole and args.json is not None and args.out.resolve() in args.json.resolve().parents:
+        raise UsageError(f"--json: {str(args.json)!r} lies inside --out, which --force replaces whole; write it elsewhere")
     check_out_file(args.json, "--json", ".json", inputs=[args.data, args.map])
     for flag, path in (("--out", args.out), ("--json", args.json.parent if args.json else None)):
         while path is not None and not path.exists() and path != path.parent:
@@ -127,7 +146,8 @@ def cmd_fidelity(args) -> int:
     progress = Progress("fidelity")
     t0 = time.perf_counter()
     try:
-        s, paths = fidelity.fidelity_report(source, args.out, fcfg, args.json, progress, label)
+        with _report_place(args.out, replace_whole) as where:
+            s, paths = fidelity.fidelity_report(source, where, fcfg, args.json, progress, label)
     finally:
         progress.close()
     pct = lambda v: "n/a" if v is None or v != v else f"{100 * v:.2f}%"  # noqa: E731
@@ -205,21 +225,23 @@ def parser_eda(sub):
     p = sub.add_parser("eda", help="the paper's Figures 1-4 and label-conflict analysis of a dataset")
     p.add_argument("--data", required=True, type=Path)
     p.add_argument("--out", type=Path, default=Path("reports/eda"), help="report folder (default reports/eda/)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that holds other files")
 
 
 def cmd_eda(args) -> int:
     from ..dataset import load_dataset
-    from ..experiments.eda import eda_report
+    from ..experiments.eda import EDA_FILES, eda_report
 
-    check_out_folder(args.out, inputs=[args.data])
+    replace_whole = check_report_folder(args.out, EDA_FILES, args.force, inputs=[args.data])
     df = load_dataset(args.data)
     if len(df) < 20 or "action" in df and df["action"].nunique() < 3:
         raise UsageError(f"--data: {str(args.data)!r} has {len(df)} rows; the analysis needs at least 20 rows "
                          "and 3 distinct actions (it fits an LDA on a held-out split)")
-    res = eda_report(df, args.out, label=str(args.data))
+    with _report_place(args.out, replace_whole) as where:
+        res = eda_report(df, where, label=str(args.data))
     q = res["numbers"]["conflicts"]["quartile"]
     print(f"{len(df):,} rows: conflicting binned patterns {q['sensors']['conflicting_share']:.1%} without goal "
           f"direction (paper 31.7%), {q['sensors+goal_direction']['conflicting_share']:.1%} with it (paper 8.8%)")
-    print(f"-> {res['paths']['md']} (+ {len(res['paths']) - 1} more files)")
+    print(f"-> {args.out / res['paths']['md'].name} (+ {len(res['paths']) - 1} more files)")
     return 0
 

@@ -232,6 +232,11 @@ def _conflict_rows(name, c, paper=None):
             f"{c['ties']:,} | {c['contradictions']:,} | {_pct(c['rows_in_conflicting_share'])} |")
 
 
+EDA_FILES = ("eda.md", "eda.json", "fig1_distributions.png", "fig2_run_means.png", "fig3_lda_without_direction.png",
+             "fig4_lda_with_direction.png")
+"""The files of an EDA report (:func:`eda_report` writes them all, together)."""
+
+
 def eda_report(table, out_dir, label: str = "dataset") -> dict:
     """Compute everything, write fig1..fig4 PNGs, eda.md and eda.json into ``out_dir`` (all
     together, :func:`gridnav.files.file_set`); returns the numbers (JSON-able) and the paths."""

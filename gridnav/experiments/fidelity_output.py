@@ -301,6 +301,11 @@ def _figures(summary: dict) -> dict[str, bytes]:
     return out
 
 
+REPORT_FILES = ("report.md", "figures.csv", "confusion.csv", "fidelity.json", "agreement.png", "causes.png",
+                "confusion.png", "expert.png")
+"""The files of a fidelity report (:func:`write_report` writes them all, together)."""
+
+
 def write_report(result, out_dir, json_path=None, summary: dict | None = None) -> list[Path]:
     """Write report.md, figures.csv, confusion.csv, fidelity.json and the PNGs into
     ``out_dir``, all together (:func:`gridnav.files.file_set`; and the JSON also to
