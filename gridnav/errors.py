@@ -35,7 +35,8 @@ class OutputPathError(GridnavError, OSError):
 
 
 class MapError(GridnavError, ValueError):
-    """An ASCII map is malformed (ragged rows, unknown characters, missing S or G)."""
+    """A map file is malformed (a bad header, ragged or missing rows, unknown cells, a missing image;
+    an ASCII map also without exactly one S and one G where a world needs them)."""
 
 
 class ModelFileError(GridnavError, ValueError):

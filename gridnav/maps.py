@@ -1,0 +1,262 @@
+"""Real maps as occupancy grids: MovingAI benchmark maps (``.map``) and scenarios (``.scen``),
+ROS ``map_server`` occupancy maps (a YAML file and its PGM or PNG image), plain images, and
+the project's ASCII maps.
+
+Every map comes out in gridnav's frame: ``occupancy[y, x]`` with y pointing north, so
+``occupancy[::-1]`` is the file's row order (row 0 at the top); MovingAI and image (x, y)
+coordinates are (column, row from the top), converted with ``y = height - 1 - row``.
+
+Cells, by format:
+
+- MovingAI ``.map``: ``.`` and ``G`` passable; ``@``, ``O``, ``T`` blocked; ``S`` (swamp) is
+  passable and ``W`` (water) blocked, the choice of the benchmarks' octile scenarios, which
+  never cross water (movingai.com/benchmarks/formats.html);
+- ROS map_server (trinary mode; ``scale`` and ``raw`` read the same thresholds): pixel p has
+  occupancy probability ``(255 - p) / 255`` (``p / 255`` with ``negate: 1``); occupied above
+  ``occupied_thresh``, free below ``free_thresh``, unknown in between, which is blocked by
+  default (``unknown_blocked=False`` makes it free);
+- an image: dark is blocked (grey level below ``threshold`` x 255);
+- ASCII: ``#`` blocked; ``.``, ``*``, ``S``, ``G`` free (as :meth:`gridnav.GridWorld.from_ascii`).
+
+A bad file raises :class:`gridnav.errors.MapError` with one line naming the file and what is
+wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MapError
+
+MAX_SIDE = 8192
+"""The longest side a map may have, in cells."""
+MAX_CELLS = 2**26
+"""The most cells a map may have (64 Mi: a 8192 x 8192 map)."""
+PASSABLE = frozenset(".GS")
+BLOCKED = frozenset("@OTW")
+
+
+@dataclass(frozen=True)
+class GridMap:
+    """An occupancy grid read from a file, in gridnav's frame."""
+
+    occupancy: np.ndarray
+    """(H, W) bool, True = blocked, ``[y, x]`` with y north."""
+    source: str
+    """``movingai``, ``ros``, ``image`` or ``ascii``."""
+    path: Path
+    resolution: float | None = None
+    """Metres per cell (a ROS map's), else None."""
+    origin: tuple[float, float, float] | None = None
+    """The world pose of the lower-left cell's corner (x, y, yaw; a ROS map's), else None."""
+
+    @property
+    def height(self) -> int:
+        return int(self.occupancy.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.occupancy.shape[1])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One problem of a MovingAI ``.scen`` file, in gridnav's frame."""
+
+    bucket: int
+    map_name: str
+    width: int
+    height: int
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    length: float
+    """The file's optimal path length (cost 1 and sqrt(2), no corner cutting)."""
+
+
+def _bad(path: Path, why: str) -> MapError:
+    return MapError(f"map: {str(path)!r} {why}")
+
+
+def _check_size(path: Path, h: int, w: int) -> None:
+    if not (1 <= h <= MAX_SIDE and 1 <= w <= MAX_SIDE) or h * w > MAX_CELLS:
+        raise _bad(path, f"is {w} x {h} cells; gridnav reads maps of 1 to {MAX_SIDE} cells a side, "
+                         f"at most {MAX_CELLS} cells")
+
+
+def _text(path: Path, limit: int = 2**28) -> str:
+    try:
+        if path.stat().st_size > limit:
+            raise _bad(path, f"is larger than {limit} bytes")
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        if isinstance(exc, MapError):
+            raise
+        raise _bad(path, f"cannot be read ({type(exc).__name__})") from None
+
+
+def load_map(path, threshold: float = 0.5, unknown_blocked: bool = True) -> GridMap:
+    """The map in ``path``, by its suffix: ``.map`` (MovingAI), ``.yaml``/``.yml`` (ROS
+    map_server, with its image), ``.png``/``.pgm`` (an image, dark = blocked below
+    ``threshold``), anything else an ASCII map. MapError for a bad file."""
+    p = Path(path)
+    if not p.is_file():
+        raise _bad(p, "is not a file")
+    suffix = p.suffix.lower()
+    if suffix == ".map":
+        return _movingai(p)
+    if suffix in (".yaml", ".yml"):
+        return _ros(p, unknown_blocked)
+    if suffix in (".png", ".pgm"):
+        grey = _image(p)
+        return GridMap(np.ascontiguousarray((grey < threshold * 255.0)[::-1]), "image", p)
+    return _ascii(p)
+
+
+def _movingai(p: Path) -> GridMap:
+    lines = _text(p).splitlines()
+    head: dict[str, str] = {}
+    for i, line in enumerate(lines[:4]):
+        key, _, value = line.strip().partition(" ")
+        head[key] = value.strip()
+        if key == "map":
+            break
+    if head.get("type") != "octile" or "map" not in head:
+        raise _bad(p, "has not the MovingAI header (type octile, height H, width W, map)")
+    try:
+        h, w = int(head["height"]), int(head["width"])
+    except (KeyError, ValueError):
+        raise _bad(p, "has no integer height and width in its header") from None
+    _check_size(p, h, w)
+    rows = [ln.rstrip("\r\n") for ln in lines[i + 1:]]
+    while rows and not rows[-1].strip():
+        rows.pop()
+    if len(rows) != h:
+        raise _bad(p, f"has {len(rows)} map rows, its header says {h} (truncated?)")
+    occ = np.zeros((h, w), dtype=bool)
+    for r, row in enumerate(rows):
+        if len(row) != w:
+            raise _bad(p, f"row {r + 1} has {len(row)} cells, the header says {w}")
+        unknown = set(row) - PASSABLE - BLOCKED
+        if unknown:
+            raise _bad(p, f"row {r + 1} holds {sorted(unknown)[0]!r}; MovingAI cells are . G S @ O T W")
+        occ[h - 1 - r] = [ch in BLOCKED for ch in row]
+    return GridMap(occ, "movingai", p)
+
+
+def _ros_fields(p: Path) -> dict[str, str]:
+    """The flat ``key: value`` lines of a map_server YAML file (comments dropped)."""
+    fields = {}
+    for n, line in enumerate(_text(p, 2**20).splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        key, sep, value = line.partition(":")
+        if not sep or not key.strip():
+            raise _bad(p, f"line {n} is not 'key: value'")
+        fields[key.strip()] = value.strip().strip("'\"")
+    return fields
+
+
+def _number(p: Path, fields: dict, key: str, default=None, lo=-math.inf, hi=math.inf) -> float:
+    if key not in fields:
+        if default is None:
+            raise _bad(p, f"has no {key!r}")
+        return default
+    try:
+        v = float(fields[key])
+    except ValueError:
+        raise _bad(p, f"{key!r} is {fields[key]!r}, not a number") from None
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise _bad(p, f"{key!r} is {fields[key]}, outside [{lo:g}, {hi:g}]")
+    return v
+
+
+def _ros(p: Path, unknown_blocked: bool) -> GridMap:
+    f = _ros_fields(p)
+    if "image" not in f:
+        raise _bad(p, "has no 'image'")
+    resolution = _number(p, f, "resolution", lo=1e-9)
+    occupied = _number(p, f, "occupied_thresh", 0.65, 0.0, 1.0)
+    free = _number(p, f, "free_thresh", 0.196, 0.0, 1.0)
+    negate = _number(p, f, "negate", 0.0, 0.0, 1.0)
+    if negate not in (0.0, 1.0) or free > occupied:
+        raise _bad(p, "needs negate 0 or 1 and free_thresh <= occupied_thresh")
+    mode = f.get("mode", "trinary")
+    if mode not in ("trinary", "scale", "raw"):
+        raise _bad(p, f"mode is {mode!r}, not trinary, scale or raw")
+    try:
+        origin = tuple(float(v) for v in f.get("origin", "[0, 0, 0]").strip("[]").split(","))
+    except ValueError:
+        origin = ()
+    if len(origin) != 3 or not all(math.isfinite(v) for v in origin):
+        raise _bad(p, "'origin' is not [x, y, yaw]")
+    image = (p.parent / f["image"]) if not Path(f["image"]).is_absolute() else Path(f["image"])
+    if not image.is_file():
+        raise _bad(p, f"names the image {f['image']!r}, which is not there")
+    grey = _image(image)
+    prob = grey / 255.0 if negate else (255.0 - grey) / 255.0
+    blocked = prob > occupied
+    unknown = ~blocked & ~(prob < free)
+    occ = blocked | (unknown if unknown_blocked else False)
+    return GridMap(np.ascontiguousarray(occ[::-1]), "ros", p, resolution, origin)  # type: ignore[arg-type]
+
+
+def _image(p: Path) -> np.ndarray:
+    """(rows, columns) float64 grey levels 0..255 of a PNG or PGM image, row 0 at the top."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(p) as img:
+            w, h = img.size
+            _check_size(p, h, w)
+            grey = np.asarray(img.convert("L"), dtype=np.float64)
+    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
+        if isinstance(exc, MapError):
+            raise
+        raise _bad(p, f"is not a readable PNG or PGM image ({type(exc).__name__})") from None
+    return grey
+
+
+def _ascii(p: Path) -> GridMap:
+    lines = [ln.strip() for ln in _text(p, 2**26).splitlines() if ln.strip()]
+    if not lines:
+        raise _bad(p, "is empty")
+    _check_size(p, len(lines), len(lines[0]))
+    occ = np.zeros((len(lines), len(lines[0])), dtype=bool)
+    for r, line in enumerate(lines):
+        if len(line) != occ.shape[1]:
+            raise _bad(p, f"row {r + 1} has {len(line)} cells, expected {occ.shape[1]} (ragged rows)")
+        unknown = set(line) - set("#.*SG")
+        if unknown:
+            raise _bad(p, f"row {r + 1} holds {sorted(unknown)[0]!r}; ASCII maps use # . * S G")
+        occ[len(lines) - 1 - r] = [ch == "#" for ch in line]
+    return GridMap(occ, "ascii", p)
+
+
+def load_scenarios(path) -> list[Scenario]:
+    """The problems of a MovingAI ``.scen`` file (``version 1``), start and goal in gridnav's
+    frame. MapError for a bad file."""
+    p = Path(path)
+    lines = [ln for ln in _text(p).splitlines() if ln.strip()]
+    if not lines or lines[0].split()[:1] != ["version"] or lines[0].split()[1:2] not in (["1"], ["1.0"]):
+        raise _bad(p, "does not start with 'version 1' (a MovingAI scenario file)")
+    out = []
+    for n, line in enumerate(lines[1:], 2):
+        cells = line.split("\t") if "\t" in line else line.split()
+        if len(cells) != 9:
+            raise _bad(p, f"line {n} has {len(cells)} fields, a scenario has 9")
+        try:
+            bucket, w, h, sx, sy, gx, gy = (int(cells[i]) for i in (0, 2, 3, 4, 5, 6, 7))
+            length = float(cells[8])
+        except ValueError:
+            raise _bad(p, f"line {n} has a field that is not a number") from None
+        _check_size(p, h, w)
+        if not all(0 <= x < w for x in (sx, gx)) or not all(0 <= y < h for y in (sy, gy)) \
+                or not (math.isfinite(length) and length >= 0):
+            raise _bad(p, f"line {n}: a start or goal outside its {w} x {h} map, or a bad length")
+        out.append(Scenario(bucket, cells[1], w, h, (sx, h - 1 - sy), (gx, h - 1 - gy), length))
+    return out

@@ -1,0 +1,96 @@
+"""gridnav.maps: MovingAI maps and scenarios, ROS map_server maps, images and ASCII maps, small
+files of each format written here, and the files they must refuse."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from gridnav.errors import MapError
+from gridnav.expert import astar_with_cost
+from gridnav.maps import load_map, load_scenarios
+
+# 5 columns x 3 rows; row 0 is the top (north)
+MAP = "type octile\nheight 3\nwidth 5\nmap\n..@..\n.T@..\nS...G\n"
+
+
+def _write(tmp_path, name, data):
+    p = tmp_path / name
+    p.write_bytes(data) if isinstance(data, bytes) else p.write_text(data)
+    return p
+
+
+def test_a_movingai_map_is_rectangular_north_up_with_its_cell_rules(tmp_path):
+    m = load_map(_write(tmp_path, "a.map", MAP))
+    assert (m.source, m.width, m.height) == ("movingai", 5, 3)
+    want = np.array([[0, 0, 1, 0, 0], [0, 1, 1, 0, 0], [0, 0, 0, 0, 0]], dtype=bool)[::-1]  # S and G passable
+    np.testing.assert_array_equal(m.occupancy, want)
+    assert m.occupancy[2, 2] and not m.occupancy[0, 0]  # (x, y) = (2, 0) from the top is y = 2 here
+
+
+def test_a_scenario_file_in_gridnavs_frame_and_its_lengths_reproduced_by_the_expert(tmp_path):
+    """Lengths use cost 1 and sqrt(2) without cutting corners (gridnav's no-corner-cut rule);
+    the values here are worked by hand, to the file format's 8 decimals."""
+    m = load_map(_write(tmp_path, "a.map", MAP))
+    # file (x, row): (0,2) -> (4,2) along the bottom row: 4. (0,0) -> (4,0) goes round the wall
+    # at x = 2 through the bottom row, no diagonal past the T at (1,1) or the wall's foot
+    # (2,1): (0,1) (0,2) (1,2) (2,2) (3,2) then one diagonal to (4,1) and up: 6 + sqrt(2)
+    scen = _write(tmp_path, "a.map.scen", "version 1\n"
+                  "0\ta.map\t5\t3\t0\t2\t4\t2\t4.00000000\n"
+                  "0\ta.map\t5\t3\t0\t0\t4\t0\t7.41421356\n")
+    s = load_scenarios(scen)
+    assert [(x.start, x.goal) for x in s] == [((0, 0), (4, 0)), ((0, 2), (4, 2))]
+    assert s[1].length == pytest.approx(6 + math.sqrt(2), abs=1e-8)
+    for sc in s:
+        _, cost = astar_with_cost(m.occupancy, sc.start, sc.goal, "no-corner-cut")
+        assert abs(cost - sc.length) <= 1e-8, (sc, cost)
+
+
+def test_a_ros_map_with_unknown_cells_and_negate(tmp_path):
+    # pixels: 0 (black), 254 (white), 205 (map_server's unknown grey); 3 rows x 4 columns
+    px = np.array([[254, 254, 0, 205], [254, 0, 254, 254], [205, 254, 254, 254]], dtype=np.uint8)
+    Image.fromarray(px).save(tmp_path / "m.pgm")
+    yaml = "image: m.pgm\nresolution: 0.05\norigin: [-1.0, -2.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    m = load_map(_write(tmp_path, "m.yaml", yaml))
+    assert (m.source, m.resolution, m.origin, m.width, m.height) == ("ros", 0.05, (-1.0, -2.0, 0.0), 4, 3)
+    np.testing.assert_array_equal(m.occupancy[::-1], px != 254)  # black and unknown blocked
+    free = load_map(tmp_path / "m.yaml", unknown_blocked=False)
+    np.testing.assert_array_equal(free.occupancy[::-1], px == 0)
+    neg = load_map(_write(tmp_path, "n.yaml", yaml.replace("negate: 0", "negate: 1")))
+    np.testing.assert_array_equal(neg.occupancy[::-1], px >= 205)  # white is occupied, grey 205/255 = 0.80 too
+
+
+def test_a_png_image_and_an_ascii_map(tmp_path):
+    px = np.array([[255, 0], [255, 255], [10, 255]], dtype=np.uint8)
+    Image.fromarray(px).save(tmp_path / "i.png")
+    np.testing.assert_array_equal(load_map(tmp_path / "i.png").occupancy[::-1], px < 128)
+    a = load_map(_write(tmp_path, "a.txt", "#..\nS.G\n"))
+    np.testing.assert_array_equal(a.occupancy, [[False, False, False], [True, False, False]])
+
+
+@pytest.mark.parametrize("name, text, words", [
+    ("truncated.map", MAP.rsplit("\n", 2)[0] + "\n", "truncated"),
+    ("header.map", MAP.replace("type octile", "type hex"), "header"),
+    ("ragged.map", MAP.replace("..@..\n", "..@.\n"), "row 1 has 4 cells"),
+    ("cells.map", MAP.replace("..@..", "..#.."), "'#'"),
+    ("huge.map", "type octile\nheight 100000\nwidth 5\nmap\n", "100000"),
+    ("noimage.yaml", "image: gone.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n", "'gone.pgm'"),
+    ("badres.yaml", "image: m.pgm\nresolution: fast\n", "'resolution'"),
+    ("bad.scen", "version 1\n0\ta.map\t5\t3\t0\t2\n", "6 fields"),
+    ("outside.scen", "version 1\n0\ta.map\t5\t3\t0\t7\t4\t2\t4\n", "outside"),
+    ("noversion.scen", "0\ta.map\t5\t3\t0\t2\t4\t2\t4\n", "version 1"),
+    ("ragged.txt", "#..\n#.\n", "ragged"),
+])
+def test_a_bad_map_file_is_one_line_naming_it(tmp_path, name, text, words):
+    p = _write(tmp_path, name, text)
+    with pytest.raises(MapError, match=words) as e:
+        (load_scenarios if name.endswith(".scen") else load_map)(p)
+    assert name in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_file_that_is_not_an_image(tmp_path):
+    with pytest.raises(MapError, match="not a readable PNG or PGM"):
+        load_map(_write(tmp_path, "x.png", b"not a png at all"))
