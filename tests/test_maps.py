@@ -94,3 +94,32 @@ def test_a_bad_map_file_is_one_line_naming_it(tmp_path, name, text, words):
 def test_a_file_that_is_not_an_image(tmp_path):
     with pytest.raises(MapError, match="not a readable PNG or PGM"):
         load_map(_write(tmp_path, "x.png", b"not a png at all"))
+
+
+def test_evaluate_on_a_map_runs_one_episode_per_scenario(tmp_path, capsys):
+    """`gridnav evaluate --map M --scen S`: the expert reproduces every reference length (0
+    mismatches) and succeeds everywhere; one planted wrong length is counted; the rows."""
+    import json
+
+    import pandas as pd
+
+    from gridnav.app.cli import main
+
+    m = _write(tmp_path, "a.map", MAP)
+    good = "version 1\n0\ta.map\t5\t3\t0\t2\t4\t2\t4.00000000\n1\ta.map\t5\t3\t0\t0\t4\t0\t7.41421356\n"
+    scen = _write(tmp_path, "a.map.scen", good)
+    js, rows = tmp_path / "e.json", tmp_path / "e.csv"
+    assert main(["evaluate", "--policy", "expert", "--map", str(m), "--scen", str(scen), "--json", str(js),
+                 "--episodes-out", str(rows)]) == 0
+    assert "the diagonal rule is no-corner-cut" in capsys.readouterr().err
+    record = json.loads(js.read_text())
+    assert record["reference_mismatches"] == 0 and record["success_rate"] == 1.0 and record["episodes"] == 2
+    df = pd.read_csv(rows)
+    assert list(df.outcome) == ["success", "success"] and list(df.start_y) == [0, 2]  # rows 2 and 0 of the file
+    np.testing.assert_allclose(df.optimal_length, df.reference_length, atol=1e-8)
+    _write(tmp_path, "a.map.scen", good + "0\ta.map\t5\t3\t4\t0\t0\t2\t5.0\n")
+    assert main(["evaluate", "--policy", "bug2", "--map", str(m), "--scen", str(scen), "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["reference_mismatches"] == 1
+    capsys.readouterr()
+    assert main(["evaluate", "--policy", "expert", "--map", str(m)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1

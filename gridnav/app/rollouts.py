@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import os
+import sys
 import time
+from pathlib import Path
 
 from .args import (
-    Progress, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window,
+    Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window,
     number_in, out_file, policy_rays, register_backends, seed, walls, worlds,
 )
 from .reports import evaluation_report, loop_rule, results_tables
@@ -18,8 +20,13 @@ def parser_evaluate(sub):
     p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
     p.add_argument("--worlds", type=worlds, default=1000)
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
-    p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+    p.add_argument("--diagonal", help="grid rule: free (default) or no-corner-cut (the default with --scen, "
+                   "the MovingAI benchmarks' rule)")
     p.add_argument("--walls", type=walls, default=0)
+    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): with --scen, "
+                   "one episode per scenario (grid backend)")
+    p.add_argument("--scen", type=Path, help="a MovingAI .scen file of problems on --map")
+    p.add_argument("--episodes-out", type=out_file, help="with --scen: one row per episode (.csv or .parquet)")
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
     p.add_argument("--loop-window", type=loop_window, default=5,
                    help="memoryless policies only: re-entering one of the last N cells ends the episode "
@@ -40,10 +47,22 @@ def cmd_evaluate(args) -> int:
     from ..files import write_text_atomic
     from ..world import WorldConfig
 
-    check_out_file(args.out, "--out", ".md", inputs=[args.policy])
-    check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out])
+    check_out_file(args.out, "--out", ".md", inputs=[args.policy, args.map, args.scen])
+    check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out, args.map, args.scen])
+    check_out_file(args.episodes_out, "--episodes-out", (".csv", ".parquet"), inputs=[args.policy, args.map, args.scen])
+    if (args.map is None) != (args.scen is None) or (args.episodes_out and args.scen is None):
+        raise UsageError("--map, --scen: give both (one episode per scenario of the map); --episodes-out needs them")
+    if args.scen is not None and args.backend != "grid":
+        raise UsageError(f"--backend: {args.backend}, but scenarios on a map run on the grid backend for now")
+    if args.diagonal is None:
+        args.diagonal = "no-corner-cut" if args.scen is not None else "free"
+        if args.scen is not None:
+            print("gridnav: note: --scen: the diagonal rule is no-corner-cut, the benchmarks' (give --diagonal to change it)",
+                  file=sys.stderr)
     register_backends()
     policy = load_policy(args.policy, args.seed, args.features)
+    if args.scen is not None:
+        return _evaluate_scenarios(args, policy)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
                         loop_window=args.loop_window, rays=policy_rays(policy, args.rays),
                         options=_trained_physics(policy) if args.backend == "physics" else None)
@@ -65,6 +84,56 @@ def cmd_evaluate(args) -> int:
         write_text_atomic(args.json, json.dumps(record, indent=2))
     return 0
 
+
+
+def _evaluate_scenarios(args, policy) -> int:
+    """``evaluate --map M --scen S``: one episode per scenario, its metrics, the count of
+    scenarios whose optimal length here differs from the file's by more than 1e-4, and
+    (``--episodes-out``) one row per episode."""
+    import json
+
+    import pandas as pd
+
+    from ..evaluate import EvalConfig, run_episodes, summarize
+    from ..files import AtomicFile, write_text_atomic
+    from ..maps import load_map, load_scenarios
+    from ..world import GridWorld
+
+    gmap, scens = load_map(args.map), load_scenarios(args.scen)
+    if not scens:
+        raise UsageError(f"--scen: {str(args.scen)!r} holds no scenario")
+    bad = next((s for s in scens if (s.width, s.height) != (gmap.width, gmap.height)), None)
+    if bad is not None:
+        raise UsageError(f"--scen: a scenario of a {bad.width} x {bad.height} map, but --map is {gmap.width} x {gmap.height}")
+    worlds = [GridWorld(gmap.occupancy, s.start, s.goal) for s in scens]
+    config = EvalConfig(diagonal=args.diagonal, on_collision=args.on_collision, loop_window=args.loop_window,
+                        rays=policy_rays(policy, args.rays))
+    progress = Progress("evaluate", "episode")
+    try:
+        episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
+    finally:
+        progress.close()
+    summary = summarize(episodes, seed=args.seed)
+    summary["reference_mismatches"] = sum(abs(e.optimal_cost - s.length) > 1e-4 for e, s in zip(episodes, scens))
+    text = results_tables({f"{policy.name} on {args.map.name}": summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
+    print(text)
+    print(f"{len(scens)} scenarios; optimal length differs from the file's (> 1e-4) in {summary['reference_mismatches']}")
+    if args.episodes_out:
+        rows = pd.DataFrame({"start_x": [s.start[0] for s in scens], "start_y": [s.start[1] for s in scens],
+                             "goal_x": [s.goal[0] for s in scens], "goal_y": [s.goal[1] for s in scens],
+                             "outcome": [e.outcome for e in episodes], "steps": [e.steps for e in episodes],
+                             "path_length": [e.path_length for e in episodes],
+                             "optimal_length": [e.optimal_cost for e in episodes],
+                             "reference_length": [s.length for s in scens]})
+        with AtomicFile(args.episodes_out, args.episodes_out.suffix) as tmp:
+            rows.to_csv(tmp, index=False) if args.episodes_out.suffix.lower() == ".csv" else rows.to_parquet(tmp)
+    if args.out:
+        write_text_atomic(args.out, text + "\n")
+    if args.json:
+        record = {"policy": args.policy, "map": str(args.map), "scen": str(args.scen), "diagonal": args.diagonal,
+                  "seed": args.seed, **summary}
+        write_text_atomic(args.json, json.dumps(record, indent=2))
+    return 0
 
 
 def _trained_physics(policy):
