@@ -123,3 +123,22 @@ def test_evaluate_on_a_map_runs_one_episode_per_scenario(tmp_path, capsys):
     capsys.readouterr()
     assert main(["evaluate", "--policy", "expert", "--map", str(m)]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_a_real_movingai_map_every_reference_length_reproduced(tmp_path):
+    """arena (Dragon Age: Origins, 49 x 49) and its 130 scenarios (tests/data/movingai): the
+    expert's optimal length equals every reference length within 1e-7 (measured: 1.6e-8 at
+    most; the file prints 8 decimals of the benchmark's own sums), far inside the 1e-4 of
+    ``reference_mismatches``, and it succeeds in every scenario."""
+    from pathlib import Path
+
+    from gridnav.evaluate import EvalConfig, ExpertPolicy, run_episodes
+    from gridnav.world import GridWorld
+
+    data = Path(__file__).parent / "data" / "movingai"
+    m, scens = load_map(data / "arena.map"), load_scenarios(data / "arena.map.scen")
+    assert (m.width, m.height, len(scens)) == (49, 49, 130)
+    eps = run_episodes(ExpertPolicy(), [GridWorld(m.occupancy, s.start, s.goal) for s in scens],
+                       EvalConfig(diagonal="no-corner-cut"))
+    assert [e.outcome for e in eps] == ["success"] * 130
+    assert max(abs(e.optimal_cost - s.length) for e, s in zip(eps, scens)) < 1e-7
