@@ -31,6 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MapError
+from .expert import distance_field
+from .world import GridWorld
 
 MAX_SIDE = 8192
 """The longest side a map may have, in cells."""
@@ -235,6 +237,28 @@ def _ascii(p: Path) -> GridMap:
             raise _bad(p, f"row {r + 1} holds {sorted(unknown)[0]!r}; ASCII maps use # . * S G")
         occ[len(lines) - 1 - r] = [ch == "#" for ch in line]
     return GridMap(occ, "ascii", p)
+
+
+def draw_world(gmap: GridMap, rng: np.random.Generator, diagonal: str = "free", min_distance: float | None = None,
+               max_attempts: int = 100) -> GridWorld:
+    """A world on ``gmap``: a goal drawn uniformly among its free cells, then a start among the
+    free cells that reach it under ``diagonal`` and lie at least ``min_distance`` (default a
+    quarter of the shorter side) from it, by ``rng``; a new goal when there is none, up to
+    ``max_attempts`` goals (MapError after that)."""
+    occ = gmap.occupancy
+    least = min(gmap.width, gmap.height) / 4 if min_distance is None else float(min_distance)
+    ys, xs = np.nonzero(~occ)
+    if not len(xs):
+        raise _bad(gmap.path, "has no free cell")
+    for _ in range(max_attempts):
+        k = int(rng.integers(len(xs)))
+        goal = (int(xs[k]), int(ys[k]))
+        ok = np.flatnonzero(np.isfinite(distance_field(occ, goal, diagonal))[ys, xs]
+                            & ((xs - goal[0]) ** 2 + (ys - goal[1]) ** 2 >= least * least))
+        if len(ok):
+            j = ok[int(rng.integers(len(ok)))]
+            return GridWorld(occ, (int(xs[j]), int(ys[j])), goal)
+    raise _bad(gmap.path, f"gave no start and goal {least:g} cells apart and connected in {max_attempts} draws")
 
 
 def load_scenarios(path) -> list[Scenario]:

@@ -142,3 +142,33 @@ def test_a_real_movingai_map_every_reference_length_reproduced(tmp_path):
                        EvalConfig(diagonal="no-corner-cut"))
     assert [e.outcome for e in eps] == ["success"] * 130
     assert max(abs(e.optimal_cost - s.length) for e, s in zip(eps, scens)) < 1e-7
+
+
+def test_worlds_drawn_on_a_map_are_connected_far_apart_and_seeded(tmp_path):
+    from pathlib import Path
+
+    from gridnav.maps import draw_world
+
+    m = load_map(Path(__file__).parent / "data" / "movingai" / "arena.map")
+    for seed in range(20):
+        w = draw_world(m, np.random.default_rng(seed), "no-corner-cut")
+        assert math.dist(w.start, w.goal) >= 49 / 4 and not m.occupancy[w.start[1], w.start[0]]
+        _, cost = astar_with_cost(m.occupancy, w.start, w.goal, "no-corner-cut")
+        assert math.isfinite(cost)
+        again = draw_world(m, np.random.default_rng(seed), "no-corner-cut")
+        assert (again.start, again.goal) == (w.start, w.goal)
+    closed = load_map(_write(tmp_path, "c.txt", "#.#\n###\n#.#\n"))
+    with pytest.raises(MapError, match="no start and goal"):
+        draw_world(closed, np.random.default_rng(0), min_distance=1.0)
+
+
+def test_cli_world_on_a_map(capsys):
+    from pathlib import Path
+
+    from gridnav.app.cli import main
+
+    m = Path(__file__).parent / "data" / "movingai" / "arena.map"
+    assert main(["world", "--map", str(m), "--seed", "4", "--diagonal", "no-corner-cut"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 50 and all(len(row) == 49 for row in out[:49]) and out[49].startswith("start (")
+    assert "".join(out[:49]).count("S") == 1 and "".join(out[:49]).count("G") == 1

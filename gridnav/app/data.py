@@ -62,6 +62,8 @@ def parser_world(sub):
     p.add_argument("--diagonal", default="free")
     p.add_argument("--expert", default="bearing", help="whose optimal path to draw: "
                    "paper, bearing or astar-goal (default bearing, the default of `generate` outside the presets)")
+    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): start and goal "
+                   "drawn on it by the seed, a quarter of its shorter side apart (--size, --walls, --obstacle-prob unused)")
 
 
 def cmd_world(args) -> int:
@@ -74,7 +76,12 @@ def cmd_world(args) -> int:
         raise UsageError(f"--seed: {args.seed} must be >= 0")
     config = WorldConfig(size=args.size, obstacle_prob=args.obstacle_prob, wall_count=args.walls,
                          diagonal=args.diagonal, min_start_goal_distance=default_distance(args.size))
-    world = generate_world(config, np.random.default_rng(args.seed))
+    if args.map is not None:
+        from ..maps import draw_world, load_map
+
+        world = draw_world(load_map(args.map), np.random.default_rng(args.seed), config.diagonal)
+    else:
+        world = generate_world(config, np.random.default_rng(args.seed))
     path = expert_path(world, args.expert, config.diagonal)
     cost = sum(float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in zip(path, path[1:]))
     print(world.render(path))
