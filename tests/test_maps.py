@@ -121,8 +121,12 @@ def test_evaluate_on_a_map_runs_one_episode_per_scenario(tmp_path, capsys):
     assert main(["evaluate", "--policy", "bug2", "--map", str(m), "--scen", str(scen), "--json", str(js)]) == 0
     assert json.loads(js.read_text())["reference_mismatches"] == 1
     capsys.readouterr()
-    assert main(["evaluate", "--policy", "expert", "--map", str(m)]) == 2
+    assert main(["evaluate", "--policy", "expert", "--scen", str(scen)]) == 2  # --scen needs its --map
     assert capsys.readouterr().err.count("\n") == 1
+    assert main(["evaluate", "--policy", "expert", "--map", str(m), "--worlds", "4", "--seed", "3",
+                 "--json", str(js), "--episodes-out", str(rows)]) == 0  # worlds drawn on the map
+    assert json.loads(js.read_text())["episodes"] == 4 and "reference_mismatches" not in json.loads(js.read_text())
+    assert len(pd.read_csv(rows)) == 4
 
 
 def test_a_real_movingai_map_every_reference_length_reproduced(tmp_path):

@@ -23,8 +23,8 @@ def parser_evaluate(sub):
     p.add_argument("--diagonal", help="grid rule: free (default) or no-corner-cut (the default with --scen, "
                    "the MovingAI benchmarks' rule)")
     p.add_argument("--walls", type=walls, default=0)
-    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): with --scen, "
-                   "one episode per scenario (grid backend)")
+    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): --worlds "
+                   "starts and goals drawn on it, or with --scen one episode per scenario (grid backend)")
     p.add_argument("--scen", type=Path, help="a MovingAI .scen file of problems on --map")
     p.add_argument("--episodes-out", type=out_file, help="with --scen: one row per episode (.csv or .parquet)")
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
@@ -50,10 +50,10 @@ def cmd_evaluate(args) -> int:
     check_out_file(args.out, "--out", ".md", inputs=[args.policy, args.map, args.scen])
     check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out, args.map, args.scen])
     check_out_file(args.episodes_out, "--episodes-out", (".csv", ".parquet"), inputs=[args.policy, args.map, args.scen])
-    if (args.map is None) != (args.scen is None) or (args.episodes_out and args.scen is None):
-        raise UsageError("--map, --scen: give both (one episode per scenario of the map); --episodes-out needs them")
-    if args.scen is not None and args.backend != "grid":
-        raise UsageError(f"--backend: {args.backend}, but scenarios on a map run on the grid backend for now")
+    if (args.scen is not None or args.episodes_out) and args.map is None:
+        raise UsageError("--scen, --episodes-out: only with --map")
+    if args.map is not None and args.backend != "grid":
+        raise UsageError(f"--backend: {args.backend}, but episodes on a map run on the grid backend for now")
     if args.diagonal is None:
         args.diagonal = "no-corner-cut" if args.scen is not None else "free"
         if args.scen is not None:
@@ -61,8 +61,8 @@ def cmd_evaluate(args) -> int:
                   file=sys.stderr)
     register_backends()
     policy = load_policy(args.policy, args.seed, args.features)
-    if args.scen is not None:
-        return _evaluate_scenarios(args, policy)
+    if args.map is not None:
+        return _evaluate_on_map(args, policy)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
                         loop_window=args.loop_window, rays=policy_rays(policy, args.rays),
                         options=_trained_physics(policy) if args.backend == "physics" else None)
@@ -86,26 +86,34 @@ def cmd_evaluate(args) -> int:
 
 
 
-def _evaluate_scenarios(args, policy) -> int:
-    """``evaluate --map M --scen S``: one episode per scenario, its metrics, the count of
-    scenarios whose optimal length here differs from the file's by more than 1e-4, and
-    (``--episodes-out``) one row per episode."""
+def _evaluate_on_map(args, policy) -> int:
+    """``evaluate --map M``: ``--worlds`` episodes between starts and goals drawn on the map
+    (world i from the evaluation stream ``eval_rng(seed, i)``), or with ``--scen S`` one episode
+    per scenario and the count of those whose optimal length here differs from the file's by
+    more than 1e-4; ``--episodes-out``: one row per episode."""
     import json
 
+    import numpy as np
     import pandas as pd
 
-    from ..evaluate import EvalConfig, run_episodes, summarize
+    from ..evaluate import EvalConfig, eval_rng, run_episodes, summarize
     from ..files import AtomicFile, write_text_atomic
-    from ..maps import load_map, load_scenarios
+    from ..maps import draw_world, load_map, load_scenarios
     from ..world import GridWorld
 
-    gmap, scens = load_map(args.map), load_scenarios(args.scen)
-    if not scens:
-        raise UsageError(f"--scen: {str(args.scen)!r} holds no scenario")
-    bad = next((s for s in scens if (s.width, s.height) != (gmap.width, gmap.height)), None)
-    if bad is not None:
-        raise UsageError(f"--scen: a scenario of a {bad.width} x {bad.height} map, but --map is {gmap.width} x {gmap.height}")
-    worlds = [GridWorld(gmap.occupancy, s.start, s.goal) for s in scens]
+    gmap = load_map(args.map)
+    if args.scen is None:
+        scens = None
+        worlds = [draw_world(gmap, eval_rng(args.seed, i), args.diagonal) for i in range(args.worlds)]
+    else:
+        scens = load_scenarios(args.scen)
+        if not scens:
+            raise UsageError(f"--scen: {str(args.scen)!r} holds no scenario")
+        bad = next((s for s in scens if (s.width, s.height) != (gmap.width, gmap.height)), None)
+        if bad is not None:
+            raise UsageError(f"--scen: a scenario of a {bad.width} x {bad.height} map, but --map is "
+                             f"{gmap.width} x {gmap.height}")
+        worlds = [GridWorld(gmap.occupancy, s.start, s.goal) for s in scens]
     config = EvalConfig(diagonal=args.diagonal, on_collision=args.on_collision, loop_window=args.loop_window,
                         rays=policy_rays(policy, args.rays))
     progress = Progress("evaluate", "episode")
@@ -114,23 +122,27 @@ def _evaluate_scenarios(args, policy) -> int:
     finally:
         progress.close()
     summary = summarize(episodes, seed=args.seed)
-    summary["reference_mismatches"] = sum(abs(e.optimal_cost - s.length) > 1e-4 for e, s in zip(episodes, scens))
+    if scens is not None:
+        summary["reference_mismatches"] = sum(abs(e.optimal_cost - s.length) > 1e-4 for e, s in zip(episodes, scens))
     text = results_tables({f"{policy.name} on {args.map.name}": summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
     print(text)
-    print(f"{len(scens)} scenarios; optimal length differs from the file's (> 1e-4) in {summary['reference_mismatches']}")
+    if scens is not None:
+        print(f"{len(scens)} scenarios; optimal length differs from the file's (> 1e-4) in "
+              f"{summary['reference_mismatches']}")
     if args.episodes_out:
-        rows = pd.DataFrame({"start_x": [s.start[0] for s in scens], "start_y": [s.start[1] for s in scens],
-                             "goal_x": [s.goal[0] for s in scens], "goal_y": [s.goal[1] for s in scens],
+        rows = pd.DataFrame({"start_x": [w.start[0] for w in worlds], "start_y": [w.start[1] for w in worlds],
+                             "goal_x": [w.goal[0] for w in worlds], "goal_y": [w.goal[1] for w in worlds],
                              "outcome": [e.outcome for e in episodes], "steps": [e.steps for e in episodes],
                              "path_length": [e.path_length for e in episodes],
                              "optimal_length": [e.optimal_cost for e in episodes],
-                             "reference_length": [s.length for s in scens]})
+                             "reference_length": [s.length for s in scens] if scens else np.nan})
         with AtomicFile(args.episodes_out, args.episodes_out.suffix) as tmp:
             rows.to_csv(tmp, index=False) if args.episodes_out.suffix.lower() == ".csv" else rows.to_parquet(tmp)
     if args.out:
         write_text_atomic(args.out, text + "\n")
     if args.json:
-        record = {"policy": args.policy, "map": str(args.map), "scen": str(args.scen), "diagonal": args.diagonal,
+        record = {"policy": args.policy, "map": str(args.map), "scen": None if scens is None else str(args.scen),
+                  "diagonal": args.diagonal,
                   "seed": args.seed, **summary}
         write_text_atomic(args.json, json.dumps(record, indent=2))
     return 0
