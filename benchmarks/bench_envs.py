@@ -38,7 +38,9 @@ from gridnav.envs.worlds import shared_pool
 def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID,
         warmup: int = 50) -> tuple[float, int]:
     """(env-steps per CPU second, episodes ended) of ``steps`` timed vector steps of ``n`` envs,
-    after an untimed reset and ``warmup`` steps."""
+    after an untimed reset, ``warmup`` steps and a garbage collection (each mode starts from a
+    collected heap, so neither pays for the garbage the runs before it left: a vector env's
+    pool Spaces, a sync env's PhysicsWorlds)."""
     env = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode, **kwargs)
     rng = np.random.default_rng(seed)
     if env_id == CONTINUOUS_ENV_ID:
@@ -48,6 +50,7 @@ def run(mode: str, n: int, steps: int, kwargs: dict, seed: int = 0, env_id: str 
     env.reset(seed=seed)
     for t in range(warmup):  # warm-up: numba compilation, pool fill
         env.step(actions[t])
+    gc.collect()
     episodes = 0
     t0 = time.process_time()
     for t in range(warmup, warmup + steps):
@@ -85,31 +88,6 @@ def main(argv=None):
         physics(args, n)
 
 
-def physics_run(mode: str, n: int, steps: int, kwargs: dict, env_id: str, seed: int = 0,
-                warmup: int = 5) -> tuple[float, int]:
-    """:func:`run` for a physics env: the same untimed reset and warm-up, then a garbage
-    collection (untimed: each mode starts from a collected heap, so neither pays for the
-    garbage the runs before it left, a vector env's pool Spaces or a sync env's PhysicsWorlds)."""
-    env = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode, **kwargs)
-    rng = np.random.default_rng(seed)
-    if env_id == CONTINUOUS_ENV_ID:
-        actions = rng.uniform(-1, 1, size=(steps + warmup, n, 2)).astype(np.float32)
-    else:
-        actions = rng.integers(8, size=(steps + warmup, n))
-    env.reset(seed=seed)
-    for t in range(warmup):
-        env.step(actions[t])
-    gc.collect()
-    episodes = 0
-    t0 = time.process_time()
-    for t in range(warmup, warmup + steps):
-        _, _, term, trunc, _ = env.step(actions[t])
-        episodes += int(np.count_nonzero(term | trunc))
-    dt = time.process_time() - t0
-    env.close()
-    return n * steps / dt, episodes
-
-
 def physics(args, n: int) -> None:
     """The physics envs' lines: each env id, each ``--num-worlds``, ``n`` envs."""
     print(f"physics envs, {n} envs, features={args.features}, random actions, 1 process, CPU time per env-step")
@@ -119,8 +97,8 @@ def physics(args, n: int) -> None:
             if k:  # the physics envs' pool (their diagonal rule), filled outside the timing
                 cfg = GridNavConfig(**kwargs, diagonal="no-corner-cut")
                 shared_pool(cfg.world_config, cfg.world_seed, k, cfg.rays).fill(np.arange(k))
-            vec, ep_v = physics_run("vector_entry_point", n, args.physics_steps, kwargs, env_id)
-            sync, _ = physics_run("sync", n, args.physics_sync_steps, kwargs, env_id)
+            vec, ep_v = run("vector_entry_point", n, args.physics_steps, kwargs, env_id=env_id, warmup=5)
+            sync, _ = run("sync", n, args.physics_sync_steps, kwargs, env_id=env_id, warmup=5)
             label = f"pool of {k} worlds" if k else "fresh world per episode"
             print(f"  {env_id:33s} {label:24s} vector {vec:8,.0f} steps/s ({ep_v / (n * args.physics_steps):.3f}"
                   f" ends/step) | sync {sync:7,.0f} steps/s | ratio {vec / sync:5.1f}x", flush=True)
