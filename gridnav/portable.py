@@ -96,11 +96,28 @@ def _atan_ratio(p, q):
 
 
 @njit(cache=True, inline="always")
-def _two_sum(a, b):
+def two_sum(a, b):
     """(a + b rounded, its exact rounding error) (Knuth's TwoSum)."""
     s = a + b
     bb = s - a
     return s, (a - (s - bb)) + (b - bb)
+
+
+_SPLIT = 134217729.0  # 2**27 + 1: Dekker's splitter for float64
+
+
+@njit(cache=True, inline="always")
+def two_prod(a, b):
+    """(a * b rounded, its exact rounding error) (Dekker's product, without FMA; as CPython's
+    ``dl_mul``), exact unless a product under- or overflows."""
+    p = a * b
+    c = _SPLIT * a
+    ah = c - (c - a)
+    al = a - ah
+    c = _SPLIT * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
 @njit(cache=True)
@@ -126,7 +143,7 @@ def atan2_cw(dx, dy):
             n, s = (3, -1.0) if swap else (2, 1.0)
         else:
             n, s = (3, 1.0) if swap else (4, -1.0)
-    head, err = _two_sum(QUARTER_HI[n], s * hi)
+    head, err = two_sum(QUARTER_HI[n], s * hi)
     a = head + (err + (QUARTER_LO[n] + s * lo))
     return 0.0 if a >= TWO_PI else a
 

@@ -28,6 +28,7 @@ from numba import njit
 from gridnav.directions import STEP_LENGTH
 from gridnav.envs.grid_vector import patch_window
 from gridnav.envs.reward import reward
+from gridnav.portable import two_prod
 from gridnav.expert import optimal_mask_at
 
 IDLE, FORWARD, RETURN = 0, 1, 2
@@ -36,22 +37,8 @@ back to the cell it left."""
 ARRIVED, COLLISION, TIMEOUT = 0, 1, 2
 """How a move ended (``PhysicsOutcome.status``: arrived, collision, timeout)."""
 
-_SPLIT = 134217729.0  # 2**27 + 1: Dekker's splitter
 _DBL_MIN = 2.2250738585072014e-308
 _LEN = STEP_LENGTH.copy()
-
-
-@njit(cache=True, inline="always")
-def _mul(x, y):
-    """(x * y rounded, its exact error): Dekker's product, as CPython's ``dl_mul``."""
-    t = x * _SPLIT
-    xhi = t - (t - x)
-    xlo = x - xhi
-    t = y * _SPLIT
-    yhi = t - (t - y)
-    ylo = y - yhi
-    z = x * y
-    return z, (((xhi * yhi - z) + xhi * ylo) + xlo * yhi) + xlo * ylo
 
 
 @njit(cache=True)
@@ -82,13 +69,13 @@ def py_hypot(x, y):
     csum, frac1, frac2 = 1.0, 0.0, 0.0
     for v in (x, y):
         v *= scale
-        hi, lo = _mul(v, v)
+        hi, lo = two_prod(v, v)
         s = csum + hi
         frac2 += (csum - s) + hi
         csum = s
         frac1 += lo
     h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    hi, lo = _mul(-h, h)
+    hi, lo = two_prod(-h, h)
     s = csum + hi
     frac2 += (csum - s) + hi
     csum = s

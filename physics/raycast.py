@@ -32,28 +32,8 @@ import numpy as np
 from numba import njit
 
 from gridnav.errors import ConfigError
+from gridnav.portable import two_prod, two_sum
 from gridnav.sensors import check_rays, ray_vectors
-
-_SPLIT = 134217729.0  # 2^27 + 1: Dekker's splitter for float64
-
-
-@njit(cache=True)
-def _two_sum(a, b):
-    s = a + b
-    bb = s - a
-    return s, (a - (s - bb)) + (b - bb)
-
-
-@njit(cache=True)
-def _two_prod(a, b):
-    p = a * b
-    c = _SPLIT * a
-    ah = c - (c - a)
-    al = a - ah
-    c = _SPLIT * b
-    bh = c - (c - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
 @njit(cache=True)
@@ -66,7 +46,7 @@ def _sum_sign(terms, e) -> int:
         q = terms[i]
         m = 0
         for j in range(k):
-            q, h = _two_sum(q, e[j])
+            q, h = two_sum(q, e[j])
             if h != 0.0:
                 e[m] = h
                 m += 1
@@ -103,10 +83,10 @@ def _exact_cross(X, Y, ox, oy, vx, vy, scratch) -> int:
     """sign(vx vy) * sign((X - ox) vy - (Y - oy) vx), the products split error-free; ``scratch``:
     16 floats."""
     t = scratch[:8]
-    t[0], t[1] = _two_prod(X, vy)
-    t[2], t[3] = _two_prod(-ox, vy)
-    t[4], t[5] = _two_prod(-Y, vx)
-    t[6], t[7] = _two_prod(oy, vx)
+    t[0], t[1] = two_prod(X, vy)
+    t[2], t[3] = two_prod(-ox, vy)
+    t[4], t[5] = two_prod(-Y, vx)
+    t[6], t[7] = two_prod(oy, vx)
     s = _sum_sign(t, scratch[8:])
     return s if (vx > 0.0) == (vy > 0.0) else -s
 
