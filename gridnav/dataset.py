@@ -37,7 +37,7 @@ import pandas as pd
 from numba import njit
 
 from ._version import __version__
-from ._rng import fill_random, pcg64_seeded
+from ._rng import pcg64_seeded
 from .errors import ConfigError, DatasetError, OutputPathError, WorldGenerationError
 from .directions import closest_to_bearing_one
 from .expert import _DX, _DY, Workspace, astar, optimal_mask_at, optimal_moves, trace_path
@@ -48,7 +48,7 @@ from .interrupts import check as check_interrupt
 from .parallel import local_or
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
 from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int
-from .world import WorldConfig, build_world, failure_message, generate_world, kernel_args
+from .world import WorldConfig, build_from_stream, failure_message, generate_world, kernel_args
 from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; its names stay importable from here)
     COLUMN_RULES, COLUMNS, DTYPES, FLOAT_SENSOR, MAX_SIZE, PAPER_COLUMNS, SENSOR_COLUMNS, ColumnRule, column_rules,
     columns, dtypes, frame_rays,
@@ -216,23 +216,9 @@ def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, ma
     rows = 0
     for r in range(lo, hi):
         st = pcg64_seeded(seed, r)
-        status = 1
-        far = 0
-        link = 0
-        for _ in range(max_attempts):
-            fill_random(st, block)
-            status = build_world(block, size, prob, walls, wmin, wmax, min_dist, rule, True, occ, sg,
-                                 g, parent, closed, kf, kg, ks, knode)
-            if status == 0:
-                break
-            if status == 1:
-                far += 1
-            else:
-                link += 1
-        if status != 0:
+        if not build_from_stream(st, block, max_attempts, size, prob, walls, wmin, wmax, min_dist, rule, True, occ,
+                                 sg, g, parent, closed, kf, kg, ks, knode, fail):
             fail[0] = r
-            fail[1] = far
-            fail[2] = link
             return r, rows
         gx = sg[2]
         gy = sg[3]

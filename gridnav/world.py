@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
+from ._rng import fill_random
 from .directions import DIAGONAL_RULES, rule_code
 from .errors import ConfigError, MapError, WorldGenerationError
 from .expert import Workspace, search_kernel
@@ -193,6 +194,30 @@ def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ,
         out[3] = gy
         return 0
     return status
+
+
+@njit(cache=True)
+def build_from_stream(st, block, max_attempts, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ, out,
+                      g, parent, closed, kf, kg, ks, knode, fail) -> bool:
+    """:func:`build_world` on successive blocks of the random stream ``st`` (``gridnav._rng``)
+    until one succeeds, at most ``max_attempts`` times: True, or False with ``fail[1], fail[2]``
+    the attempts that failed the distance / connectivity constraint (the attempts of
+    :func:`generate_world`, in compiled code: the datasets' runs, the envs' world batches)."""
+    far = 0
+    link = 0
+    for _ in range(max_attempts):
+        fill_random(st, block)
+        status = build_world(block, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ, out,
+                             g, parent, closed, kf, kg, ks, knode)
+        if status == 0:
+            return True
+        if status == 1:
+            far += 1
+        else:
+            link += 1
+    fail[1] = far
+    fail[2] = link
+    return False
 
 
 def kernel_args(config: WorldConfig) -> tuple:

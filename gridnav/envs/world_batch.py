@@ -20,12 +20,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .._rng import entropy_words, fill_random, pcg64_keyed
+from .._rng import entropy_words, pcg64_keyed
 from ..errors import WorldGenerationError
 from ..expert import Workspace, mask_field, distance_kernel
 from ..sensors import ray_counts, ray_readings, ray_vectors
 from ..streams import ENV_STREAM
-from ..world import WorldConfig, build_world, failure_message, kernel_args
+from ..world import WorldConfig, build_from_stream, failure_message, kernel_args
 
 _ENV_STREAM = np.uint64(ENV_STREAM)
 
@@ -37,22 +37,8 @@ def _draw_world(root, k, size, prob, walls, wmin, wmax, min_dist, rule, max_atte
     ``generate_world(config, env_rng(seed, k))`` (``root = entropy_words(seed)``). False when
     every attempt failed (``fail[1], fail[2]``: attempts failing the distance / connectivity
     constraint)."""
-    st = pcg64_keyed(root, _ENV_STREAM, k)
-    far = 0
-    link = 0
-    for _ in range(max_attempts):
-        fill_random(st, block)
-        status = build_world(block, size, prob, walls, wmin, wmax, min_dist, rule, False, occ, sg,
-                             g, parent, closed, kf, kg, ks, knode)
-        if status == 0:
-            return True
-        if status == 1:
-            far += 1
-        else:
-            link += 1
-    fail[1] = far
-    fail[2] = link
-    return False
+    return build_from_stream(pcg64_keyed(root, _ENV_STREAM, k), block, max_attempts, size, prob, walls, wmin, wmax,
+                             min_dist, rule, False, occ, sg, g, parent, closed, kf, kg, ks, knode, fail)
 
 
 @njit(cache=True, inline="always")
