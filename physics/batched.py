@@ -29,9 +29,10 @@ each other: the agent filter's mask leaves out the agent category), which keeps 
 pymunk meets each agent's contacts in the order of the same static tree.
 
 **Agents.** One dynamic disc and one kinematic control body per env (:func:`physics.world.agent_bodies`).
-A reset puts both at rest on the start cell's centre, into the world's Space, with new joints
-(:func:`physics.world.control_joints`; a new PhysicsWorld's joints carry no accumulated
-impulse). The 8 moves run all agents in lockstep, one control period at a time
+A reset puts both at rest on the start cell's centre, into the world's Space, with joints as
+new (:func:`physics.world.renew_joints`: a new PhysicsWorld's joints carry no accumulated
+impulse), all through chipmunk's own calls (pymunk's Python around ``Space.add`` and a joint's
+construction was a third of a reset). The 8 moves run all agents in lockstep, one control period at a time
 (:func:`physics.lockstep.move_period`); a Space none of whose agents moves is not stepped, and
 an agent whose move has ended is frozen until its next move: its joints leave the Space
 (keeping their accumulated impulses, which warm-start its next move as in its own Space), its
@@ -71,7 +72,7 @@ from .lockstep import (ARRIVED, FORWARD, IDLE, drive_cells, drive_commands, gath
 from .raycast import cast_prepared
 from .sensors import RangeSensors
 from .spaceio import BodyIO, step_spaces
-from .world import MAX_DRIVE_STEPS, agent_bodies, control_joints
+from .world import MAX_DRIVE_STEPS, agent_bodies, control_joints, renew_joints
 
 NOISE_BLOCK = 256
 """Standard normals drawn at once from an episode's actuation stream (even: two per command, so
@@ -148,7 +149,7 @@ class BatchedSpace:
         self.touched = np.zeros(n, dtype=np.bool_)
         self.worlds: list[GridWorld | None] = [None] * n
         self._bodies = [agent_bodies(physics) for _ in range(n)]
-        self._joints: list[tuple | None] = [None] * n
+        self._joints = [control_joints(control, body, physics) for body, _, control in self._bodies]
         self._attached = np.zeros(n, dtype=np.bool_)
         self._handlers = self._contact_handlers()
         ids = np.array([b.id for b, _, _ in self._bodies] + [c.id for _, _, c in self._bodies], dtype=np.uintp)
@@ -265,9 +266,35 @@ class BatchedSpace:
 
     def _attach(self, i: int, on: bool) -> None:
         if self._attached[i] != on:
-            space = self._spaces[self._home[i]].space
-            (space.add if on else space.remove)(*self._joints[i])
+            ptr = self._spaces[self._home[i]].ptr
+            for joint in self._joints[i]:
+                (lib.cpSpaceAddConstraint if on else lib.cpSpaceRemoveConstraint)(ptr, joint._constraint)
             self._attached[i] = on
+
+    def _enter(self, i: int, ws: WorldSpace) -> None:
+        """Agent i's bodies, circle and (for velocity commands) joints into ``ws``, in the order
+        ``Space.add(body, circle, control, pivot, gear)`` adds them, through chipmunk itself: the
+        agents' objects never pass through pymunk's Space bookkeeping (~5 us of Python per
+        object), which nothing here reads (contact callbacks and queries find a shape by its own
+        handle)."""
+        body, circle, control = self._bodies[i]
+        ptr = ws.ptr
+        lib.cpSpaceAddBody(ptr, body._body)
+        lib.cpSpaceAddBody(ptr, control._body)
+        lib.cpSpaceAddShape(ptr, circle._shape)
+        self._home[i] = ws.index
+        self._attached[i] = False
+        self._attach(i, not self.discrete)
+
+    def _leave(self, i: int) -> None:
+        """Agent i out of its Space, in the order ``Space.remove(body, circle, control, pivot,
+        gear)`` removes them (the joints only if attached)."""
+        body, circle, control = self._bodies[i]
+        ptr = self._spaces[self._home[i]].ptr
+        lib.cpSpaceRemoveBody(ptr, body._body)
+        lib.cpSpaceRemoveShape(ptr, circle._shape)
+        lib.cpSpaceRemoveBody(ptr, control._body)
+        self._attach(i, False)
 
     def _place(self, i: int, x: int, y: int) -> None:
         """Agent i at rest on the centre of cell (x, y): ``PhysicsWorld._place``, through the
@@ -298,12 +325,11 @@ class BatchedSpace:
         ``world`` its GridWorld if at hand, ``actuation`` its actuation noise stream. The agent
         leaves its last Space and enters the world's at rest on the start cell's centre with new
         joints (left out, frozen, for the 8 moves until the first move)."""
-        body, circle, control = self._bodies[i]
         if self._home[i] >= 0:
-            old = self._spaces[self._home[i]]
-            old.space.remove(body, circle, control, *(self._joints[i] if self._attached[i] else ()))
-            self._users[old.index] -= 1
-            self._dirty[old.index] = True
+            old = self._home[i]
+            self._leave(i)
+            self._users[old] -= 1
+            self._dirty[old] = True
         occ = self.store.occ[slot]
         if self._own is not None:
             ws = self._own[i]
@@ -315,12 +341,10 @@ class BatchedSpace:
         x, y = (int(v) for v in self.store.start[slot])
         self._home[i] = -1
         self._place(i, x, y)
-        self._joints[i] = control_joints(control, body, self.physics)
-        ws.space.add(body, circle, control, *(() if self.discrete else self._joints[i]))
-        self._attached[i] = not self.discrete
+        renew_joints(*self._joints[i], self.physics)
+        self._enter(i, ws)
         self._users[ws.index] += 1
         self._dirty[ws.index] = True
-        self._home[i] = ws.index
         self.cells[i] = (x, y)
         self.worlds[i] = world
         self._actuation[i] = actuation

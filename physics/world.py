@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import ffi, lib
 
 from gridnav.backend import Outcome
 from gridnav.directions import DX, DY
@@ -121,12 +122,29 @@ def control_joints(control: pymunk.Body, body: pymunk.Body, config: PhysicsConfi
     """(pivot, gear): the joints by which ``control`` pulls ``body``, force-bounded, new (no
     accumulated impulse), not in any space."""
     pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
-    pivot.max_bias = 0.0  # velocity matching only: no pull toward the control body's position
-    pivot.max_force = config.max_force
     gear = pymunk.GearJoint(control, body, 0.0, 1.0)
-    gear.max_bias = 0.0
-    gear.max_force = config.max_force * config.agent_radius  # a torque: keeps the disc from spinning up on contacts
+    _limit_joints(pivot, gear, config)
     return pivot, gear
+
+
+def renew_joints(pivot: pymunk.PivotJoint, gear: pymunk.GearJoint, config: PhysicsConfig) -> None:
+    """Make the joints of :func:`control_joints`, not in any space, new again in place: chipmunk's
+    own initialisers (``cpPivotJointInit``, ``cpGearJointInit``) over the same memory give the
+    state a new pair has (no accumulated impulse), without allocating one."""
+    a, b = pivot.a._body, pivot.b._body
+    lib.cpPivotJointInit(ffi.cast("cpPivotJoint *", pivot._constraint), a, b, (0.0, 0.0), (0.0, 0.0))
+    lib.cpGearJointInit(ffi.cast("cpGearJoint *", gear._constraint), a, b, 0.0, 1.0)
+    _limit_joints(pivot, gear, config)
+
+
+def _limit_joints(pivot: pymunk.PivotJoint, gear: pymunk.GearJoint, config: PhysicsConfig) -> None:
+    """The joints' bounds, through the chipmunk setters pymunk's ``max_bias`` and ``max_force``
+    call."""
+    p, g = pivot._constraint, gear._constraint
+    lib.cpConstraintSetMaxBias(p, 0.0)  # velocity matching only: no pull toward the control body's position
+    lib.cpConstraintSetMaxForce(p, config.max_force)
+    lib.cpConstraintSetMaxBias(g, 0.0)
+    lib.cpConstraintSetMaxForce(g, config.max_force * config.agent_radius)  # a torque: keeps the disc from spinning up on contacts
 
 
 MAX_DRIVE_STEPS = 200_000
