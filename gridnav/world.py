@@ -146,17 +146,11 @@ class GridWorld:
         return cls(occ, found["S"][0], found["G"][0])
 
 
-@njit(cache=True)
-def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ, out,
-                g, parent, closed, kf, kg, ks, knode):
-    """One generation attempt from the uniforms ``u`` (layout: size*size obstacle draws, 4 per
-    wall, 4 per start/goal candidate). Fills ``occ`` and ``out = [sx, sy, gx, gy]`` with the
-    first candidate pair that is free, at least ``min_dist`` apart and connected under ``rule``;
-    the expert's search for that pair is left in the workspace arrays (see ``search_kernel``).
-
-    Returns 0 on success, 1 when no candidate pair is free and far enough apart, 2 when such
-    pairs exist but none is connected.
-    """
+@njit(cache=True, inline="always")
+def layout(u, size, prob, walls, wmin, wmax, occ) -> int:
+    """The obstacles and walls of one generation attempt from the uniforms ``u`` (layout: size*size
+    obstacle draws, 4 per wall, 4 per start/goal candidate) into ``occ``; returns the index in
+    ``u`` of the first candidate's draws."""
     k = 0
     for y in range(size):
         for x in range(size):
@@ -173,26 +167,50 @@ def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ,
                 occ[across, along + j] = True
             else:
                 occ[along + j, across] = True
+    return k
+
+
+@njit(cache=True, inline="always")
+def candidate(u, k, size, occ, min_dist, out) -> bool:
+    """The start/goal candidate drawn at ``u[k:k+4]`` into ``out = [sx, sy, gx, gy]``: True when
+    both cells are free, distinct and at least ``min_dist`` apart (connectivity is the caller's
+    test)."""
+    sx = int(u[k] * size)
+    sy = int(u[k + 1] * size)
+    gx = int(u[k + 2] * size)
+    gy = int(u[k + 3] * size)
+    if occ[sy, sx] or occ[gy, gx] or (sx == gx and sy == gy):
+        return False
+    if (sx - gx) ** 2 + (sy - gy) ** 2 < min_dist * min_dist - 1e-9:  # exact at (size-1)*sqrt(2)
+        return False
+    out[0] = sx
+    out[1] = sy
+    out[2] = gx
+    out[3] = gy
+    return True
+
+
+@njit(cache=True)
+def build_world(u, size, prob, walls, wmin, wmax, min_dist, rule, complete, occ, out,
+                g, parent, closed, kf, kg, ks, knode):
+    """One generation attempt from the uniforms ``u`` (:func:`layout`). Fills ``occ`` and ``out =
+    [sx, sy, gx, gy]`` with the first :func:`candidate` pair that is connected under ``rule``;
+    the expert's search for that pair is left in the workspace arrays (see ``search_kernel``).
+
+    Returns 0 on success, 1 when no candidate pair is free and far enough apart, 2 when such
+    pairs exist but none is connected (``out`` then holds the last one tried).
+    """
+    k = layout(u, size, prob, walls, wmin, wmax, occ)
     status = 1
     for _ in range(PAIR_CANDIDATES):
-        sx = int(u[k] * size)
-        sy = int(u[k + 1] * size)
-        gx = int(u[k + 2] * size)
-        gy = int(u[k + 3] * size)
+        ok = candidate(u, k, size, occ, min_dist, out)
         k += 4
-        if occ[sy, sx] or occ[gy, gx] or (sx == gx and sy == gy):
+        if not ok:
             continue
-        if (sx - gx) ** 2 + (sy - gy) ** 2 < min_dist * min_dist - 1e-9:  # exact at (size-1)*sqrt(2)
-            continue
-        cost = search_kernel(occ, sx, sy, gx, gy, rule, complete, g, parent, closed, kf, kg, ks, knode)
-        if not cost < np.inf:
-            status = 2
-            continue
-        out[0] = sx
-        out[1] = sy
-        out[2] = gx
-        out[3] = gy
-        return 0
+        cost = search_kernel(occ, out[0], out[1], out[2], out[3], rule, complete, g, parent, closed, kf, kg, ks, knode)
+        if cost < np.inf:
+            return 0
+        status = 2
     return status
 
 

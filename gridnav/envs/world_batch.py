@@ -4,12 +4,12 @@ tables, written into slots of stacked arrays.
 The same world as :func:`gridnav.envs.worlds.env_world` and the same tables as
 :func:`gridnav.envs.worlds.world_tables`, bit for bit (tested): the stream is the numba port of
 ``SeedSequence(world_seed, spawn_key=(ENV_STREAM, k))`` + PCG64 (:mod:`gridnav._rng`), the
-attempts are those of :func:`gridnav.world.generate_world` on the world builder
-:func:`gridnav.world.build_world` (the dataset kernel's), and the tables come from the expert's
-optimal-move rule and the grid ray caster, with the cost-to-go of
-:func:`gridnav.expert.distance_kernel`.
+attempts are those of :func:`gridnav.world.generate_world` (the layout and candidates of
+:func:`gridnav.world.build_world`, the dataset kernel's), a candidate's connectivity read from
+the cost-to-go of :func:`gridnav.expert.distance_kernel` instead of an A* search, and the
+tables come from the expert's optimal-move rule and the grid ray caster.
 
-A 20x20 world takes ~7 us and its distance field ~10 us (the heap Dijkstra of
+A 20x20 world takes ~3 us and its distance field ~11 us (the heap Dijkstra of
 :func:`gridnav.expert.distance_field` ~33 us); the vector environment then reads the sensors
 and the optimal moves of the cells its agents stand on (the same functions, per step) instead
 of tabulating every cell (~55 us more), which a pool (``tables=True``) still does.
@@ -20,25 +20,50 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .._rng import entropy_words, pcg64_keyed
+from .._rng import entropy_words, fill_random, pcg64_keyed
 from ..errors import WorldGenerationError
-from ..expert import Workspace, mask_field, distance_kernel
+from ..expert import distance_kernel, mask_field
 from ..sensors import ray_counts, ray_readings, ray_vectors
 from ..streams import ENV_STREAM
-from ..world import WorldConfig, build_from_stream, failure_message, kernel_args
+from ..world import PAIR_CANDIDATES, WorldConfig, candidate, failure_message, kernel_args, layout
 
 _ENV_STREAM = np.uint64(ENV_STREAM)
 
 
 @njit(cache=True)
 def _draw_world(root, k, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts, block, occ, sg,
-                g, parent, closed, kf, kg, ks, knode, fail):
-    """World ``k`` into ``occ`` and ``sg = [sx, sy, gx, gy]``: the attempts of
-    ``generate_world(config, env_rng(seed, k))`` (``root = entropy_words(seed)``). False when
-    every attempt failed (``fail[1], fail[2]``: attempts failing the distance / connectivity
-    constraint)."""
-    return build_from_stream(pcg64_keyed(root, _ENV_STREAM, k), block, max_attempts, size, prob, walls, wmin, wmax,
-                             min_dist, rule, False, occ, sg, g, parent, closed, kf, kg, ks, knode, fail)
+                dist, reach, stack, moves, cx, cy, fail):
+    """World ``k`` into ``occ`` and ``sg = [sx, sy, gx, gy]``, its cost-to-go into ``dist`` and
+    ``reach``: the attempts of ``generate_world(config, env_rng(seed, k))`` (``root =
+    entropy_words(seed)``; :func:`gridnav.world.build_from_stream`'s loop over
+    :func:`gridnav.world.layout` and :func:`gridnav.world.candidate`), with a candidate's
+    connectivity read from its goal's cost-to-go field (reachable from the start under the
+    rule, as the A* search finds it), which the env needs anyway: the same world, without the
+    search (5.5 us of a world's 19). False when every attempt failed (``fail[1], fail[2]``:
+    attempts failing the distance / connectivity constraint)."""
+    st = pcg64_keyed(root, _ENV_STREAM, k)
+    far = 0
+    link = 0
+    for _ in range(max_attempts):
+        fill_random(st, block)
+        j = layout(block, size, prob, walls, wmin, wmax, occ)
+        far_only = True
+        for _ in range(PAIR_CANDIDATES):
+            ok = candidate(block, j, size, occ, min_dist, sg)
+            j += 4
+            if not ok:
+                continue
+            distance_kernel(occ, sg[2], sg[3], rule, dist, reach, stack, moves, cx, cy)
+            if reach[sg[1] * size + sg[0]]:
+                return True
+            far_only = False
+        if far_only:
+            far += 1
+        else:
+            link += 1
+    fail[1] = far
+    fail[2] = link
+    return False
 
 
 @njit(cache=True, inline="always")
@@ -76,21 +101,20 @@ def _cell_tables(occ, rule, vx, vy, g, reach, moves, sens, xs, ys, readings):
 @njit(cache=True)
 def _build_kernel(root, keys, slots, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
                   tables, vx, vy, occ, dist, reach, moves, sens, start, goal, fail, block, sg,
-                  g, parent, closed, kf, kg, ks, knode, stack, legal_moves, cx, cy, xs, ys, readings):
+                  stack, legal_moves, cx, cy, xs, ys, readings):
     """World ``keys[j]`` and its cost-to-go (``dist``, ``reach``: flat [slot, c]) into slot
     ``slots[j]`` for every j, with ``tables`` also ``moves`` and ``sens``; stops at the first
     world that cannot be generated (``fail[0] = j``)."""
     for j in range(keys.shape[0]):
         s = slots[j]
         if not _draw_world(root, keys[j], size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                           block, occ[s], sg, g, parent, closed, kf, kg, ks, knode, fail):
+                           block, occ[s], sg, dist[s], reach[s], stack, legal_moves, cx, cy, fail):
             fail[0] = j
             return
         start[s, 0] = sg[0]
         start[s, 1] = sg[1]
         goal[s, 0] = sg[2]
         goal[s, 1] = sg[3]
-        distance_kernel(occ[s], sg[2], sg[3], rule, dist[s], reach[s], stack, legal_moves, cx, cy)
         if tables:
             _cell_tables(occ[s], rule, vx, vy, dist[s], reach[s], moves[s], sens[s], xs, ys, readings)
 
@@ -123,11 +147,11 @@ class WorldSlots:
         self.goal = np.zeros((n, 2), dtype=np.int64)
         self._root = entropy_words(world_seed)
         self._args = kernel_args(config) + (config.max_attempts, self.tables, *ray_arrays(rays))
-        ws = Workspace(s * s)
-        self._scratch = (np.empty(config.block_size), np.empty(4, dtype=np.int64), *ws.arrays(),
-                         np.empty((3, 8 * s * s + 1), dtype=np.int64),
-                         np.empty(s * s, dtype=np.int64), np.tile(np.arange(s), s), np.repeat(np.arange(s), s),
-                         ws.path_x, ws.path_y, np.empty((s * s, rays), dtype=self.sensors.dtype))
+        c = s * s
+        self._scratch = (np.empty(config.block_size), np.empty(4, dtype=np.int64),
+                         np.empty((3, 8 * c + 1), dtype=np.int64),
+                         np.empty(c, dtype=np.int64), np.tile(np.arange(s), s), np.repeat(np.arange(s), s),
+                         np.empty(c, dtype=np.int64), np.empty(c, dtype=np.int64), np.empty((c, rays), dtype=self.sensors.dtype))
 
     def build(self, keys, slots) -> None:
         """Write world ``keys[j]`` (an environment world index) into slot ``slots[j]``;
