@@ -394,13 +394,17 @@ def summarize(episodes: Sequence[Episode], n_boot: int = 1000, seed: int = 0) ->
     return summarize_table(episode_table(episodes), n_boot, seed)
 
 
+MAX_BOOT = 1_000_000
+"""The most bootstrap resamples :func:`summarize` draws."""
 BOOT_BLOCK = 4_000_000
 """Bootstrap draws held at once (resampled indices, int64: 32 MB)."""
 
 
 def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
     """:func:`summarize` from an :func:`episode_table` (9 floats per episode): the bootstrap is
-    drawn in blocks of resamples, with the same draws as one (n_boot, n) array."""
+    drawn in blocks of resamples, with the same draws as one (n_boot, n) array; ``n_boot`` 0:
+    no intervals (NaN)."""
+    n_boot = check_int("n_boot", n_boot, 0, MAX_BOOT)
     n = len(t["success"])
     out: dict = {"episodes": n}
     rng = np.random.default_rng(seed)
@@ -414,7 +418,7 @@ def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0)
     for name, col in METRICS.items():
         v = t[col]
         out[name] = float(v.mean()) if n else math.nan
-        b = boots[name] if n else np.array([math.nan])
+        b = boots[name] if n and n_boot else np.array([math.nan])
         out[name + "_ci"] = [float(np.percentile(b, 2.5)), float(np.percentile(b, 97.5))]
     buckets = {}
     dev = t["deviation"]

@@ -292,3 +292,13 @@ def test_noisy_physics_sensors_are_reproducible():
     a, b = (run_episodes(ExpertPolicy(), worlds, config) for _ in range(2))
     assert all(np.array_equal(np.array(x.sensors), np.array(y.sensors)) for x, y in zip(a, b))
     assert any(not np.allclose(np.array(x.sensors), np.rint(np.array(x.sensors))) for x in a)
+
+
+def test_summarize_without_bootstrap_gives_nan_intervals_and_refuses_bad_counts():
+    eps = run_episodes(ExpertPolicy(), eval_worlds(WorldConfig(), 4, 0))
+    s = summarize(eps, n_boot=0)
+    assert s["success_rate"] == 1.0 and all(math.isnan(v) for v in s["success_rate_ci"])
+    assert summarize(eps, n_boot=50)["success_rate_ci"] == [1.0, 1.0]
+    for bad in (-1, 10**7, 2.5, "10"):
+        with pytest.raises(ConfigError, match="n_boot"):
+            summarize(eps, n_boot=bad)
