@@ -227,3 +227,166 @@ def test_the_untampered_gru_folder_loads_and_scores(gru, tmp_path):
 
     assert load_gru(gru).config.hidden == 8
     assert main(["evaluate", "--policy", str(gru), "--worlds", "3", "--json", str(tmp_path / "e.json")]) == 0
+
+
+# ----------------------------------------------------------------------------- output ownership: demo, reproduce
+
+def _tree(root) -> dict:
+    """Every file under ``root`` (relative path -> bytes): what a refused or failed run must leave as it was."""
+    from pathlib import Path
+
+    root = Path(root)
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _left_over(parent) -> list[str]:
+    """Staging folders or old copies left beside an output (``.NAME.PID.XXXXXXXX.part``)."""
+    return sorted(p.name for p in parent.iterdir() if p.name.endswith(".part"))
+
+
+OCCUPIED = {  # id -> what an --out folder already holds
+    "another-demo": {"results.md": "| expert (grid) |", "models/rf-free/manifest.json": "{}"},
+    "a-model": {"manifest.json": "{}", "model.skops": "x"},
+    "a-dataset": {"d.parquet": "PAR1"},
+    "a-hidden-file": {".notes": "mine"},
+}
+
+
+def _fill(folder, files: dict):
+    for name, text in files.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+    return folder
+
+
+DEMO = ["demo", "--runs", 30, "--seed", 1, "--worlds", 4, "--episodes", 1, "--models", "nb"]
+
+
+@pytest.mark.parametrize("case", OCCUPIED, ids=list(OCCUPIED))
+def test_demo_refuses_a_folder_that_holds_files(tmp_path, capsys, case):
+    """`demo --out D` owns D: a D holding anything (another run, a model, a dataset) is refused
+    in one line before any work, D unchanged."""
+    out = _fill(tmp_path / "D", OCCUPIED[case])
+    before = _tree(out)
+    refused(capsys, DEMO + ["--out", out], ["--out", "already holds files", "--force"], [out])
+    assert _tree(out) == before and _left_over(tmp_path) == []
+
+
+def test_demo_force_replaces_the_folder_whole(tmp_path, capsys):
+    from gridnav.app.cli import main
+
+    out = _fill(tmp_path / "D", OCCUPIED["a-model"])
+    assert main([str(a) for a in DEMO + ["--out", out, "--force"]]) == 0
+    stdout = capsys.readouterr().out
+    assert not (out / "manifest.json").exists() and not (out / "model.skops").exists()
+    assert (out / "results.md").is_file() and (out / "models" / "nb-free" / "manifest.json").is_file()
+    assert f"  {out / 'results.md'}" in stdout and ".part" not in stdout  # the committed paths are printed
+    assert _left_over(tmp_path) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["D"]
+
+
+@pytest.mark.parametrize("forced", [False, True], ids=["new-folder", "forced-over-old"])
+def test_an_interrupted_demo_leaves_nothing_that_loads(tmp_path, capsys, monkeypatch, forced):
+    """Interrupted after its datasets and models were written: exit 130, nothing at --out (or,
+    forced, the old folder exactly as it was), no staging folder left."""
+    from gridnav.app import demo
+    from gridnav.app.cli import main
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(demo, "_fidelity", interrupted)
+    out = _fill(tmp_path / "D", OCCUPIED["another-demo"]) if forced else tmp_path / "D"
+    before = _tree(out) if forced else None
+    assert main([str(a) for a in DEMO + ["--out", out] + (["--force"] if forced else [])]) == 130
+    assert (_tree(out) == before) if forced else not out.exists()
+    assert _left_over(tmp_path) == []
+
+
+REPRODUCE = ["reproduce", "table3", "--models", "nb", "--runs", 40, "--workers", 1]
+
+
+@pytest.mark.parametrize("case", [c for c in OCCUPIED if c != "another-demo"] + ["a-demo-result"])
+def test_reproduce_refuses_a_folder_of_another_kind(tmp_path, capsys, case):
+    """`reproduce --out` holds only the tables' files (and other reports' folders): a model, a
+    dataset or anyone's file there is refused in one line before any work, unless --force."""
+    out = _fill(tmp_path / "R", OCCUPIED.get(case, {"results.md": "demo"}))
+    before = _tree(out)
+    refused(capsys, REPRODUCE + ["--out", out, "--data-dir", tmp_path / "data"],
+            ["--out", "not this report's", "--force"], [out])
+    assert _tree(out) == before and not (tmp_path / "data").exists()
+
+
+def test_reproduce_keeps_other_reports_folders_merges_its_own_and_force_replaces_whole(tmp_path, capsys):
+    from gridnav.app.cli import main
+    from gridnav.experiments.reproduce import REPORT_FILES
+
+    out = _fill(tmp_path / "R", {"eda/eda.md": "an EDA report", "table4.md": "an earlier table 4"})
+    argv = [str(a) for a in REPRODUCE + ["--out", out, "--data-dir", tmp_path / "data"]]
+    assert main(argv) == 0  # the documented layout: reports/ with reports/eda/ inside
+    assert (out / "eda" / "eda.md").read_text() == "an EDA report" and (out / "table4.md").is_file()
+    assert {p.name for p in out.iterdir()} == {"eda", "table4.md", "table3.md", "table3.csv", "table3.json", "table3.png"}
+    assert main(argv) == 0  # a re-run over its own files
+    (out / "model.skops").write_text("x")
+    assert main(argv + ["--force"]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == sorted(f for f in REPORT_FILES if f.startswith("table3"))
+    assert _left_over(tmp_path) == []
+
+
+@pytest.mark.parametrize("forced", [False, True], ids=["over-its-own-report", "forced-over-another-kind"])
+def test_an_interrupted_reproduce_changes_nothing(tmp_path, capsys, monkeypatch, forced):
+    """Interrupted while its report is written: exit 130, the folder exactly as it was (the
+    earlier report, not half of a new one mixed in), nothing staged left."""
+    from gridnav.app.cli import main
+    from gridnav.experiments import table3
+
+    out = _fill(tmp_path / "R", {"table3.md": "old", "table3.json": "{}"} | ({"manifest.json": "{}"} if forced else {}))
+    before = _tree(out)
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(table3, "table3_chart", interrupted)  # after table3.json, before table3.md
+    argv = REPRODUCE + ["--out", out, "--data-dir", tmp_path / "data"] + (["--force"] if forced else [])
+    assert main([str(a) for a in argv]) == 130
+    assert _tree(out) == before and _left_over(tmp_path) == [] and _left_over(out) == []
+
+
+# ----------------------------------------------------------------------------- issue 25's examples not covered elsewhere
+
+@pytest.fixture(scope="module")
+def classifier(tmp_path_factory):
+    """A valid classifier model folder (nb on dist+dir) and a small dataset to score."""
+    from gridnav.dataset import DatasetConfig, generate_dataset, save_dataset
+    from gridnav.features import feature_matrix
+    from gridnav.models import fit_model, make_model, save_model
+
+    root = tmp_path_factory.mktemp("clf")
+    df = generate_dataset(DatasetConfig(runs=20, seed=2))
+    save_dataset(df, root / "d.parquet")
+    save_model(fit_model(make_model("nb"), feature_matrix(df, "dist+dir"), df["action"].to_numpy()), root / "nb",
+               "dist+dir")
+    return root
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[1, 2, 3]", ["manifest.json"]),
+    ("{\"a\":" * 100_000 + "1" + "}" * 100_000, ["manifest.json", "nested deeper"]),
+    ("[" * 100_000 + "]" * 100_000, ["manifest.json", "nested deeper"]),
+], ids=["a-json-list", "an-object-nested-100k-deep", "a-list-nested-100k-deep"])
+def test_a_classifier_manifest_that_is_a_list_or_nested_100k_deep_is_one_line(classifier, tmp_path, capsys,
+                                                                             text, words):
+    """Issue 25: a manifest that is a JSON list gave AttributeError, one nested 100k deep a RecursionError."""
+    folder = tmp_path / "nb"
+    shutil.copytree(classifier / "nb", folder)
+    (folder / "manifest.json").write_text(text)
+    refused(capsys, ["score", "--model", folder, "--data", classifier / "d.parquet"], words, [folder, classifier])
+
+
+@pytest.mark.parametrize("value", ["1e-300", "0", "-1", "nan"])
+def test_fidelity_dt_below_its_stated_range_is_one_line(tmp_path, capsys, value):
+    """Issue 25: `fidelity --dt 1e-300` (its range then (0, 10]) ran without bound; dt >= 10^-4 now."""
+    out = tmp_path / "f"
+    line = refused(capsys, ["fidelity", "--preset", "paper-3k", "--runs", 5, "--dt", value, "--out", out], ["--dt"],
+                   [], [out])
+    assert "0.0001" in line or "1e-04" in line, line

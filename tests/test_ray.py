@@ -284,3 +284,184 @@ def test_rl_through_ray_equals_local(cluster, tmp_path):
     a, b = load_file(here / "policy.safetensors"), load_file(there / "policy.safetensors")
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     assert (here / "curve.json").read_text() == (there / "curve.json").read_text()
+
+
+# ----------------------------------------------------------------------------- results checked; nothing left running
+
+def test_a_malformed_task_result_is_one_executor_error(cluster):
+    """Real Ray tasks that send back what no gridnav job returns: each one ExecutorError line."""
+    _, executor = cluster
+
+    def bad(kind):
+        import numpy as np
+
+        if kind == "object":
+            return object()
+        if kind == "nan":
+            return {"accuracy": np.array([0.5, np.nan])}
+        if kind == "strings":
+            return np.array(["a", "b"])
+        if kind == "deep":
+            v = []
+            for _ in range(100):
+                v = [v]
+            return v
+        return kind
+
+    assert list(executor.imap(bad, ["fine"])) == ["fine"]
+    for kind, words in (("object", "builtins.object"), ("nan", "NaN"), ("strings", "dtype <U1"), ("deep", "deep")):
+        with pytest.raises(ExecutorError) as info:
+            list(executor.imap(bad, [kind]))
+        message = str(info.value)
+        assert message.startswith("a Ray task (") and "malformed result" in message and words in message, message
+        assert "\n" not in message
+
+
+@pytest.mark.parametrize("corruption, words", [
+    ("float-sensor", "column 'sensor_0' is float64, not int16"),
+    ("nan-distance", "column 'distance_to_goal' holds NaN"),
+    ("foreign-run", "run_id outside 0.."),
+    ("extra-column", "column 'junk' unknown"),
+    ("not-a-frame", "not a DataFrame"),
+])
+def test_a_dataset_chunk_malformed_by_its_task_is_one_line_exit_2_and_no_file(cluster, tmp_path, capsys,
+                                                                             monkeypatch, corruption, words):
+    """`generate --ray`: a chunk that comes back wrong (its dtypes, values, runs or type) is one
+    line, exit 2, no file: checked as a dataset file's columns are, before it is written."""
+    import gridnav.dataset as dataset
+    from gridnav.app.cli import main
+    from gridnav.parallel.ray_executor import RESULT_CHECKS
+
+    real = dataset._chunk_job
+
+    def corrupt(job):  # a closure: Ray ships it by value, so the task runs this very code
+        df = real(job)
+        if corruption == "float-sensor":
+            df["sensor_0"] = df["sensor_0"].astype("float64")
+        elif corruption == "nan-distance":
+            df.loc[0, "distance_to_goal"] = float("nan")
+        elif corruption == "foreign-run":
+            df["run_id"] = df["run_id"] + 10**6
+        elif corruption == "extra-column":
+            df["junk"] = 1
+        else:
+            return df.to_dict()
+        return df
+
+    monkeypatch.setattr(dataset, "_chunk_job", corrupt)
+    monkeypatch.setitem(RESULT_CHECKS, f"{corrupt.__module__}.{corrupt.__qualname__}",
+                        RESULT_CHECKS["gridnav.dataset._chunk_job"])
+    address, _ = cluster
+    out = tmp_path / "d.parquet"
+    assert main(["generate", "--runs", "40", "--seed", "1", "--out", str(out), "--ray", address]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("gridnav: error: a Ray task (") and words in err, err
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []
+
+
+def _ray_run_with_tasks_running(tmp_path):
+    """A `generate --ray local` run in its own session, once its Ray tasks run: (process, the
+    ids and start times of its descendants, its Ray session folder)."""
+    import time
+
+    out = tmp_path / "d.parquet"
+    proc = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", "generate", "--runs", "400000", "--workers", "2",
+                             "--out", str(out), "--ray", "local"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, start_new_session=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        tree = _descendants(proc.pid)
+        if any(name == "ray::_chunk_job" for _, _, name, _ in tree):
+            time.sleep(0.5)  # both CPUs at work
+            tree = _descendants(proc.pid)
+            session = next(s for _, _, _, cmd in tree for s in [_session_of(cmd)] if s)
+            return proc, tree, session
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    proc.kill()
+    raise AssertionError("Ray's tasks never started")
+
+
+def _stat(pid: int):
+    """(start time, state) of a process from /proc, None once it is gone."""
+    try:
+        data = Path(f"/proc/{pid}/stat").read_bytes()
+    except OSError:
+        return None
+    fields = data[data.rindex(b")") + 2:].split()
+    return fields[19], fields[0].decode()
+
+
+def _descendants(pid: int) -> list[tuple[int, bytes, str, str]]:
+    """(pid, start time, name, command line) of every descendant of ``pid``."""
+    out, stack = [], [pid]
+    while stack:
+        p = stack.pop()
+        for f in Path(f"/proc/{p}/task").glob("*/children"):
+            try:
+                kids = [int(c) for c in f.read_text().split()]
+            except OSError:
+                continue
+            for c in kids:
+                st = _stat(c)
+                try:
+                    name = Path(f"/proc/{c}/comm").read_text().strip()
+                    cmd = Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                except OSError:
+                    continue
+                if st:
+                    out.append((c, st[0], cmd.split(" ")[0] if cmd.startswith("ray::") else name, cmd))
+                    stack.append(c)
+    return out
+
+
+def _session_of(cmd: str) -> str | None:
+    import re
+
+    m = re.search(r"(/[^ =]*/session_[0-9_-]+)", cmd)
+    return m.group(1) if m else None
+
+
+def _alive(tree, session: str) -> list[str]:
+    """The processes of ``tree`` still running (same pid, same start time, not a zombie), and any
+    process on the machine whose command line names the Ray session."""
+    left = [f"{pid} {name}" for pid, start, name, _ in tree if (_stat(pid) or (None, "Z"))[0] == start
+            and _stat(pid)[1] not in "ZX"]
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            st = _stat(int(d.name))
+            if session in cmd and st and st[1] not in "ZX":
+                left.append(f"{d.name} {cmd[:60]}")
+    return sorted(set(left))
+
+
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM"])
+def test_a_ray_local_run_leaves_no_ray_process_however_it_ends(tmp_path, sig):
+    """`kill -9` of a `--ray local` run mid-work: within 10 s no process of its Ray session is
+    left (Ray's own agents used to linger 30-90 s); SIGTERM: exit 130 in well under 2 s (Ray's
+    graceful shutdown took 1.6-2.4 s), one line, and nothing left either."""
+    import signal
+    import time
+
+    proc, tree, session = _ray_run_with_tasks_running(tmp_path)
+    names = {name for _, _, name, _ in tree}
+    assert {"raylet", "gcs_server", "ray::_chunk_job"} <= names, names
+    t0 = time.monotonic()
+    os.kill(proc.pid, getattr(signal, sig))
+    rc = proc.wait(30)
+    exit_seconds = time.monotonic() - t0
+    deadline = t0 + 10
+    while _alive(tree, session) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _alive(tree, session) == []
+    err = proc.stderr.read().decode()
+    if sig == "SIGKILL":
+        assert rc == -9
+    else:
+        assert rc == 130 and exit_seconds < 1.5, (rc, exit_seconds, err)
+        assert err.splitlines() == ["gridnav: interrupted"], err
+    assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == []

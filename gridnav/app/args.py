@@ -168,8 +168,10 @@ def executor_from_args(args):
     executor = connect_ray(address, num_cpus=getattr(args, "workers", None) if address == "local" else None)
     try:
         yield executor
-    finally:
-        executor.close()
+    except BaseException:  # an interrupt or an error: leave Ray at once (its graceful shutdown takes seconds)
+        executor.close(abort=True)
+        raise
+    executor.close()
 
 
 def register_backends() -> None:
@@ -213,14 +215,19 @@ def check_run_folder(path: Path, force: bool, flag: str = "--out", inputs=()) ->
                          "empty folder, or --force to replace it whole")
 
 
-def check_report_folder(path: Path, own: tuple[str, ...], force: bool, flag: str = "--out", inputs=()) -> bool:
+def check_report_folder(path: Path, own: tuple[str, ...], force: bool, flag: str = "--out", inputs=(),
+                        subfolders: bool = False) -> bool:
     """Refuse a report's output folder that holds anything but that report's own files
     (``own``: another kind of output, such as a model or a dataset, would be mixed with it),
     unless ``force``; True when the command must then replace the folder whole (a re-run over
-    the report's own files replaces them together). Also :func:`check_out_folder`'s checks."""
+    the report's own files replaces them together). ``subfolders``: folders inside it are not
+    counted (``reports/`` holds the tables and, by the documented layout, other reports in
+    ``reports/eda/`` and the like; a folder does not make ``path`` load as something else).
+    Also :func:`check_out_folder`'s checks."""
     check_out_folder(path, flag, inputs)
     staging = lambda name: name.startswith(".files.") and name.endswith(".part")  # noqa: E731 (file_set's)
-    foreign = sorted(e.name for e in path.iterdir() if e.name not in own and not staging(e.name)) if path.is_dir() else []
+    skip = lambda e: e.name in own or staging(e.name) or (subfolders and e.is_dir() and not e.is_symlink())  # noqa: E731
+    foreign = sorted(e.name for e in path.iterdir() if not skip(e)) if path.is_dir() else []
     if foreign and not force:
         raise UsageError(f"{flag}: {str(path)!r} holds {foreign[0]!r}, which is not this report's; give a new "
                          "folder, or --force to replace it whole")

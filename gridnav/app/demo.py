@@ -10,7 +10,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from .args import check_out_folder, dataset_config_from_args, int_in, model_seed, register_backends, runs, worlds
+from .args import check_run_folder, dataset_config_from_args, int_in, model_seed, register_backends, runs, worlds
 from .reports import demo_results, describe_dataset, results_tables
 
 
@@ -22,33 +22,48 @@ def parser_demo(sub):
     p.add_argument("--worlds", type=worlds, default=300, help="evaluation worlds per backend")
     p.add_argument("--episodes", type=int_in(1, 1000), default=3, help="episodes in the recording and the video")
     p.add_argument("--seed", type=model_seed, default=0)
-    p.add_argument("--out", type=Path, default=Path("runs/demo"))
+    p.add_argument("--out", type=Path, default=Path("runs/demo"),
+                   help="run folder (default runs/demo); it must be new or empty")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that holds files (replaced whole "
+                   "when the demo has finished)")
 
 
 def cmd_demo(args) -> int:
-    """The demo's stages in order; each prints one line stamped with the seconds since the start."""
+    """The demo's stages in order; each prints one line stamped with the seconds since the start.
+
+    The demo owns ``--out``: it is written into a hidden staging folder beside it that replaces
+    it whole at the end (:func:`gridnav.files.atomic_folder`), so an interrupted or failed demo
+    leaves nothing there; paths are printed as they will be once it is in place."""
+    from ..files import atomic_folder
     from ..models import check_model_name
 
     register_backends()
-    check_out_folder(args.out)
+    check_run_folder(args.out, args.force)
     names = [check_model_name(m.strip()) for m in args.models.split(",") if m.strip()]
     t_start = time.perf_counter()
     base = dataset_config_from_args(args)
-    out, files = args.out, []
+    files = []
 
     def stage(text):
         print(f"[{time.perf_counter() - t_start:6.1f} s] {text}", flush=True)
 
-    data = _datasets(base, args.preset, out, files, stage)
-    results, policies = _closed_loop(base, data, names, args.worlds, args.seed, out, files, stage)
-    _fidelity(base, args.seed, out, files, stage)
-    _recording(base, policies, names, args.episodes, args.seed, out, files, stage)
-    _results(results, out, files)
+    with atomic_folder(args.out) as out:
+        shown = lambda path: args.out / Path(path).relative_to(out)  # noqa: E731 - the path once committed
+        data = _datasets(base, args.preset, out, files, stage, shown)
+        results, policies = _closed_loop(base, data, names, args.worlds, args.seed, out, files, stage)
+        _fidelity(base, args.seed, out, files, stage)
+        _recording(base, policies, names, args.episodes, args.seed, out, files, stage)
+        _results(results, out, files)
+        files = [shown(f) for f in files]
+    print("\nfiles:")
+    for f in files:
+        print(f"  {f}")
+    print(f"open the recording with: rerun {args.out / 'demo.rrd'}")
     stage("done")
     return 0
 
 
-def _datasets(base, preset: str, out: Path, files: list, stage) -> dict:
+def _datasets(base, preset: str, out: Path, files: list, stage, shown) -> dict:
     """1. data: the paper's rule for the grid, no-corner-cut labels for the physics world."""
     from ..dataset import load_dataset, rebuild_world, write_dataset
     from ..expert import astar
@@ -59,7 +74,7 @@ def _datasets(base, preset: str, out: Path, files: list, stage) -> dict:
         path, rows = write_dataset(config, out / f"{preset}-{rule}.parquet")
         data[rule] = load_dataset(path)
         files.append(path)
-        stage(f"dataset {rule}: {config.runs} runs, {rows} rows -> {path}")
+        stage(f"dataset {rule}: {config.runs} runs, {rows} rows -> {shown(path)}")
     print(describe_dataset(data["free"]))
     world = rebuild_world(base, 0)
     print("run 0 with the expert's path (S start, G goal, * path, # blocked; north up):")
@@ -133,13 +148,9 @@ def _recording(base, policies: dict, names: list, episodes: int, seed: int, out:
 
 
 def _results(results: dict, out: Path, files: list) -> None:
-    """The tables on the terminal and in results.md, then the list of files written."""
+    """The tables on the terminal and in results.md."""
     from ..files import write_text_atomic
 
     print("\n" + results_tables(results))
     write_text_atomic(out / "results.md", demo_results(results))
     files.append(out / "results.md")
-    print("\nfiles:")
-    for f in files:
-        print(f"  {f}")
-    print(f"open the recording with: rerun {out / 'demo.rrd'}")

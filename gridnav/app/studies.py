@@ -172,7 +172,9 @@ def cmd_fidelity(args) -> int:
 def parser_reproduce(sub):
     p = sub.add_parser("reproduce", help="the paper's Table 3 or Table 4: paper, ours, difference")
     p.add_argument("table", help="table3 or table4")
-    p.add_argument("--out", type=Path, default=Path("reports"), help="report folder (default reports/)")
+    p.add_argument("--out", type=Path, default=Path("reports"),
+                   help="report folder (default reports/): only the tables' files, other reports' folders beside them")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that holds other files")
     p.add_argument("--data-dir", type=Path, default=Path("data"), help="dataset cache (default data/)")
     p.add_argument("--split", help="row (the paper's protocol, default), world (the honest table) or both; "
                                    "a later run merges into the same report")
@@ -194,8 +196,8 @@ def cmd_reproduce(args) -> int:
     if split not in ("row", "world", "both"):
         raise UsageError(f"--split: {split!r} is not row, world or both")
     splits = ("row", "world") if split == "both" else (split,)
-    for flag, path in (("--out", args.out), ("--data-dir", args.data_dir)):
-        check_out_folder(path, flag)
+    replace_whole = check_report_folder(args.out, rp.REPORT_FILES, args.force, subfolders=True)
+    check_out_folder(args.data_dir, "--data-dir")
     if args.models and args.table == "table4":
         raise UsageError("--models: only with table3 (table4 is the MLP)")
     if args.overfit_check and args.table != "table4":
@@ -215,9 +217,11 @@ def cmd_reproduce(args) -> int:
         else:
             result = rp.run_table4(args.data_dir, splits, args.seed, args.workers, runs=args.runs,
                                    overfit_check=args.overfit_check, progress=progress, executor=executor)
-    written = (rp.write_table3 if args.table == "table3" else rp.write_table4)(result, args.out)
-    print(written["paths"]["md"].read_text())
-    print(f"{args.table}: {result['wall_seconds']:.0f} s -> " + ", ".join(str(p) for p in written["paths"].values()))
+    with _report_place(args.out, replace_whole) as where:
+        written = (rp.write_table3 if args.table == "table3" else rp.write_table4)(result, where)
+    paths = [args.out / p.name for p in written["paths"].values()]
+    print((args.out / written["paths"]["md"].name).read_text())
+    print(f"{args.table}: {result['wall_seconds']:.0f} s -> " + ", ".join(str(p) for p in paths))
     return 0
 
 

@@ -20,7 +20,11 @@ from .table3 import run_table3, table3_chart, table3_markdown, table3_rows, writ
 from .table4 import (OVERFIT_CHECK, run_table4, table4_chart, table4_checks, table4_markdown, table4_noise,
                      write_table4)
 
-__all__ = ["MODEL_NAMES", "PAPER_NAMES", "SCALED", "check_model_name", "ProgressFn", "cached_dataset", "run_jobs",
+REPORT_FILES = tuple(f"table{t}.{ext}" for t in (3, 4) for ext in ("md", "csv", "json", "png"))
+"""The files of the reproduction's report folder (:func:`write_table3` and :func:`write_table4`
+write their table's four together; both tables share the folder)."""
+
+__all__ = ["REPORT_FILES", "MODEL_NAMES", "PAPER_NAMES", "SCALED", "check_model_name", "ProgressFn", "cached_dataset", "run_jobs",
            "tie_statistics", "Column", "PAPER_ROWS", "PAPER_TABLE3", "PAPER_TABLE4", "SEED", "TABLE3_COLUMNS",
            "TABLE4_COLUMN", "TOLERANCE", "merge_results", "run_table3", "table3_chart", "table3_markdown",
            "table3_rows", "write_table3", "OVERFIT_CHECK", "run_table4", "table4_chart", "table4_checks",
