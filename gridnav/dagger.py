@@ -6,6 +6,12 @@ episodes). Iteration i >= 1 rolls out the mixture "expert with probability beta_
 learner" in the training worlds, labels every visited state with the expert's move, aggregates
 and refits. Each iteration's learner is scored in fresh evaluation worlds (:mod:`gridnav.evaluate`).
 
+On a map (``train.map``, :class:`gridnav.dataset.DatasetMap` with the map attached) the training
+worlds are the dataset's runs, start and goal drawn on the map from the run streams, and the
+evaluation worlds are drawn on the same map from the evaluation streams (:func:`gridnav.evaluate.eval_rng`),
+as random evaluation worlds are: the two streams never meet. Only a learner with
+:attr:`Learner.runs_on_maps` (the classifiers on dataset rows) runs there.
+
 One diagonal rule decides every label: :attr:`DaggerConfig.rule`, the evaluation expert's rule
 (``eval.expert_rule``). The iteration-0 dataset is generated under ``train.world.diagonal``, so a
 config whose two rules differ is refused (ConfigError) instead of mixing labels of two experts.
@@ -23,10 +29,10 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from .dataset import DTYPES, DatasetConfig, columns, dtypes, generate_dataset, rebuild_world
+from .dataset import DTYPES, DatasetConfig, columns, dtypes, generate_dataset, map_worlds, rebuild_worlds
 from .directions import closest_to_bearing
 from .errors import ConfigError
-from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, evaluate, run_episodes, summarize
+from .evaluate import EvalConfig, ExpertPolicy, ModelPolicy, Policy, eval_rng, evaluate, run_episodes, summarize
 from .expert import optimal_moves
 from .features import feature_matrix
 from .models import fit_model
@@ -177,8 +183,7 @@ def label_rows(world, run_id: int, cells, sensors, rule: str) -> pd.DataFrame:
 def full_coverage_dataset(config: DatasetConfig) -> pd.DataFrame:
     """Every free cell of every training world that can reach the goal, labelled by the expert."""
     frames = []
-    for r in range(config.runs):
-        w = rebuild_world(config, r)
+    for r, w in enumerate(rebuild_worlds(config, range(config.runs))):
         ys, xs = np.nonzero(~w.occupancy)
         cells = np.column_stack([xs, ys])
         frames.append(label_rows(w, r, cells, grid_sensors(w.occupancy, cells, config.rays), config.world.diagonal))
@@ -208,6 +213,8 @@ class Learner:
     logs_episodes = False
     """True: it learns from :class:`EpisodeLog` s, which its rollouts fill in this process (so
     no executor can run them)."""
+    runs_on_maps = False
+    """True: :func:`dagger` may train it on a map's worlds (``config.train.map``)."""
 
     def expert(self) -> Policy:
         """A fresh labelling expert."""
@@ -241,6 +248,8 @@ class Learner:
 class DatasetLearner(Learner):
     """A classifier of :mod:`gridnav.models` on a feature set of dataset rows: iteration 0 is
     ``config.train`` 's A* dataset, each rollout's visited states become rows by :func:`label_rows`."""
+
+    runs_on_maps = True
 
     def __init__(self, make_model: Callable[[], object], features: str):
         self.make_model, self.features, self.name = make_model, features, features
@@ -276,12 +285,18 @@ def dagger(learner: Learner, config: DaggerConfig = DaggerConfig(),
     them all. ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the dataset, rollouts and
     evaluations in chunks of worlds (the fits stay here; the results are the same); a learner
     that logs episodes refuses one. ``worlds`` and ``eval_on`` replace the config's training and
-    evaluation worlds by given lists (hand-made families, as in the tests)."""
+    evaluation worlds by given lists (hand-made families, as in the tests). On a map
+    (``config.train.map``) both default to worlds on the map (module docstring)."""
     if executor is not None and learner.logs_episodes:
         raise ConfigError("executor", type(executor).__name__,
                           f"None: the {learner.name} learner logs its rollouts in this process")
     train = config.train
-    worlds = [rebuild_world(train, r) for r in range(train.runs)] if worlds is None else worlds
+    if train.map is not None and not learner.runs_on_maps:
+        raise ConfigError("learner", learner.name, "a classifier on dataset rows (DatasetLearner) on a map: this "
+                                                   "learner does not run on a map's worlds")
+    worlds = rebuild_worlds(train, range(train.runs)) if worlds is None else worlds
+    if eval_on is None and train.map is not None:  # the evaluation streams, on the map
+        eval_on = map_worlds(train, (eval_rng(config.seed, i) for i in range(config.eval_worlds)))
     scoring = replace(config.eval, rays=train.rays)  # the learner reads the training data's rays
     out, data, model = [], None, None
     for i in range(config.iterations + 1):

@@ -233,6 +233,8 @@ def read_dataset(path: Path, config_type) -> pd.DataFrame:
     size, runs = MAX_SIZE, MAX_RUNS
     if meta is not None:
         size, runs = meta["config"]["world"]["size"], meta["config"]["runs"]
+        if meta["config"].get("map") is not None:  # a map dataset: its grid, bounded by the longer side
+            size = max(meta["config"]["map"]["height"], meta["config"]["map"]["width"])
     out = check_frame(df, where, size, runs)
     if meta is not None:
         want, got = meta["config"].get("rays", 8), sum(str(c).startswith("sensor_") for c in out.columns)

@@ -22,12 +22,20 @@ always one of them). The expert (:data:`EXPERTS`) decides which optimal path a r
 Run ``r`` of a dataset with seed ``s`` draws from
 ``Generator(PCG64(SeedSequence(s).spawn(runs)[r]))``, so the table is the same for any number
 of workers and :func:`rebuild_world` rebuilds any run's world from (config, run_id).
+
+A dataset on a map (:attr:`DatasetConfig.map`, a :class:`DatasetMap`) has the map itself for
+every run's grid and run ``r``'s start and goal drawn on it from the same stream by
+:class:`gridnav.maps.MapSampler`; its metadata records the map (file name, the SHA-256 of the
+occupancy, its shape), never the cells, so rebuilding its worlds needs the map again
+(:func:`with_map`), checked against the record.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
+from functools import partial
 from itertools import tee
 from pathlib import Path
 from typing import Callable, Iterator
@@ -39,16 +47,19 @@ from numba import njit
 from ._version import __version__
 from ._rng import pcg64_seeded
 from .errors import ConfigError, DatasetError, OutputPathError, WorldGenerationError
-from .directions import closest_to_bearing_one
-from .expert import _DX, _DY, Workspace, astar, optimal_mask_at, optimal_moves, trace_path
+from .directions import closest_to_bearing_one, rule_code
+from .expert import (_DX, _DY, Workspace, astar, distance_kernel, optimal_mask_at, optimal_moves, search_kernel,
+                     trace_path)
 from .paper_expert import paper_astar, paper_clean, paper_scratch, paper_search_optimal
 from .datafile import METADATA_KEY, read_dataset
 from .files import AtomicFile, check_out_path, utf8_name
 from .interrupts import check as check_interrupt
+from .maps import MAX_SIDE, GridMap, MapSampler, default_distance, occupancy_sha256
 from .parallel import local_or
+from .portable import atan2_cw
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
-from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int
-from .world import WorldConfig, build_from_stream, failure_message, generate_world, kernel_args
+from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int, check_number
+from .world import GridWorld, WorldConfig, build_from_stream, failure_message, generate_world, kernel_args
 from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; its names stay importable from here)
     COLUMN_RULES, COLUMNS, DTYPES, FLOAT_SENSOR, MAX_SIZE, PAPER_COLUMNS, SENSOR_COLUMNS, ColumnRule, column_rules,
     columns, dtypes, frame_rays,
@@ -60,6 +71,64 @@ EXPERTS: tuple[str, ...] = ("paper", "bearing", "astar-goal")
 LEGACY_EXPERT = "astar-goal"
 """The expert of a dataset whose metadata names none (written before the field existed)."""
 ProgressFn = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class DatasetMap:
+    """The map a dataset's runs share, as its metadata records it: the map's identity (its
+    file's name, the SHA-256 of its occupancy, :func:`gridnav.maps.occupancy_sha256`, and its
+    shape) and the least start-goal distance of its draws. ``source`` (not recorded, not
+    compared) is the map itself, needed to generate or rebuild the runs: :meth:`of` sets it,
+    :func:`with_map` attaches it to a record read from a file after checking it is that map."""
+
+    name: str
+    """The map file's name (no folders), for messages; the digest decides identity."""
+    sha256: str
+    """Hex SHA-256 of the occupancy (:func:`gridnav.maps.occupancy_sha256`)."""
+    height: int
+    """Rows (cells along y)."""
+    width: int
+    """Columns (cells along x)."""
+    min_distance: float
+    """Least Euclidean distance between start and goal cell centres, in cells."""
+    source: GridMap | None = field(default=None, compare=False, repr=False)
+    """The map's occupancy (:class:`gridnav.maps.GridMap`), or None for a bare record."""
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not 0 < len(self.name) <= 255:
+            raise ConfigError("map.name", self.name, "a file name of 1 to 255 characters")
+        if not (isinstance(self.sha256, str) and len(self.sha256) == 64
+                and all(c in "0123456789abcdef" for c in self.sha256)):
+            raise ConfigError("map.sha256", self.sha256, "64 lower-case hex digits")
+        check_int("map.height", self.height, 1, MAX_SIDE)
+        check_int("map.width", self.width, 1, MAX_SIDE)
+        check_number("map.min_distance", self.min_distance, 0.0, math.hypot(self.height - 1, self.width - 1))
+        if self.source is not None and not isinstance(self.source, GridMap):
+            raise ConfigError("map.source", type(self.source).__name__, "a gridnav.maps.GridMap or None")
+
+    @classmethod
+    def of(cls, gmap: GridMap, min_distance: float | None = None) -> "DatasetMap":
+        """The record of ``gmap`` (with it as ``source``); ``min_distance`` None: a quarter of
+        the shorter side (:func:`gridnav.maps.default_distance`)."""
+        if not isinstance(gmap, GridMap):
+            raise ConfigError("map", type(gmap).__name__, "a gridnav.maps.GridMap (gridnav.maps.load_map)")
+        least = default_distance(gmap) if min_distance is None else min_distance
+        return cls(gmap.path.name or str(gmap.path), occupancy_sha256(gmap.occupancy), gmap.height, gmap.width,
+                   float(least), gmap)
+
+    def describe(self) -> str:
+        return f"{self.name!r} ({self.width} x {self.height}, sha256 {self.sha256[:12]}...)"
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "sha256": self.sha256, "height": self.height, "width": self.width,
+                "min_distance": self.min_distance}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DatasetMap":
+        if not isinstance(d, dict) or set(d) != {"name", "sha256", "height", "width", "min_distance"}:
+            raise ConfigError("map", d if not isinstance(d, dict) else sorted(d),
+                              "an object with name, sha256, height, width and min_distance")
+        return cls(d["name"], d["sha256"], d["height"], d["width"], d["min_distance"])
 
 
 @dataclass(frozen=True)
@@ -78,6 +147,9 @@ class DatasetConfig:
     """Which optimal path each run follows and labels (:data:`EXPERTS`, module docstring)."""
     rays: int = 8
     """Range sensors per row (:data:`gridnav.sensors.RAYS`: 8, 16 or 32); columns sensor_0..rays-1."""
+    map: DatasetMap | None = None
+    """The map every run's world lies on (start and goal drawn on it), or None: random worlds.
+    On a map only ``world.diagonal`` and ``world.max_attempts`` apply."""
 
     def __post_init__(self):
         check_choice("expert", self.expert, EXPERTS)
@@ -87,18 +159,27 @@ class DatasetConfig:
         check_int("workers", self.workers, 1, 256)
         if not isinstance(self.world, WorldConfig):
             raise ConfigError("world", self.world, "a WorldConfig")
+        if self.map is not None and not isinstance(self.map, DatasetMap):
+            raise ConfigError("map", type(self.map).__name__, "a DatasetMap (DatasetMap.of(load_map(path))) or None")
+
+    @property
+    def cells(self) -> int:
+        """Cells of every run's grid: the map's, else size x size."""
+        return self.map.height * self.map.width if self.map is not None else self.world.size * self.world.size
 
     def to_dict(self) -> dict:
         d = {"runs": self.runs, "world": self.world.to_dict(), "seed": self.seed, "workers": self.workers,
              "expert": self.expert}
-        return d if self.rays == 8 else {**d, "rays": self.rays}  # 8 rays: the same metadata as before
+        d = d if self.rays == 8 else {**d, "rays": self.rays}  # 8 rays: the same metadata as before
+        return d if self.map is None else {**d, "map": self.map.to_dict()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "DatasetConfig":
         """The config of ``to_dict``; without ``expert`` (files before the field) the legacy
         expert, :data:`LEGACY_EXPERT`, which made them."""
         return cls(runs=d["runs"], world=WorldConfig.from_dict(d["world"]), seed=d["seed"],
-                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT), rays=d.get("rays", 8))
+                   workers=d.get("workers", 1), expert=d.get("expert", LEGACY_EXPERT), rays=d.get("rays", 8),
+                   map=DatasetMap.from_dict(d["map"]) if d.get("map") is not None else None)
 
 
 PRESETS: dict[str, DatasetConfig] = {
@@ -127,9 +208,64 @@ def check_config(config) -> DatasetConfig:
     return config
 
 
+def with_map(config: DatasetConfig, gmap: GridMap | None) -> DatasetConfig:
+    """``config`` of a dataset read from a file, with the map its runs lie on attached, so its
+    worlds can be rebuilt: ``gmap`` must be the recorded map (same SHA-256 and shape), and
+    None is allowed only for a random-world dataset. DatasetError otherwise."""
+    check_config(config)
+    if gmap is None:
+        if config.map is not None and config.map.source is None:
+            raise _map_missing(config.map)
+        return config
+    if config.map is None:
+        raise DatasetError(f"dataset: its runs are random worlds, not worlds on a map; drop the map "
+                           f"{str(gmap.path)!r}")
+    got = DatasetMap.of(gmap, config.map.min_distance)  # the same cells under another file name: the same map
+    if (got.sha256, got.height, got.width) != (config.map.sha256, config.map.height, config.map.width):
+        raise DatasetError(f"dataset: its runs lie on the map {config.map.describe()}, but {str(gmap.path)!r} is "
+                           f"another map ({got.width} x {got.height}, sha256 {got.sha256[:12]}...)")
+    return replace(config, map=replace(config.map, source=gmap))
+
+
+def _map_missing(record: DatasetMap) -> DatasetError:
+    return DatasetError(f"dataset: its runs lie on the map {record.describe()}; give that map (the CLI: --map; "
+                        "gridnav.dataset.with_map) to rebuild its worlds")
+
+
+def _map_source(config: DatasetConfig) -> GridMap:
+    """The map of a map dataset's config; DatasetError when only its record is there."""
+    if config.map.source is None:
+        raise _map_missing(config.map)
+    return config.map.source
+
+
+def map_worlds(config: DatasetConfig, rngs) -> list[GridWorld]:
+    """One world on ``config``'s map per generator of ``rngs``: start and goal drawn by
+    :class:`gridnav.maps.MapSampler` under ``config.world``'s rule with the map's least
+    distance (the dataset's runs from :func:`run_rng`; DAgger's evaluation worlds from the
+    evaluation streams)."""
+    gmap = _map_source(config)
+    sampler = MapSampler(gmap, config.world.diagonal)
+    occ = np.ascontiguousarray(gmap.occupancy, dtype=np.bool_)
+    return [GridWorld(occ, *sampler.draw(rng, config.map.min_distance, config.world.max_attempts)) for rng in rngs]
+
+
+def rebuild_worlds(config: DatasetConfig, run_ids) -> list[GridWorld]:
+    """The exact worlds of runs ``run_ids`` of a dataset generated with ``config`` (a map
+    dataset's config needs its map attached: :func:`with_map`)."""
+    check_config(config)
+    ids = [check_int("run_id", r, 0, config.runs - 1) for r in run_ids]
+    if config.map is not None:
+        return map_worlds(config, (run_rng(config.seed, r) for r in ids))
+    return [generate_world(config.world, run_rng(config.seed, r)) for r in ids]
+
+
 def rebuild_world(config: DatasetConfig, run_id: int):
-    """The exact world of run ``run_id`` of a dataset generated with ``config``."""
+    """The exact world of run ``run_id`` of a dataset generated with ``config`` (a map
+    dataset's config needs its map attached: :func:`with_map`; DatasetError otherwise)."""
     check_int("run_id", run_id, 0, check_config(config).runs - 1)
+    if config.map is not None:
+        return rebuild_worlds(config, [run_id])[0]
     return generate_world(config.world, run_rng(config.seed, run_id))
 
 
@@ -155,15 +291,17 @@ def expert_path(world, expert: str = "bearing", diagonal: str = "free") -> list[
 
 @njit(cache=True, inline="always")
 def _bearing_path(occ, g, closed, sx, sy, gx, gy, rule, btab, size, px, py):
-    """Write the bearing expert's path from (sx, sy) to (gx, gy) into ``px, py``; returns its length."""
+    """Write the bearing expert's path from (sx, sy) to (gx, gy) into ``px, py``; returns its length.
+    The goal bearing is ``btab``'s (see :func:`_bearing_table`), or with an empty ``btab`` the same
+    value computed (:func:`gridnav.portable.atan2_cw`), for grids too large for a table."""
     x = sx
     y = sy
     n = 1
     px[0] = x
     py[0] = y
     while x != gx or y != gy:
-        i = closest_to_bearing_one(optimal_mask_at(occ, g, closed, x, y, rule),
-                                   btab[gy - y + size - 1, gx - x + size - 1])
+        b = btab[gy - y + size - 1, gx - x + size - 1] if btab.shape[0] else atan2_cw(float(gx - x), float(gy - y))
+        i = closest_to_bearing_one(optimal_mask_at(occ, g, closed, x, y, rule), b)
         x += _DX[i]
         y += _DY[i]
         px[n] = x
@@ -249,6 +387,8 @@ def _bearing_table(size: int) -> np.ndarray:
 
 def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     """Rows of runs lo..hi-1 (timestamp left at 0), in run order."""
+    if config.map is not None:
+        return _map_chunk_frame(config, lo, hi)
     w = config.world
     args = kernel_args(w)
     ws = Workspace(w.size * w.size)
@@ -270,6 +410,11 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
             raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
         parts.append({k: v[:rows] for k, v in buf.items()})
         r = nxt
+    return _frame(config, parts)
+
+
+def _frame(config: DatasetConfig, parts: list[dict]) -> pd.DataFrame:
+    """The rows of the buffers ``parts`` (run, x, y, sens, act, mask, gx, gy) as a frame."""
     b = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     distance, direction = goal_features(b["x"], b["y"], b["gx"], b["gy"])
     cols = {"timestamp": np.zeros(len(b["run"]), np.int64), "run_id": b["run"],
@@ -281,6 +426,55 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     return pd.DataFrame({c: np.asarray(v).astype(types[c], copy=False) for c, v in cols.items()})
 
 
+def _map_chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
+    """Rows of runs lo..hi-1 of a map dataset: each run's start and goal drawn on the map
+    (:class:`gridnav.maps.MapSampler`, the run's stream), its goal's distance field
+    (:func:`gridnav.expert.distance_kernel`) for the optimal moves, and the same expert
+    paths, sensors and row rule as the random worlds' kernel."""
+    gmap = _map_source(config)
+    occ = np.ascontiguousarray(gmap.occupancy, dtype=np.bool_)
+    h, w = occ.shape
+    ncell = h * w
+    rule = rule_code(config.world.diagonal)
+    expert = EXPERTS.index(config.expert)
+    sampler = MapSampler(gmap, config.world.diagonal)
+    g, reach = np.empty(ncell), np.empty(ncell, dtype=np.bool_)
+    stack, moves = np.empty((3, 8 * ncell + 1), dtype=np.int64), np.empty(ncell, dtype=np.int64)
+    cx, cy = np.tile(np.arange(w, dtype=np.int64), h), np.repeat(np.arange(h, dtype=np.int64), w)
+    px, py = np.empty(ncell, dtype=np.int64), np.empty(ncell, dtype=np.int64)
+    pmask = np.empty(ncell, dtype=np.int64)
+    no_table = np.empty((0, 0))
+    if expert == 0:
+        scratch = paper_scratch(h, w)
+        paper_clean(scratch[0])
+    elif expert == 2:
+        ws = Workspace(ncell)
+    v = ray_vectors(config.rays) if config.rays != 8 else None
+    parts = []
+    for r in range(lo, hi):
+        (sx, sy), (gx, gy) = sampler.draw(run_rng(config.seed, r), config.map.min_distance, config.world.max_attempts)
+        distance_kernel(occ, gx, gy, rule, g, reach, stack, moves, cx, cy)
+        if expert == 0:
+            n = paper_search_optimal(occ, sx, sy, gx, gy, rule, *scratch, px, py, g, reach, pmask)
+        elif expert == 1:
+            n = _bearing_path(occ, g, reach, sx, sy, gx, gy, rule, no_table, 0, px, py)
+        else:
+            search_kernel(occ, sx, sy, gx, gy, rule, False, *ws.arrays())
+            n = trace_path(ws.parent, sy * w + sx, w, px, py)
+        k = n - 1
+        buf = dict(run=np.empty(k, np.int64), x=np.empty(k, np.int64), y=np.empty(k, np.int64),
+                   sens=np.empty((k, config.rays), np.int64 if v is None else np.float64), act=np.empty(k, np.int64),
+                   mask=np.empty(k, np.int64), gx=np.empty(k, np.int64), gy=np.empty(k, np.int64))
+        if v is None:
+            ray_counts(occ, px[:k], py[:k], buf["sens"])
+        else:
+            ray_readings(occ, px[:k], py[:k], np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), buf["sens"])
+        _write_rows(r, n, 0, expert, occ, gx, gy, rule, w, g, reach, pmask, px, py,
+                    buf["run"], buf["x"], buf["y"], buf["act"], buf["mask"], buf["gx"], buf["gy"])
+        parts.append(buf)
+    return _frame(config, parts)
+
+
 CHUNK_CELLS = 4_000_000
 """Work per chunk, in grid cells x runs (a run's work grows with its world's cells): about
 0.5 s of one core on a loaded 2-core machine, so interrupts and memory stay bounded whatever
@@ -289,8 +483,22 @@ IN_FLIGHT = 2
 """Chunks submitted ahead per worker (results waiting to be written are bounded by it)."""
 
 
+_POOL_MAPS: dict[str, GridMap] = {}
+"""In a worker of the local pool: the map of its map-dataset jobs, by SHA-256, set by the pool's
+initializer (:func:`_hold_map`), so each job sent down the pipe holds the map's record only
+(a job of a few hundred kB, a large map's cells, could block the pipe while the worker sends
+its result)."""
+
+
+def _hold_map(sha256: str, gmap: GridMap) -> None:
+    _POOL_MAPS.clear()
+    _POOL_MAPS[sha256] = gmap
+
+
 def _chunk_job(job):
     config, lo, hi = job
+    if config.map is not None and config.map.source is None:  # a pool worker's job: the map it holds
+        config = replace(config, map=replace(config.map, source=_POOL_MAPS[config.map.sha256]))
     return _chunk_frame(config, lo, hi)
 
 
@@ -299,7 +507,7 @@ def chunk_runs_for(config: DatasetConfig, chunk_runs: int = 20000, workers: int 
     with several workers (``config.workers``, or an executor's parallelism), small enough that
     every worker gets about four chunks."""
     workers = config.workers if workers is None else workers
-    n = max(1, min(chunk_runs, CHUNK_CELLS // (config.world.size * config.world.size)))
+    n = max(1, min(chunk_runs, CHUNK_CELLS // config.cells))
     if workers > 1:  # enough chunks to keep every worker busy
         n = min(n, max(256, -(-config.runs // (4 * workers))))
     return n
@@ -319,8 +527,9 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
     ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the chunks instead of the local pool
     of ``config.workers`` processes; the frames are the same."""
     check_config(config)
+    if config.map is not None:
+        MapSampler(_map_source(config), config.world.diagonal)  # a map with no start and goal fails here, once
     workers = None if executor is None else executor.parallelism
-    jobs = ((config, lo, hi) for lo, hi in _chunks(config, chunk_runs, workers))
     offset = 0
     done = 0
 
@@ -336,7 +545,12 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
 
     one = config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs)
     local_workers = 1 if one else min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
-    with local_or(executor, local_workers, ahead=IN_FLIGHT) as ex:  # a local pool stops at once on an interrupt
+    pool, sent_config = {}, config
+    if config.map is not None and executor is None and local_workers > 1:  # each worker holds the map once
+        pool["initializer"] = partial(_hold_map, config.map.sha256, config.map.source)
+        sent_config = replace(config, map=replace(config.map, source=None))
+    jobs = ((sent_config, lo, hi) for lo, hi in _chunks(config, chunk_runs, workers))
+    with local_or(executor, local_workers, ahead=IN_FLIGHT, **pool) as ex:  # a local pool stops at once on an interrupt
         sent, seen = tee(jobs)  # the executor pulls a bounded window ahead; tee holds only that
         frames = ex.imap(_chunk_job, sent)
         try:
@@ -365,6 +579,12 @@ def _format_for(path: Path, fmt: str | None) -> str:
     return check_choice("format", fmt, FORMATS)
 
 
+def _check_map_format(fmt: str, record) -> None:
+    if fmt == "csv" and record is not None:
+        raise DatasetError("dataset: a dataset on a map is written as Parquet, whose metadata records the map "
+                           "(CSV holds no metadata)")
+
+
 def _check_out(path) -> None:
     try:
         check_out_path(path)
@@ -389,6 +609,7 @@ def save_dataset(df: pd.DataFrame, path, format: str | None = None) -> Path:
     _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)
+    _check_map_format(fmt, (df.attrs.get("gridnav") or {}).get("config", {}).get("map"))
     cols = columns(frame_rays(df))
     missing = [c for c in cols if c not in df.columns]
     if missing:
@@ -412,6 +633,7 @@ def write_dataset(config: DatasetConfig, path, format: str | None = None,
     _check_out(path)
     path = Path(path)
     fmt = _format_for(path, format)
+    _check_map_format(fmt, config.map)
     rows = 0
     chunks = iter_chunks(config, chunk_runs, progress, executor)
     with AtomicFile(path) as tmp:

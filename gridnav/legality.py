@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sensors import lattice_readings
+from .sensors import lattice_readings, lattice_rays
 
 
 def free_neighbour_mask(reads: np.ndarray, rule: int) -> np.ndarray:
@@ -19,9 +19,22 @@ def free_neighbour_mask(reads: np.ndarray, rule: int) -> np.ndarray:
     return (ok * (1 << np.arange(8))).sum(axis=1)
 
 
+def legal_moves(reads: np.ndarray, rule: int) -> np.ndarray:
+    """(N, 8) bool: the moves of :func:`free_neighbour_mask` as a table, ``reads`` the (N, 8)
+    lattice readings; a row where the rays show no move legal is all True (nothing to mask by)."""
+    masks = free_neighbour_mask(np.asarray(reads, dtype=np.float64).reshape(-1, 8), rule)
+    ok = ((masks[:, None] >> np.arange(8)[None, :]) & 1) == 1
+    return ok | ~ok.any(axis=1, keepdims=True)
+
+
+def observation_legal_moves(obs: np.ndarray, rays: int, rule: int) -> np.ndarray:
+    """:func:`legal_moves` of environment observation vectors (N, D) that lead with their
+    ``rays`` readings (the Gymnasium envs' ray feature sets; ray i * rays/8 is move i)."""
+    obs = np.asarray(obs)
+    return legal_moves(obs.reshape(-1, obs.shape[-1])[:, lattice_rays(rays)], rule)
+
+
 def mask_illegal(scores: np.ndarray, obs, rule: int) -> np.ndarray:
     """``scores`` (N, 8) with the moves the rows' rays show illegal under ``rule`` set to -inf
     (rows where every move is illegal are left as they are)."""
-    masks = free_neighbour_mask(lattice_readings(obs), rule)
-    ok = ((masks[:, None] >> np.arange(8)[None, :]) & 1) == 1
-    return np.where(ok | ~ok.any(axis=1, keepdims=True), scores, -np.inf)
+    return np.where(legal_moves(lattice_readings(obs), rule), scores, -np.inf)

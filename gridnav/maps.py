@@ -24,14 +24,17 @@ wrong.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
+from .directions import rule_code
 from .errors import MapError
-from .expert import distance_field
+from .expert import _DX, _DY, legal
 from .world import GridWorld
 
 MAX_SIDE = 8192
@@ -239,26 +242,104 @@ def _ascii(p: Path) -> GridMap:
     return GridMap(occ, "ascii", p)
 
 
+def occupancy_sha256(occupancy) -> str:
+    """The hex SHA-256 of an occupancy grid: its ``H x W`` cells as bytes (1 blocked, 0 free),
+    ``[y, x]`` in gridnav's frame, row y = 0 (south) first. Two maps with the same digest and
+    shape are the same world, whatever file they came from."""
+    return hashlib.sha256(np.ascontiguousarray(occupancy, dtype=np.bool_).view(np.uint8).tobytes()).hexdigest()
+
+
+@njit(cache=True)
+def _components(occ, rule, labels, stack):
+    """Label every free cell (``labels[y*w + x]``) with its connected component under move rule
+    ``rule`` (-1 at blocked cells): a cell reaches another iff they share a label, the moves of
+    both rules being symmetric. Returns the number of components."""
+    h, w = occ.shape
+    for c in range(h * w):
+        labels[c] = -1
+    n = 0
+    for c0 in range(h * w):
+        if labels[c0] >= 0 or occ[c0 // w, c0 % w]:
+            continue
+        labels[c0] = n
+        stack[0] = c0
+        top = 1
+        while top > 0:
+            top -= 1
+            u = stack[top]
+            ux = u % w
+            uy = u // w
+            for i in range(8):
+                if legal(occ, ux, uy, i, rule):
+                    v = (uy + _DY[i]) * w + ux + _DX[i]
+                    if labels[v] < 0:
+                        labels[v] = n
+                        stack[top] = v
+                        top += 1
+        n += 1
+    return n
+
+
+def default_distance(gmap: GridMap) -> float:
+    """The least start-goal distance on ``gmap`` when none is given: a quarter of its shorter side, in cells."""
+    return min(gmap.width, gmap.height) / 4
+
+
+class MapSampler:
+    """Start and goal pairs drawn on one map under one diagonal rule: the one drawer of
+    gridnav's map worlds (:func:`draw_world`, map datasets, DAgger on a map). Built once per map
+    (its free cells and their connected components); each :meth:`draw` costs the free cells
+    of one component. MapError when no two free cells are connected under the rule."""
+
+    def __init__(self, gmap: GridMap, diagonal: str = "free"):
+        occ = np.ascontiguousarray(gmap.occupancy, dtype=np.bool_)
+        self.gmap, self.diagonal = gmap, diagonal
+        rule = rule_code(diagonal)
+        ys, xs = np.nonzero(~occ)
+        if not len(xs):
+            raise _bad(gmap.path, "has no free cell")
+        labels = np.empty(occ.size, dtype=np.int64)
+        _components(occ, rule, labels, np.empty(occ.size, dtype=np.int64))
+        lab = labels[ys * occ.shape[1] + xs]
+        if np.bincount(lab).max() < 2:
+            raise _bad(gmap.path, f"has no start and goal: no two free cells are connected under diagonal rule "
+                                  f"{diagonal!r}")
+        self._xs, self._ys, self._lab = xs, ys, lab
+        self._order = np.argsort(lab, kind="stable")  # each component's cells, in free-cell order
+        self._first = np.searchsorted(lab[self._order], np.arange(lab.max() + 2))
+
+    def default_distance(self) -> float:
+        """:func:`default_distance` of the map."""
+        return default_distance(self.gmap)
+
+    def draw(self, rng: np.random.Generator, min_distance: float | None = None,
+             max_attempts: int = 100) -> tuple[tuple[int, int], tuple[int, int]]:
+        """(start, goal): a goal drawn uniformly among the free cells, then a start among the
+        other free cells that reach it under the rule and lie at least ``min_distance`` (default
+        :meth:`default_distance`) from it, by ``rng``; a new goal when there is none, up to
+        ``max_attempts`` goals (MapError after that)."""
+        xs, ys = self._xs, self._ys
+        least = self.default_distance() if min_distance is None else float(min_distance)
+        for _ in range(max_attempts):
+            k = int(rng.integers(len(xs)))
+            gx, gy = int(xs[k]), int(ys[k])
+            members = self._order[self._first[self._lab[k]]:self._first[self._lab[k] + 1]]
+            d2 = (xs[members] - gx) ** 2 + (ys[members] - gy) ** 2
+            ok = members[(d2 >= least * least) & (d2 > 0)]
+            if len(ok):
+                j = ok[int(rng.integers(len(ok)))]
+                return (int(xs[j]), int(ys[j])), (gx, gy)
+        raise _bad(self.gmap.path, f"gave no start and goal {least:g} cells apart and connected in {max_attempts} draws")
+
+
 def draw_world(gmap: GridMap, rng: np.random.Generator, diagonal: str = "free", min_distance: float | None = None,
                max_attempts: int = 100) -> GridWorld:
-    """A world on ``gmap``: a goal drawn uniformly among its free cells, then a start among the
-    free cells that reach it under ``diagonal`` and lie at least ``min_distance`` (default a
-    quarter of the shorter side) from it, by ``rng``; a new goal when there is none, up to
-    ``max_attempts`` goals (MapError after that)."""
-    occ = gmap.occupancy
-    least = min(gmap.width, gmap.height) / 4 if min_distance is None else float(min_distance)
-    ys, xs = np.nonzero(~occ)
-    if not len(xs):
-        raise _bad(gmap.path, "has no free cell")
-    for _ in range(max_attempts):
-        k = int(rng.integers(len(xs)))
-        goal = (int(xs[k]), int(ys[k]))
-        ok = np.flatnonzero(np.isfinite(distance_field(occ, goal, diagonal))[ys, xs]
-                            & ((xs - goal[0]) ** 2 + (ys - goal[1]) ** 2 >= least * least))
-        if len(ok):
-            j = ok[int(rng.integers(len(ok)))]
-            return GridWorld(occ, (int(xs[j]), int(ys[j])), goal)
-    raise _bad(gmap.path, f"gave no start and goal {least:g} cells apart and connected in {max_attempts} draws")
+    """A world on ``gmap``: start and goal drawn by :meth:`MapSampler.draw` (a goal uniformly
+    among its free cells, then a start among the free cells that reach it under ``diagonal``
+    and lie at least ``min_distance``, default a quarter of the shorter side, from it; a new
+    goal when there is none, up to ``max_attempts`` goals, MapError after that)."""
+    start, goal = MapSampler(gmap, diagonal).draw(rng, min_distance, max_attempts)
+    return GridWorld(gmap.occupancy, start, goal)
 
 
 def load_scenarios(path) -> list[Scenario]:

@@ -72,14 +72,14 @@ class PhysicsNavConfig:
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """float32 (low, high): GridNav-v0's, widened for readings off a cell centre (a physics
-        reading is distance / step length - 0.5 >= -0.5, and < size) and for a continuous
-        distance to the goal (< size * sqrt 2)."""
+        reading is distance / step length - 0.5 >= -0.5, and < side) and for a continuous
+        distance to the goal (< side * sqrt 2; side: the worlds' longer side, the map's on a map)."""
         g = self.grid
         low, high = g.obs_bounds()
         n_sens = 0 if g.features == "patch" else g.rays
-        low[:n_sens], high[:n_sens] = -0.5, g.size
+        low[:n_sens], high[:n_sens] = -0.5, g.side
         k = g.patch_size ** 2 if g.features == "patch" else g.rays
-        high[k] = np.float32(g.size * math.sqrt(2.0))
+        high[k] = np.float32(g.side * math.sqrt(2.0))
         return low, high
 
     @property

@@ -24,7 +24,7 @@ from gridnav.errors import ConfigError, ResetNeeded
 from gridnav.envs.config import check_move, check_reset_options
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.render import top_down
-from gridnav.envs.worlds import draw_world_index, shared_pool, world_tables
+from gridnav.envs.worlds import draw_world_index, env_pool, world_tables
 from gridnav.features import feature_matrix
 from gridnav.sensors import goal_features
 
@@ -68,7 +68,9 @@ class PhysicsNavEnv(gym.Env):
     ``physics.noise_streams(q, world_index)``, so each episode has its own. ``options``:
     ``{"world": GridWorld}`` plays that world; ``{"noise": (seed, index)}`` uses
     ``noise_streams(seed, index)`` instead (what the evaluation backend of world ``index``
-    under evaluation seed ``seed`` uses).
+    under evaluation seed ``seed`` uses). With ``map=`` (a path or a :class:`gridnav.maps.GridMap`)
+    every world is that map, its start and goal drawn from the world index's stream (as
+    GridNav-v0); the vector versions refuse ``map=``.
 
     Attributes: ``world``, ``position`` (continuous centre), ``cell``, ``physics_world``,
     ``config`` (PhysicsNavConfig), ``world_index``, ``trail`` (centres after each step),
@@ -93,7 +95,7 @@ class PhysicsNavEnv(gym.Env):
                              else spaces.Discrete(8))
         low, high = self.config.obs_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._pool = shared_pool(g.world_config, g.world_seed, g.num_worlds, g.rays)
+        self._pool = env_pool(g)
         self._tables = None
         self.physics_world: PhysicsWorld | None = None
         self._steps = 0
@@ -157,9 +159,9 @@ class PhysicsNavEnv(gym.Env):
             self.world_index = draw_world_index(self.np_random, g.num_worlds)
             self._tables = self._pool.get(self.world_index)
         else:
-            if world.occupancy.shape != (g.size, g.size):
+            if world.occupancy.shape != g.shape:
                 raise ConfigError("options['world']", world.occupancy.shape,
-                                  f"a {g.size}x{g.size} GridWorld (the env's size)")
+                                  f"a GridWorld of {g.shape[0]} rows x {g.shape[1]} columns (the env's)")
             self.world_index = -1
             self._tables = world_tables(world, g.diagonal, g.rays)
         key = int(self.np_random.integers(NOISE_KEYS))

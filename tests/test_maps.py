@@ -129,10 +129,16 @@ def test_evaluate_on_a_map_runs_one_episode_per_scenario(tmp_path, capsys):
     assert len(pd.read_csv(rows)) == 4
 
 
-def test_a_real_movingai_map_every_reference_length_reproduced(tmp_path):
-    """arena (Dragon Age: Origins, 49 x 49) and its 130 scenarios (tests/data/movingai): the
-    expert's optimal length equals every reference length within 1e-7 (measured: 1.6e-8 at
-    most; the file prints 8 decimals of the benchmark's own sums), far inside the 1e-4 of
+@pytest.mark.parametrize("map_name, scen_name, width, height, count", [
+    ("arena.map", "arena.map.scen", 49, 49, 130),
+    ("random-32-32-20.map", "random-32-32-20-random-1.scen", 32, 32, 409),
+])
+def test_a_real_movingai_map_every_reference_length_reproduced(map_name, scen_name, width, height, count):
+    """Real benchmark maps and their scenarios (tests/data/movingai): arena (Dragon Age:
+    Origins, 49 x 49, 130 scenarios) and random-32-32-20 (MAPF benchmark random-obstacle map,
+    32 x 32, 409 scenarios of scen-random/random-32-32-20-random-1.scen). The expert's optimal
+    length equals every reference length within 1e-7 (measured: 1.6e-8 and 1.0e-8 at most; the
+    files print 8 decimals of the benchmark's own sums), far inside the 1e-4 of
     ``reference_mismatches``, and it succeeds in every scenario."""
     from pathlib import Path
 
@@ -140,12 +146,25 @@ def test_a_real_movingai_map_every_reference_length_reproduced(tmp_path):
     from gridnav.world import GridWorld
 
     data = Path(__file__).parent / "data" / "movingai"
-    m, scens = load_map(data / "arena.map"), load_scenarios(data / "arena.map.scen")
-    assert (m.width, m.height, len(scens)) == (49, 49, 130)
+    m, scens = load_map(data / map_name), load_scenarios(data / scen_name)
+    assert (m.width, m.height, len(scens)) == (width, height, count)
     eps = run_episodes(ExpertPolicy(), [GridWorld(m.occupancy, s.start, s.goal) for s in scens],
                        EvalConfig(diagonal="no-corner-cut"))
-    assert [e.outcome for e in eps] == ["success"] * 130
+    assert [e.outcome for e in eps] == ["success"] * count
     assert max(abs(e.optimal_cost - s.length) for e, s in zip(eps, scens)) < 1e-7
+
+
+def test_the_random_map_lengths_need_the_no_corner_cut_rule():
+    """random-32-32-20's reference lengths tell the diagonal rules apart: letting diagonals cut
+    corners shortens most of them (332 of 409 differ by more than 1e-4), so the 0 mismatches
+    above are evidence for the rule, not a coincidence of an open map."""
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data" / "movingai"
+    m = load_map(data / "random-32-32-20.map")
+    scens = load_scenarios(data / "random-32-32-20-random-1.scen")
+    off = [abs(astar_with_cost(m.occupancy, s.start, s.goal, "free")[1] - s.length) > 1e-4 for s in scens]
+    assert sum(off) == 332
 
 
 def test_worlds_drawn_on_a_map_are_connected_far_apart_and_seeded(tmp_path):

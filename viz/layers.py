@@ -18,6 +18,19 @@ LIGHT = np.array([-0.45, -0.30, 0.84]) / np.linalg.norm([-0.45, -0.30, 0.84])
 """Unit vector toward the light (world frame): from the south-west, high up."""
 AMBIENT, DIFFUSE = 0.45, 0.55
 """Face shade = AMBIENT + DIFFUSE * max(0, normal . LIGHT), times the base colour."""
+GRID_MIN_PX = 4.0
+"""The cell lines are drawn only where a cell is at least this many pixels wide (a map of
+hundreds of cells a side fits its frame at a pixel or two a cell: its lines would hide the floor)."""
+EDGE_MIN_PX = 6.0
+"""The cubes' dark face edges are drawn only where a cell is at least this many pixels wide."""
+MARKER_MIN_PX = 4.0
+"""The least radius of the start and goal markers (and the agent), pixels, so they stay visible
+on a large map."""
+
+
+def cell_pixels(cam: Camera) -> float:
+    """How many pixels one world unit spans at the 3D camera's target (the world's centre)."""
+    return cam.focal / float(np.linalg.norm(np.subtract(cam.target, cam.eye)))
 
 
 def shade(normal) -> float:
@@ -169,8 +182,9 @@ def static_3d(track: Track, cam: Camera) -> Layer3D:
     fuv, _ = cam.project(floor)
     _poly(img, fuv, bgr(COLORS["floor"]))
     _poly(ids, fuv, -1, aa=False)
+    px = cell_pixels(cam)
     segs = [[[x, 0, 0], [x, H, 0]] for x in range(1, W)] + [[[0, y, 0], [W, y, 0]] for y in range(1, H)]
-    if segs:
+    if segs and px >= GRID_MIN_PX:
         uv, _ = cam.project(np.array(segs, float).reshape(-1, 3))
         _polylines(img, uv.reshape(-1, 2, 2), bgr(COLORS["grid"]))
     _polyline(img, fuv, bgr(COLORS["border"]), 2, closed=True)
@@ -179,7 +193,7 @@ def static_3d(track: Track, cam: Camera) -> Layer3D:
         uv, _ = cam.project(path)
         _polyline(img, uv, bgr(COLORS["expert"]), 2)
     for key, cell in (("start", world.start), ("goal", world.goal)):
-        ring = _circle_pts(cell[0] + 0.5, cell[1] + 0.5, 0.38)
+        ring = _circle_pts(cell[0] + 0.5, cell[1] + 0.5, max(0.38, MARKER_MIN_PX / px))
         uv, _ = cam.project(np.column_stack([ring, np.full(len(ring), 0.004)]))
         _poly(img, uv, bgr(COLORS[key]))
         _polyline(img, uv, (40, 40, 40), 1, closed=True)
@@ -189,6 +203,7 @@ def static_3d(track: Track, cam: Camera) -> Layer3D:
     if faces:
         fixed = np.rint(cam.project(np.concatenate([f[2] for f in faces]))[0] * 16).astype(np.int32).reshape(-1, 4, 2)
         aa, l8 = cv2.LINE_AA, cv2.LINE_8
+        edges = px >= EDGE_MIN_PX
         shades: dict = {}
         for k, (_, axis, corners, normal, color) in enumerate(faces):
             key = (tuple(normal), color)
@@ -199,7 +214,8 @@ def static_3d(track: Track, cam: Camera) -> Layer3D:
             fill, edge = shades[key]
             q = fixed[k]
             cv2.fillConvexPoly(img, q, fill, aa, 4)
-            cv2.polylines(img, [q], True, edge, 1, aa, 4)
+            if edges:
+                cv2.polylines(img, [q], True, edge, 1, aa, 4)
             cv2.fillConvexPoly(ids, q, k, l8, 4)
             planes[k] = (axis, corners[0, axis])
     # depth of each pixel: where its ray meets the plane of the face (or floor) it shows
@@ -220,17 +236,20 @@ def static_topdown(track: Track, td: TopDown, width: int, height: int) -> np.nda
     corners = td.project([[0, 0], [W, 0], [W, H], [0, H]])
     _poly(img, corners, bgr(COLORS["floor"]), aa=False)
     segs = [[[x, 0], [x, H]] for x in range(1, W)] + [[[0, y], [W, y]] for y in range(1, H)]
-    if segs:
+    if segs and s >= GRID_MIN_PX:
         _polylines(img, td.project(np.array(segs, float).reshape(-1, 2)).reshape(-1, 2, 2), bgr(COLORS["grid"]))
-    for (x, y), is_wall in zip(track.obstacles, track.is_wall):
-        c = td.project([[x, y + 1]])[0]
-        _poly(img, [c, c + (s, 0), c + (s, s), c + (0, s)], bgr(COLORS["wall"] if is_wall else COLORS["obstacle"]), aa=False)
+    if len(track.obstacles):  # one projection for all cells (a map has tens of thousands)
+        c = td.project(track.obstacles + np.array([0, 1]))
+        quads = np.rint((c[:, None, :] + np.array([[0, 0], [s, 0], [s, s], [0, s]])) * 16).astype(np.int32)
+        fills = bgr(COLORS["obstacle"]), bgr(COLORS["wall"])
+        for q, is_wall in zip(quads, track.is_wall):
+            cv2.fillConvexPoly(img, q, fills[bool(is_wall)], cv2.LINE_8, 4)
     _polyline(img, corners, bgr(COLORS["border"]), 2, closed=True)
     if len(track.expert_path) > 1:
         _polyline(img, td.project(track.expert_path + 0.5), bgr(COLORS["expert"]), max(1, int(s / 10)))
     for key, cell in (("start", world.start), ("goal", world.goal)):
         c = td.project([[cell[0] + 0.5, cell[1] + 0.5]])[0]
-        ring = _circle_pts(c[0], c[1], 0.38 * s)
+        ring = _circle_pts(c[0], c[1], max(0.38 * s, MARKER_MIN_PX))
         _poly(img, ring, bgr(COLORS[key]))
         _polyline(img, ring, (40, 40, 40), 1, closed=True)
     return img

@@ -23,7 +23,7 @@ from gridnav.errors import ConfigError
 
 from .band import band
 from .camera import Camera, TopDown
-from .layers import Layer3D, static_3d, static_topdown
+from .layers import MARKER_MIN_PX, Layer3D, static_3d, static_topdown
 from .raster import disc, discs, lines, shadow, sphere
 from .scene import COLORS, RaySet, Track, bgr, reading_colors
 
@@ -222,7 +222,7 @@ class Renderer:
         c = td.project(state.position[None])[0]
         self._dynamic(v, state, np.array([c[0], c[1], 1.0]), 1.0, 0.0)
         ac = [float(k) for k in bgr(COLORS["agent"])]
-        rad = t.radius * td.scale
+        rad = max(t.radius * td.scale, MARKER_MIN_PX)
         disc(v["out"], v["zb"], c[0], c[1], 1.0, rad, 40.0, 40.0, 40.0, 1.0)
         disc(v["out"], v["zb"], c[0], c[1], 1.0, rad - 1.2, ac[0], ac[1], ac[2], 1.0)
 
@@ -233,7 +233,7 @@ class Renderer:
         r = t.radius
         px, py = float(state.position[0]), float(state.position[1])
         cuv, cz = cam.project([[px, py, r], [px, py, 0.01]])
-        rpx = cam.focal * r / cz[0]
+        rpx = max(cam.focal * r / cz[0], MARKER_MIN_PX)
         img = v["out"]
         shadow(img, layer.rays, v["eye"], layer.floor_visible, px, py, r * 1.05, 0.45,
                cuv[1, 0], cuv[1, 1], rpx * 1.4)

@@ -130,6 +130,26 @@ def grid_rays(occupancy: np.ndarray, cells) -> RaySet:
     return RaySet(origins, readings, ends)
 
 
+_TWIN: list = []
+"""The last pymunk twin built for rays, [(occupancy, config, PhysicsWorld)]: the episodes of a map
+share one occupancy, whose static boxes take about a second to build at 400 x 300 cells."""
+
+
+def _twin(world, cfg):
+    """A physics.PhysicsWorld of ``world``'s occupancy under ``cfg`` for casting rays from given
+    points (its agent, start and goal play no part): the last one, if its occupancy and config
+    are the same."""
+    occ = world.occupancy
+    if _TWIN:
+        o, c, pw = _TWIN[0]
+        if c == cfg and o.shape == occ.shape and (o is occ or np.array_equal(o, occ)):
+            return pw
+    sensor_rng, actuation_rng = physics.noise_streams(0, 0)
+    pw = physics.PhysicsWorld(world, cfg, rng=sensor_rng, actuation_rng=actuation_rng)
+    _TWIN[:] = [(occ, cfg, pw)]
+    return pw
+
+
 def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
     """Physics sensor rays from ``positions`` ((S, 2) world units), cast in the pymunk twin
     (``physics.PhysicsWorld.sensor_rays``). ``seen`` ((K, 8), K <= S) replaces the readings of
@@ -137,9 +157,8 @@ def physics_rays(world, positions, physics_config=None, seen=None) -> RaySet:
     the policy acted on); their ends then lie ``reading + 0.5`` move lengths along each ray."""
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     cfg = physics_config if physics_config is not None else physics.PhysicsConfig()
-    sensor_rng, actuation_rng = physics.noise_streams(0, 0)  # only the ray geometry is used
-    pw = physics.PhysicsWorld(world, cfg, rng=sensor_rng, actuation_rng=actuation_rng)
-    rays = pw.sensor_rays(positions)
+    sensor_rng, _ = physics.noise_streams(0, 0)  # only the ray geometry is used
+    rays = _twin(world, cfg).sensor_rays(positions, rng=sensor_rng)
     readings = np.asarray(rays.readings, dtype=np.float64).reshape(-1, 8).copy()
     ends = np.asarray(rays.hit_points, dtype=np.float64).reshape(-1, 8, 2).copy()
     if seen is not None and len(seen):

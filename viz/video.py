@@ -10,6 +10,10 @@ final state.
 * **Top-down**: north up, one cell = ``scale`` pixels (:class:`viz.camera.TopDown`); single
   obstacles and walls in their colours, the expert's path, the agent's trail, the rays and
   their hit points.
+* **Any H x W world** (a map file's): a frame is ``width x height`` whatever the world; the
+  world is scaled to fit each view (a 300 x 200 map in the default 960 x 480 ``both`` frame:
+  about 1.5 pixels a cell). Where a cell is under :data:`viz.layers.GRID_MIN_PX` pixels the
+  cell lines are left out, and markers keep :data:`viz.layers.MARKER_MIN_PX`.
 * **3D**: a pinhole camera (:class:`viz.camera.Camera`) looking down at the world's centre.
   The static scene (:mod:`viz.layers`: floor, grid, path, markers, unit cubes with faces shaded
   by a fixed light, drawn in depth order) is drawn once per episode together with a depth map;

@@ -32,14 +32,41 @@ def parser_generate(sub):
     p.add_argument("--out", required=True, type=out_file, help="output file (parent folders are created)")
     add_rays_flag(p, "per row (columns sensor_0 .. sensor_{rays-1}; default 8)")
     add_ray_flag(p)
+    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): every run is "
+                   "the map with a start and goal drawn on it by the seed, --min-distance apart (default a quarter "
+                   "of the shorter side); Parquet only, its metadata records the map")
+
+
+MAP_UNUSED = ("preset", "size", "obstacle_prob", "walls", "wall_min_len", "wall_max_len")
+"""The flags of random worlds, which ``generate --map`` refuses."""
+
+
+def _map_config(args):
+    """The DatasetConfig of ``generate --map``: the map's record, the rule, runs, seed, expert."""
+    from dataclasses import replace
+
+    from ..dataset import DatasetMap
+    from ..maps import MapSampler, load_map
+
+    given = next((f for f in MAP_UNUSED if getattr(args, f, None) is not None), None)
+    if given is not None:
+        raise UsageError(f"--{given.replace('_', '-')}: not used with --map (the map is every run's world)")
+    if args.format == "csv" or (args.format is None and args.out.suffix.lower() == ".csv"):
+        raise UsageError("--format: a dataset on a map is Parquet (its metadata records the map; CSV has none)")
+    least, args.min_distance = args.min_distance, None
+    config = dataset_config_from_args(args)
+    gmap = load_map(args.map)
+    MapSampler(gmap, config.world.diagonal)  # a map without two connected free cells fails now
+    return replace(config, map=DatasetMap.of(gmap, least))
 
 
 def cmd_generate(args) -> int:
     from ..dataset import write_dataset
 
-    config = dataset_config_from_args(args)
+    config = _map_config(args) if args.map is not None else dataset_config_from_args(args)
     formats = {"parquet": ".parquet", "csv": ".csv"}
-    check_out_file(args.out, "--out", formats.get(args.format, (".parquet", ".csv")))
+    check_out_file(args.out, "--out", formats.get(args.format, (".parquet", ".csv")),
+                   inputs=[args.map] if args.map is not None else ())
     progress = Progress("generate")
     t0 = time.perf_counter()
     try:
@@ -108,4 +135,7 @@ def cmd_info(args) -> int:
     from ..dataset import frame_rays
 
     print(f"rays {frame_rays(df)}" + ("  (float64 readings)" if frame_rays(df) != 8 else ""))
+    if config is not None and config.map is not None:
+        m = config.map
+        print(f"map {m.name} ({m.width} x {m.height}, sha256 {m.sha256}), start-goal distance >= {m.min_distance:g}")
     return 0

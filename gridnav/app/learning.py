@@ -127,6 +127,9 @@ def parser_dagger(sub):
     p.add_argument("--force", action="store_true", help="replace an --out folder that already holds files")
     add_rays_flag(p, "of the classifier's data and rollouts (default 8; the memory learners read the 8 lattice rays)")
     add_ray_flag(p)
+    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): training and "
+                   "evaluation worlds are start/goal pairs drawn on it (from disjoint streams), a quarter of its "
+                   "shorter side apart; a classifier with --expert astar only")
 
 
 
@@ -157,7 +160,7 @@ def cmd_dagger(args) -> int:
     from ..policies.imitation import make_expert
     from ..world import WorldConfig
 
-    check_run_folder(args.out, args.force)
+    check_run_folder(args.out, args.force, inputs=[args.map] if args.map is not None else ())
     make_expert(args.expert)
     memory = args.model in SEQUENCE_MODEL_NAMES or args.features == "egomap" or args.expert != "astar"
     if args.runs is None:
@@ -171,11 +174,27 @@ def cmd_dagger(args) -> int:
                              "process; drop --ray, or use a classifier with --expert astar")
         if args.full_coverage:
             raise UsageError("--full-coverage: only for a classifier on dist/dist+dir features with --expert astar")
+    dmap = None
+    if args.map is not None:
+        if memory:
+            raise UsageError("--map: DAgger on a map runs a classifier on dist/dist+dir features with --expert astar "
+                             "(the gru, egomap and mapping learners do not run on a map)")
+        if args.full_coverage:
+            raise UsageError("--full-coverage: not with --map (every free cell of every training world of a map)")
+        if args.walls:
+            raise UsageError("--walls: not used with --map (the map is every world)")
+        from ..dataset import DatasetMap
+        from ..maps import MapSampler, load_map
+
+        gmap = load_map(args.map)
+        dmap = DatasetMap.of(gmap)
     learner = _dagger_learner(args, memory)
     register_backends()
     ev = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=args.rays or 8)
+    if dmap is not None:
+        MapSampler(dmap.source, ev.expert_rule)  # a map without two connected free cells fails now
     train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),
-                          seed=args.seed, rays=ev.rays)
+                          seed=args.seed, rays=ev.rays, map=dmap)
     config = DaggerConfig(train=train, iterations=args.iterations, beta=args.beta, decay=args.decay,
                           eval_worlds=args.eval_worlds, eval=ev, seed=args.seed)
     with atomic_folder(args.out) as stage:  # nothing at --out until the whole run is written
@@ -226,5 +245,6 @@ def _run_dagger(args, learner, config, out: Path) -> tuple[dict, str]:
         print(f"full coverage  rows {len(df):>8}  success {full['success_rate']:.3f}  SPL {full['spl']:.3f}")
     features = "gru" if args.model == "gru" else args.features
     result = {"model": args.model, "features": features, "expert": args.expert, "backend": args.backend,
-              "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": full}
+              "runs": args.runs, "walls": args.walls, "iterations": rows, "full_coverage": full,
+              **({"map": train.map.to_dict()} if train.map is not None else {})}
     return result, dagger_report(rows, full, args.model, features, args.backend)

@@ -24,8 +24,11 @@ def parser_evaluate(sub):
                    "the MovingAI benchmarks' rule)")
     p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): --worlds "
-                   "starts and goals drawn on it, or with --scen one episode per scenario (grid backend)")
+                   "starts and goals drawn on it, or with --scen one episode per scenario (grid or physics backend)")
     p.add_argument("--scen", type=Path, help="a MovingAI .scen file of problems on --map")
+    p.add_argument("--agent-radius-m", type=number_in(0.0, 1e6, lo_open=True), metavar="R",
+                   help="with --map of a ROS map and --backend physics: the agent's radius in metres, "
+                        "R / resolution cells, in (slop, 0.5 - settle tolerance]: 0.03 to 0.48 cells by default")
     p.add_argument("--episodes-out", type=out_file, help="with --scen: one row per episode (.csv or .parquet)")
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
     p.add_argument("--loop-window", type=loop_window, default=5,
@@ -52,8 +55,8 @@ def cmd_evaluate(args) -> int:
     check_out_file(args.episodes_out, "--episodes-out", (".csv", ".parquet"), inputs=[args.policy, args.map, args.scen])
     if (args.scen is not None or args.episodes_out) and args.map is None:
         raise UsageError("--scen, --episodes-out: only with --map")
-    if args.map is not None and args.backend != "grid":
-        raise UsageError(f"--backend: {args.backend}, but episodes on a map run on the grid backend for now")
+    if args.agent_radius_m is not None and (args.map is None or args.backend != "physics"):
+        raise UsageError("--agent-radius-m: only with --map and --backend physics")
     if args.diagonal is None:
         args.diagonal = "no-corner-cut" if args.scen is not None else "free"
         if args.scen is not None:
@@ -102,9 +105,12 @@ def _evaluate_on_map(args, policy) -> int:
     from ..world import GridWorld
 
     gmap = load_map(args.map)
+    options = _map_physics(args, gmap, _trained_physics(policy)) if args.backend == "physics" else None
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
+                        loop_window=args.loop_window, rays=policy_rays(policy, args.rays), options=options)
     if args.scen is None:
         scens = None
-        worlds = [draw_world(gmap, eval_rng(args.seed, i), args.diagonal) for i in range(args.worlds)]
+        worlds = [draw_world(gmap, eval_rng(args.seed, i), config.expert_rule) for i in range(args.worlds)]
     else:
         scens = load_scenarios(args.scen)
         if not scens:
@@ -114,18 +120,21 @@ def _evaluate_on_map(args, policy) -> int:
             raise UsageError(f"--scen: a scenario of a {bad.width} x {bad.height} map, but --map is "
                              f"{gmap.width} x {gmap.height}")
         worlds = [GridWorld(gmap.occupancy, s.start, s.goal) for s in scens]
-    config = EvalConfig(diagonal=args.diagonal, on_collision=args.on_collision, loop_window=args.loop_window,
-                        rays=policy_rays(policy, args.rays))
     progress = Progress("evaluate", "episode")
+    t0 = time.perf_counter()
     try:
         episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
     finally:
         progress.close()
+    wall = time.perf_counter() - t0
     summary = summarize(episodes, seed=args.seed)
     if scens is not None:
         summary["reference_mismatches"] = sum(abs(e.optimal_cost - s.length) > 1e-4 for e, s in zip(episodes, scens))
-    text = results_tables({f"{policy.name} on {args.map.name}": summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
+    label = f"{policy.name} ({args.backend}) on {args.map.name}"
+    text = results_tables({label: summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
     print(text)
+    radius = f", agent radius {options.agent_radius:g} cells" if options is not None else ""
+    print(f"{len(worlds)} episodes on {gmap.width} x {gmap.height} cells ({args.backend}{radius}) in {wall:.2f} s")
     if scens is not None:
         print(f"{len(scens)} scenarios; optimal length differs from the file's (> 1e-4) in "
               f"{summary['reference_mismatches']}")
@@ -142,10 +151,38 @@ def _evaluate_on_map(args, policy) -> int:
         write_text_atomic(args.out, text + "\n")
     if args.json:
         record = {"policy": args.policy, "map": str(args.map), "scen": None if scens is None else str(args.scen),
-                  "diagonal": args.diagonal,
+                  "backend": args.backend, "diagonal": config.expert_rule, "wall_seconds": wall,
+                  **({"agent_radius": options.agent_radius} if options is not None else {}),
                   "seed": args.seed, **summary}
         write_text_atomic(args.json, json.dumps(record, indent=2))
     return 0
+
+
+def _map_physics(args, gmap, trained):
+    """The physics.PhysicsConfig of ``evaluate --map --backend physics``: the policy's own
+    (``trained``; None: the defaults), with ``--agent-radius-m R`` its radius R / resolution
+    cells. The agent moves from cell centre to cell centre through corridors one cell wide and
+    settles up to ``settle_tolerance`` off a centre, so the radius must lie in
+    (slop, 0.5 - settle_tolerance] cells (0.03 to 0.48 by default); UsageError otherwise, or
+    when the map has no resolution (only a ROS map has one)."""
+    from dataclasses import replace
+
+    from physics import PhysicsConfig
+
+    config = PhysicsConfig() if trained is None else trained
+    if args.agent_radius_m is None:
+        return config
+    if gmap.resolution is None:
+        raise UsageError(f"--agent-radius-m: {str(args.map)!r} is a {gmap.source} map without a resolution "
+                         "(only a ROS map's YAML gives metres per cell)")
+    r, res = args.agent_radius_m / gmap.resolution, gmap.resolution
+    most = 0.5 - config.settle_tolerance
+    if not config.slop < r <= most:
+        raise UsageError(f"--agent-radius-m: {args.agent_radius_m:g} m is {r:g} cells at {res:g} m per cell; the "
+                         f"agent moves through one-cell corridors and needs a radius in ({config.slop:g}, {most:g}] "
+                         f"cells (above the collision slop, half a cell less the settle tolerance), i.e. "
+                         f"({config.slop * res:g}, {most * res:g}] m on this map")
+    return replace(config, agent_radius=r)
 
 
 def _trained_physics(policy):
@@ -166,15 +203,44 @@ def _rollout_flags(p, episodes: int, most: int = 10**5):
     p.add_argument("--seed", type=seed, default=0, help="evaluation worlds' seed (and the random policy's)")
     p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
+    p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): the "
+                   "episodes' starts and goals are drawn on it by --seed (not with --walls)")
 
 
 def _policy_input(args) -> list:
-    """The policy flag as an input path of the command (a model folder), or nothing."""
-    return [] if args.policy in ("expert", "random") else [args.policy]
+    """The policy flag and the map as input paths of the command (a model folder, a map file)."""
+    return ([] if args.policy in ("expert", "random") else [args.policy]) + ([args.map] if args.map else [])
 
 
-def _rollouts(args):
-    """(tracks, EvalConfig, policy name) of ``args.episodes`` fresh worlds, with both ray sets."""
+def _rollout_map(args):
+    """The ``--map`` of ``record``/``video`` as a :class:`gridnav.maps.GridMap` (None without
+    one), read before any work: a bad file is one MapError line."""
+    if args.map is None:
+        return None
+    if args.walls:
+        raise UsageError("--walls: the worlds of --map are the map's own; give one or the other")
+    from ..maps import load_map
+
+    return load_map(args.map)
+
+
+def _map_world(gmap, seed: int, i: int, rule: str):
+    """Episode ``i``'s world on ``gmap``: a start and goal drawn by ``eval_rng(seed, i)``,
+    connected under ``rule`` (as ``evaluate --map``)."""
+    from ..evaluate import eval_rng
+    from ..maps import draw_world
+
+    return draw_world(gmap, eval_rng(seed, i), rule)
+
+
+def _on_map(gmap) -> str:
+    """', on NAME (W x H)' for the summary line of a command run on a map; '' without one."""
+    return "" if gmap is None else f", on {gmap.path.name} ({gmap.width} x {gmap.height})"
+
+
+def _rollouts(args, gmap=None):
+    """(tracks, EvalConfig, policy name) of ``args.episodes`` fresh worlds (on ``gmap``, a
+    GridMap, when given), with both ray sets."""
     from viz.scene import build_tracks
 
     from ..evaluate import EvalConfig, eval_worlds, run_episodes
@@ -183,7 +249,10 @@ def _rollouts(args):
     register_backends()
     policy = load_policy(args.policy, args.seed)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
-    worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
+    if gmap is None:
+        worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
+    else:
+        worlds = [_map_world(gmap, args.seed, i, config.expert_rule) for i in range(args.episodes)]
     progress = Progress("episodes", "episode")
     try:
         episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
@@ -196,24 +265,30 @@ RECORD_CHUNK = 64
 """Episodes stepped together (and tracks built at once) while recording."""
 
 
-def _track_stream(args, counts):
-    """(tracks, policy name): tracks of ``args.episodes`` fresh worlds, made lazily in lockstep
-    chunks (episode i in world i of :func:`gridnav.evaluate.eval_rng`, as if stepped all
-    together); ``counts`` tallies their outcomes as they are made."""
+def _track_stream(args, counts, gmap=None):
+    """(tracks, policy name): tracks of ``args.episodes`` fresh worlds (on ``gmap``, a GridMap,
+    when given), made lazily in lockstep chunks (episode i in world i of
+    :func:`gridnav.evaluate.eval_rng`, as if stepped all together); ``counts`` tallies their
+    outcomes as they are made."""
     from viz.scene import build_tracks
 
-    from ..evaluate import EvalConfig, eval_chunk, eval_rng, run_episodes
+    from ..evaluate import EVAL_CHUNK_CELLS, EvalConfig, eval_chunk, eval_rng, run_episodes
     from ..world import WorldConfig, generate_world
 
     register_backends()
     policy = load_policy(args.policy, args.seed)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
     wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
-    chunk = min(RECORD_CHUNK, eval_chunk(wc, args.episodes))
+    if gmap is None:
+        chunk = min(RECORD_CHUNK, eval_chunk(wc, args.episodes))
+        world_of = lambda i: generate_world(wc, eval_rng(args.seed, i))  # noqa: E731
+    else:
+        chunk = max(1, min(RECORD_CHUNK, args.episodes, EVAL_CHUNK_CELLS // (gmap.width * gmap.height)))
+        world_of = lambda i: _map_world(gmap, args.seed, i, config.expert_rule)  # noqa: E731
 
     def tracks():
         for lo in range(0, args.episodes, chunk):
-            worlds = [generate_world(wc, eval_rng(args.seed, i)) for i in range(lo, min(lo + chunk, args.episodes))]
+            worlds = [world_of(i) for i in range(lo, min(lo + chunk, args.episodes))]
             for t in build_tracks(run_episodes(policy, worlds, config, seed=args.seed, first_index=lo), config):
                 counts[t.episode.outcome] += 1
                 yield t
@@ -257,16 +332,17 @@ def cmd_record(args) -> int:
     check_out_path(args.out, ".rrd", "--out", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
     rconfig = RecordConfig(layout=args.layout)
+    gmap = _rollout_map(args)
     t0 = time.perf_counter()
     counts: Counter = Counter()
-    tracks, name = _track_stream(args, counts)
+    tracks, name = _track_stream(args, counts, gmap)
     progress = Progress("record", "episode")
     try:
         files = record_episodes(tracks, args.out, rconfig, progress=progress, total=args.episodes)
     finally:
         progress.close()
     size = sum(f.stat().st_size for f in files)
-    print(f"{_n_episodes(args.episodes)} ({name}, {args.backend}): {_outcomes(counts)}; "
+    print(f"{_n_episodes(args.episodes)} ({name}, {args.backend}{_on_map(gmap)}): {_outcomes(counts)}; "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.2f} s")
     for f in files:
         print(f"-> {f}   (open with: rerun {f})")
@@ -296,15 +372,16 @@ def cmd_video(args) -> int:
     width = args.width if args.width is not None else (960 if args.view == "both" else 640)
     vconfig = VideoConfig(view=args.view, width=width, height=args.height, fps=args.fps,
                           frames_per_step=args.frames_per_step, rays=args.rays)
+    gmap = _rollout_map(args)
     t0 = time.perf_counter()
-    tracks, _, name = _rollouts(args)
+    tracks, _, name = _rollouts(args, gmap)
     progress = Progress("video", "frame")
     try:
         info = write_video(tracks, args.out, vconfig, progress=progress)
     finally:
         progress.close()
     dt = time.perf_counter() - t0
-    print(f"{_n_episodes(tracks)} ({name}, {args.backend}): {_outcomes(tracks)}; {info.frames} frames "
+    print(f"{_n_episodes(tracks)} ({name}, {args.backend}{_on_map(gmap)}): {_outcomes(tracks)}; {info.frames} frames "
           f"{info.width}x{info.height} at {info.fps:g} fps ({info.codec}) in {dt:.2f} s -> {info.path}")
     return 0
 

@@ -73,10 +73,12 @@ def parser_fidelity(sub):
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--preset", help="paper-3k, paper-10k or paper-10k-3walls (generated in memory)")
     src.add_argument("--data", type=Path, help="a Parquet dataset written by `gridnav generate`")
-    src.add_argument("--map", type=Path, help="an ASCII map file (# blocked, . free, S start, G goal; north up)")
+    src.add_argument("--map", type=Path, help="a map file: an ASCII map (# blocked, . free, S start, G goal; north up) "
+                     "or any other map gridnav reads (MovingAI .map, ROS .yaml, .png/.pgm; an ASCII map without "
+                     "S and G too), whose start and goal are drawn by --seed (connected under both rules)")
     p.add_argument("--runs", type=runs, help="with --preset: only this many runs")
-    p.add_argument("--seed", type=model_seed, help="with --preset: the dataset seed; it also seeds sampling, noise and "
-                   "the closed loop's models")
+    p.add_argument("--seed", type=model_seed, help="with --preset: the dataset seed; with --map: the start and goal's "
+                   "draw (when the map has no S and G); it also seeds sampling, noise and the closed loop's models")
     for dest, (fname, kind, text) in _PHYSICS_FLAGS.items():
         action = p.add_argument("--" + dest.replace("_", "-"), type=kind, help=text + " (default %(physics_default)s)")
         action.physics_default = _PhysicsDefault(fname)
@@ -94,13 +96,38 @@ def parser_fidelity(sub):
     p.add_argument("--json", type=out_file, help="also write the summary JSON here")
 
 
+def _fidelity_map(args):
+    """The world of ``fidelity --map``: an ASCII map with an S or a G is read as before
+    (:meth:`gridnav.GridWorld.from_ascii`: one of each); any other map (any
+    :func:`gridnav.maps.load_map` format, an ASCII map without S and G too) gets a start and
+    goal drawn by :func:`gridnav.maps.draw_world` from ``eval_rng(seed, 0)`` (``evaluate
+    --map``'s first world), connected under no-corner-cut and so under both rules the report
+    compares."""
+    from ..evaluate import eval_rng
+    from ..maps import draw_world, load_map
+    from ..world import GridWorld
+
+    path = args.map
+    if not path.is_file():
+        raise UsageError(f"--map: {str(path)!r} is not a regular file")
+    if path.suffix.lower() not in (".map", ".yaml", ".yml", ".png", ".pgm"):  # an ASCII map (load_map's rule)
+        if path.stat().st_size > 10**7:
+            raise UsageError(f"--map: {str(path)!r} is an ASCII map of more than 10 MB")
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UsageError(f"--map: cannot read {str(path)!r} ({type(exc).__name__})") from None
+        if "S" in text or "G" in text:
+            return GridWorld.from_ascii(text)
+    return draw_world(load_map(path), eval_rng(args.seed if args.seed is not None else 0, 0), "no-corner-cut")
+
+
 def cmd_fidelity(args) -> int:
     import physics  # imported only by this command
 
     from ..experiments import fidelity
 
     from ..dataset import load_dataset
-    from ..world import GridWorld
 
     from ..experiments.fidelity_output import REPORT_FILES
 
@@ -113,8 +140,10 @@ def cmd_fidelity(args) -> int:
             path = path.parent
         if path is not None and not path.is_dir():
             raise UsageError(f"{flag}: {str(path)!r} is a file, not a folder")
-    if args.preset is None and (args.runs is not None or args.seed is not None):
-        raise UsageError("--runs/--seed: only with --preset")
+    if args.preset is None and args.runs is not None:
+        raise UsageError("--runs: only with --preset")
+    if args.preset is None and args.map is None and args.seed is not None:
+        raise UsageError("--seed: only with --preset or --map")
     kw = {f: getattr(args, a) for a, (f, _, _) in _PHYSICS_FLAGS.items() if getattr(args, a) is not None}
     pcfg = physics.PhysicsConfig(**kw)
     if args.closed_loop_worlds < 0:
@@ -129,13 +158,7 @@ def cmd_fidelity(args) -> int:
     fcfg = fidelity.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
                                   seed=args.seed if args.seed is not None else 0, closed_loop=loop)
     if args.map is not None:
-        if not args.map.is_file() or args.map.stat().st_size > 10**7:
-            raise UsageError(f"--map: {str(args.map)!r} is not a regular file of at most 10 MB")
-        try:
-            text = args.map.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise UsageError(f"--map: cannot read {str(args.map)!r} ({type(exc).__name__})") from None
-        source, label = GridWorld.from_ascii(text), f"map {args.map}"
+        source, label = _fidelity_map(args), f"map {args.map}"
     elif args.data is not None:
         source, label = load_dataset(args.data), f"dataset {args.data}"
         if len(source) == 0:

@@ -4,13 +4,15 @@ the vector environment (so both read the same world, observation and reward sett
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from ..directions import DIAGONAL_RULES, NAMES
 from ..errors import ConfigError
 from ..features import FEATURE_SETS, feature_columns
+from ..maps import GridMap, load_map
 from ..sensors import check_rays
 from ..validate import MAX_SIZE, check_choice, check_int, check_number
 from ..world import GridWorld, WorldConfig
@@ -71,8 +73,22 @@ class GridNavConfig:
     rays: int = 8
     """Range sensors in a feature-set observation (gridnav.sensors.RAYS: 8, 16 or 32): the
     observation starts with that many readings (16 or 32: float readings, not counts)."""
+    map: GridMap | str | Path | None = field(default=None, compare=False)
+    """A map (a :class:`gridnav.maps.GridMap`, or a file :func:`gridnav.maps.load_map` reads,
+    kept as the loaded GridMap) whose occupancy every episode plays: world k is a start and goal
+    drawn on it by :func:`gridnav.maps.draw_world` from ``env_rng(world_seed, k)``, connected
+    under ``diagonal`` and at least ``min_distance`` apart (a MapError at reset when no such
+    pair turns up). ``size``, ``obstacle_prob`` and the wall fields are then unused; the
+    observation bounds, the goal features and the default step limit take the map's longer
+    side (:attr:`side`). None: random square worlds. Scalar environments only: the vector
+    environments refuse it (:func:`check_num_envs`)."""
 
     def __post_init__(self):
+        if self.map is not None:
+            if isinstance(self.map, (str, Path)):
+                object.__setattr__(self, "map", load_map(self.map))
+            elif not isinstance(self.map, GridMap):
+                raise ConfigError("map", type(self.map).__name__, "None, a gridnav.maps.GridMap or a map file's path")
         check_int("size", self.size, 2, MAX_SIZE)
         check_choice("diagonal", self.diagonal, DIAGONAL_RULES)
         check_choice("features", self.features, OBSERVATIONS)
@@ -87,7 +103,7 @@ class GridNavConfig:
             raise ConfigError("end_on_collision", self.end_on_collision, "True or False")
         if self.max_steps is not None:
             check_int("max_steps", self.max_steps, 1)
-        check_int("num_worlds", self.num_worlds, 0, max_worlds(self.size, self.rays))
+        check_int("num_worlds", self.num_worlds, 0, max_worlds(self.side, self.rays))
         check_int("world_seed", self.world_seed, 0)
         check_rays(self.rays)
         self.world_config  # validates the world fields (ConfigError names the field)
@@ -102,8 +118,18 @@ class GridNavConfig:
                            diagonal=self.diagonal)
 
     @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of the episode worlds, cells: the map's, else (size, size)."""
+        return (self.size, self.size) if self.map is None else (self.map.height, self.map.width)
+
+    @property
+    def side(self) -> int:
+        """The worlds' longer side, cells (``size`` without a map)."""
+        return max(self.shape)
+
+    @property
     def step_limit(self) -> int:
-        return 4 * self.size if self.max_steps is None else self.max_steps
+        return 4 * self.side if self.max_steps is None else self.max_steps
 
     @property
     def obs_size(self) -> int:
@@ -113,7 +139,7 @@ class GridNavConfig:
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """float32 (low, high) of the observation vector."""
-        far = (self.size - 1) * math.sqrt(2.0)
+        far = (self.side - 1) * math.sqrt(2.0)
         if self.features == "patch":
             k2 = self.patch_size ** 2
             low = np.r_[np.zeros(k2), 0.0, -1.0, -1.0]
@@ -122,8 +148,8 @@ class GridNavConfig:
             bounds = {"distance_to_goal": (0.0, far), "goal_direction": (0.0, 2 * math.pi),
                       "goal_direction_sin": (-1.0, 1.0), "goal_direction_cos": (-1.0, 1.0)}
             cols = feature_columns(self.features, self.rays)
-            low = np.array([bounds.get(c, (0.0, self.size - 1))[0] for c in cols])
-            high = np.array([bounds.get(c, (0.0, self.size - 1))[1] for c in cols])
+            low = np.array([bounds.get(c, (0.0, self.side - 1))[0] for c in cols])
+            high = np.array([bounds.get(c, (0.0, self.side - 1))[1] for c in cols])
         return low.astype(np.float32), high.astype(np.float32)
 
 
@@ -143,7 +169,12 @@ def max_worlds(size: int, rays: int) -> int:
 
 def check_num_envs(num_envs, config: "GridNavConfig") -> int:
     """``num_envs`` of a vector environment: an integer in [1, MAX_ENVS] whose worlds' tables
-    fit (:func:`max_worlds`)."""
+    fit (:func:`max_worlds`). The vector environments (grid and physics) step compiled batches
+    of generated square worlds, so a config with a ``map`` is refused here (ConfigError naming
+    ``map``): make the scalar env on a map, or ``gymnasium.make_vec(..., vectorization_mode="sync")``."""
+    if config.map is not None:
+        raise ConfigError("map", str(config.map.path), "None in a vector environment (map= works in the scalar envs; "
+                          "use gymnasium.make_vec(..., vectorization_mode='sync'))")
     return check_int("num_envs", num_envs, 1, min(MAX_ENVS, max_worlds(config.size, config.rays)))
 
 

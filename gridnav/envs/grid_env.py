@@ -7,19 +7,20 @@ import numpy as np
 from gymnasium import spaces
 
 from ..backend import GridBackend
-from ..directions import STEP_LENGTH
+from ..directions import STEP_LENGTH, rule_code
 from ..errors import ConfigError, ResetNeeded
+from ..legality import observation_legal_moves
 from .config import GridNavConfig, check_move, check_reset_options
 from .render import top_down
 from .reward import reward
-from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, goal_table, shared_pool, world_tables
+from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, env_pool, goal_table, world_tables
 
 
 def observe(cfg: GridNavConfig, tables: WorldTables, cell) -> np.ndarray:
     """The float32 observation of an agent on ``cell`` of ``tables.world`` (see GridNavEnv)."""
     x, y = int(cell[0]), int(cell[1])
     gx, gy = tables.world.goal
-    s = cfg.size
+    s = cfg.side
     if cfg.features == "patch":
         h = cfg.patch_size // 2
         pad = np.pad(tables.world.occupancy, h, constant_values=True)
@@ -94,6 +95,8 @@ class GridNavEnv(gym.Env):
     from it, so the same seed gives the same worlds and, with the same actions, the same
     trajectories. ``num_worlds`` > 0 restricts the worlds to a fixed set (shared, cached).
     ``reset(options={"world": grid_world})`` plays a given world instead (``world_index`` -1).
+    With ``map=`` (a path or a :class:`gridnav.maps.GridMap`) every world is that map, with a
+    start and goal drawn on it from world ``world_index``'s stream (:class:`gridnav.envs.worlds.MapPool`).
 
     Attributes: ``world`` (the episode's GridWorld), ``cell`` ((x, y)), ``position`` (the
     agent's centre, world units), ``config`` (a GridNavConfig), ``world_index``.
@@ -114,8 +117,7 @@ class GridNavEnv(gym.Env):
         self.action_space = spaces.Discrete(8)
         low, high = self.config.obs_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._pool = shared_pool(self.config.world_config, self.config.world_seed, self.config.num_worlds,
-                                 self.config.rays)
+        self._pool = env_pool(self.config)
         self._tables: WorldTables | None = None
         self._backend: GridBackend | None = None
         self._steps = 0
@@ -147,9 +149,10 @@ class GridNavEnv(gym.Env):
             self.world_index = draw_world_index(self.np_random, self.config.num_worlds)
             self._tables = self._pool.get(self.world_index)
         else:
-            if world.occupancy.shape != (self.config.size, self.config.size):
+            if world.occupancy.shape != self.config.shape:
+                h, w = self.config.shape
                 raise ConfigError("options['world']", world.occupancy.shape,
-                                  f"a {self.config.size}x{self.config.size} GridWorld (the env's size)")
+                                  f"a GridWorld of {h} rows x {w} columns (the env's)")
             self.world_index = -1
             self._tables = world_tables(world, self.config.diagonal, self.config.rays)
         self._backend = GridBackend(self._tables.world, self.config.diagonal, self.config.rays)
@@ -174,6 +177,16 @@ class GridNavEnv(gym.Env):
                              float(self._tables.dist[y, x]), float(self._tables.dist[ny, nx]))
         obs = observe(cfg, self._tables, (nx, ny))
         return obs, reward, terminated, truncated, self._info(collision)
+
+    def action_masks(self) -> np.ndarray:
+        """(8,) bool: the moves the current cell's rays show legal under the env's diagonal rule
+        (:func:`gridnav.legality.observation_legal_moves`, the one legality-from-readings rule);
+        sb3-contrib's MaskablePPO reads it (invalid-action masking)."""
+        if self._backend is None:
+            raise ResetNeeded("action_masks() before reset(): call reset() first")
+        x, y = self._backend.cell
+        return observation_legal_moves(self._tables.sensors[y, x][None], self.config.rays,
+                                       rule_code(self.config.diagonal))[0]
 
     def render(self):
         if self.render_mode != "rgb_array" or self._tables is None:

@@ -13,6 +13,10 @@ the scalar and vector environments read the very same tables. The pool and the v
 environment's fresh worlds are built in compiled batches (:mod:`gridnav.envs.world_batch`, the
 same worlds and tables bit for bit); the scalar environment's fresh worlds go through
 :func:`env_world` and :func:`world_tables` here.
+
+On a map (``GridNavConfig.map``), world ``k`` is the map's occupancy with a start and goal drawn
+by :func:`gridnav.maps.draw_world` from the same ``env_rng(s, k)`` (:class:`MapPool`; the
+environment draws ``k`` as above), so the map's episodes are as reproducible as the random ones.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 from ..streams import ENV_STREAM
 from ..expert import distance_field, optimal_moves
 from ..features import FEATURE_SETS, SENSORS, feature_matrix
+from ..maps import GridMap, draw_world
 from ..sensors import goal_features, grid_sensors
 from ..world import GridWorld, WorldConfig, generate_world
 from .world_batch import WorldSlots
@@ -61,16 +66,61 @@ class WorldTables:
     readings for 16 or 32."""
 
 
-def world_tables(world: GridWorld, diagonal: str, rays: int = 8) -> WorldTables:
-    """The per-cell tables of ``world`` (computed with the expert and the ``rays`` grid sensors)."""
+def sensor_table(occupancy: np.ndarray, rays: int = 8) -> np.ndarray:
+    """[y, x, rays] grid sensor readings of every free cell of ``occupancy`` (0 at blocked
+    cells): int32 counts for 8 rays, float64 readings for 16 or 32."""
+    occ = np.asarray(occupancy, dtype=bool)
+    ys, xs = np.nonzero(~occ)
+    sens = np.zeros(occ.shape + (rays,), dtype=np.int32 if rays == 8 else np.float64)
+    sens[ys, xs] = grid_sensors(occ, np.stack([xs, ys], axis=1), rays)
+    return sens
+
+
+def world_tables(world: GridWorld, diagonal: str, rays: int = 8, sensors: np.ndarray | None = None) -> WorldTables:
+    """The per-cell tables of ``world`` (computed with the expert and the ``rays`` grid sensors;
+    ``sensors``: its :func:`sensor_table`, when already at hand, as for every world of one map)."""
     occ = world.occupancy
-    size = occ.shape[0]
     dist = distance_field(occ, world.goal, diagonal)
     moves = optimal_moves(occ, world.goal, diagonal, dist)
-    ys, xs = np.nonzero(~occ)
-    sens = np.zeros((size, size, rays), dtype=np.int32 if rays == 8 else np.float64)
-    sens[ys, xs] = grid_sensors(occ, np.stack([xs, ys], axis=1), rays)
+    sens = sensor_table(occ, rays) if sensors is None else sensors
     return WorldTables(world, dist, moves, sens)
+
+
+class MapPool:
+    """Worlds ``k`` on one map: its occupancy, a start and goal drawn by
+    :func:`gridnav.maps.draw_world` from ``env_rng(world_seed, k)`` under ``diagonal``, at least
+    ``min_distance`` apart. The sensor table is the map's, computed once; with ``num_worlds`` >
+    0 the tables of the worlds played are kept (at most ``num_worlds`` of them)."""
+
+    def __init__(self, gmap: GridMap, diagonal: str, min_distance: float, world_seed: int, num_worlds: int,
+                 rays: int = 8):
+        self.map, self.diagonal, self.min_distance = gmap, diagonal, float(min_distance)
+        self.world_seed, self.capacity, self.rays = world_seed, num_worlds, rays
+        self.sensors = sensor_table(gmap.occupancy, rays)
+        self.sensors.setflags(write=False)
+        self._worlds: dict[int, WorldTables] = {}
+
+    def world(self, k: int) -> GridWorld:
+        """World ``k`` (its start and goal drawn on the map)."""
+        return draw_world(self.map, env_rng(self.world_seed, k), self.diagonal, self.min_distance)
+
+    def get(self, k: int) -> WorldTables:
+        """World ``k``'s tables."""
+        t = self._worlds.get(k)
+        if t is None:
+            t = world_tables(self.world(k), self.diagonal, self.rays, self.sensors)
+            if self.capacity > 0:
+                self._worlds[k] = t
+        return t
+
+
+def env_pool(config) -> "WorldPool | MapPool":
+    """The world source of an environment with ``config`` (a GridNavConfig): a :class:`MapPool`
+    on its ``map``, else the process-wide :func:`shared_pool`."""
+    if config.map is not None:
+        return MapPool(config.map, config.diagonal, config.min_distance, config.world_seed, config.num_worlds,
+                       config.rays)
+    return shared_pool(config.world_config, config.world_seed, config.num_worlds, config.rays)
 
 
 class WorldPool:
