@@ -20,8 +20,13 @@ CURVE_FILES = ("curve.json", "curve.csv", "curve.png")
 def parser_rl(sub):
     from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID
 
-    p = sub.add_parser("rl", help="train PPO / DQN (SAC: continuous env) on a gridnav env, save policy + curve")
-    p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves) or sac (a Box action env)")
+    p = sub.add_parser("rl", help="train PPO / DQN / recurrent PPO (SAC: continuous env) on a gridnav env, save "
+                                  "policy + curve")
+    p.add_argument("--algo", default="ppo", help="ppo (default), dqn (Discrete moves), recurrent-ppo (sb3-contrib's "
+                                                 "RecurrentPPO, an LSTM policy; Discrete moves) or sac (a Box action env)")
+    p.add_argument("--mask", action="store_true",
+                   help="invalid-action masking: a move the rays show blocked is never taken (gridnav.legality's rule); "
+                        "ppo trains as sb3-contrib's MaskablePPO, recurrent-ppo masks only when the saved policy acts")
     p.add_argument("--env", help=f"Gymnasium ID (default {GRID_ENV_ID}; with --algo sac {CONTINUOUS_ENV_ID}); "
                                  "also gridnav/PhysicsNav-v0")
     p.add_argument("--steps", type=int_in(1, 10**9, "steps"), help="training env steps, rounded up to the algorithm's whole rollouts (default: the "
@@ -59,11 +64,11 @@ def cmd_rl(args) -> int:
     env = {**base.env, "walls": args.walls, **({} if args.rays is None else {"rays": args.rays})}
     steps = base.steps if args.steps is None else args.steps
     config = RLConfig(**{**base.to_dict(), "hidden": base.hidden, "env": env, "env_id": args.env, "steps": steps,
-                         "seed": args.seed})
+                         "seed": args.seed, "mask": args.mask})
     from ..files import atomic_folder
     from ..rl.train import train, train_elsewhere
 
-    print(f"training {config.algo} on {config.env_id} ({env}) for {config.steps:,} steps, seed {config.seed}, "
+    print(f"training {config.algo}{' (masked)' if config.mask else ''} on {config.env_id} ({env}) for {config.steps:,} steps, seed {config.seed}, "
           f"{config.n_envs} envs", file=sys.stderr)
     with executor_from_args(args) as executor:
         if executor is None:
@@ -84,7 +89,7 @@ def cmd_rl(args) -> int:
         write_curve(result.curve, tmp)
     w = result.curve.windowed()
     last = f"{w['success'][-1]:.3f}" if len(w["success"]) else "n/a"
-    print(json.dumps({"algo": config.algo, "env": config.env_id, "steps": result.steps_done,
+    print(json.dumps({"algo": config.algo, "masked": config.mask, "env": config.env_id, "steps": result.steps_done,
                       "steps_asked": config.steps, "seed": config.seed,
                       "episodes": int(len(result.curve.returns)), "train_success_last100": last,
                       "wall_s": round(result.wall_time, 1), "out": str(args.out)}))

@@ -9,14 +9,21 @@ from dataclasses import asdict, dataclass, field
 from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID, register_envs
 from ..errors import ConfigError
 from ..validate import MAX_MODEL_SEED, check_choice, check_int, check_number
+from .masking import mask_setting
 
-ALGOS = ("ppo", "dqn", "sac")
-"""Algorithms of stable-baselines3 the ``gridnav rl`` command accepts."""
+ALGOS = ("ppo", "dqn", "sac", "recurrent-ppo")
+"""Algorithms the ``gridnav rl`` command accepts: stable-baselines3's, and sb3-contrib's
+RecurrentPPO (an LSTM policy) as ``recurrent-ppo``."""
 
-ACTION_KINDS = {"ppo": ("discrete", "box"), "dqn": ("discrete",), "sac": ("box",)}
+ACTION_KINDS = {"ppo": ("discrete", "box"), "dqn": ("discrete",), "sac": ("box",), "recurrent-ppo": ("discrete",)}
 """The action spaces each algorithm handles: Discrete(8) moves or a Box velocity command."""
 
-TRAINABLE = {"discrete": ("ppo", "dqn"), "box": ("ppo", "sac")}
+MASKABLE = ("ppo", "recurrent-ppo")
+"""Algorithms ``mask=True`` applies to: ppo trains as sb3-contrib's MaskablePPO; recurrent-ppo
+(sb3-contrib has no maskable recurrent PPO) trains unmasked and its saved policy masks when it
+acts."""
+
+TRAINABLE = {"discrete": ("ppo", "dqn", "recurrent-ppo"), "box": ("ppo", "sac")}
 """What :func:`gridnav.rl.train` trains, by action kind."""
 
 ENV_ACTIONS = {GRID_ENV_ID: "discrete", PHYSICS_ENV_ID: "discrete", CONTINUOUS_ENV_ID: "box"}
@@ -116,6 +123,15 @@ class RLConfig:
     threads: int = 1
     """torch intra-op threads while training (restored afterwards); small networks run fastest
     on one, and more oversubscribe a shared machine."""
+    mask: bool = False
+    """Invalid-action masking (gridnav.rl.masking): a move the rays show blocked is masked by the
+    legality-from-readings rule of gridnav.legality. ppo: sb3-contrib's MaskablePPO, masked in
+    training and in the saved policy; recurrent-ppo: masked in the saved policy only (acting),
+    sb3-contrib having no maskable recurrent PPO. Discrete envs with a ray observation only."""
+    lstm_hidden: int = 64
+    """recurrent-ppo: units of the LSTM (actor and critic each have one)."""
+    lstm_layers: int = 1
+    """recurrent-ppo: stacked LSTM layers."""
 
     def __post_init__(self):
         check_algo_env(self.algo, self.env_id)
@@ -143,7 +159,15 @@ class RLConfig:
         check_choice("vec_env", self.vec_env, ("native", "sb3"))
         if not isinstance(self.scale_obs, bool):
             raise ConfigError("scale_obs", self.scale_obs, "True or False")
+        check_int("lstm_hidden", self.lstm_hidden, 1, 1024)
+        check_int("lstm_layers", self.lstm_layers, 1, 4)
+        if not isinstance(self.mask, bool):
+            raise ConfigError("mask", self.mask, "True or False")
+        if self.mask and self.algo not in MASKABLE:
+            raise ConfigError("mask", True, f"False with --algo {self.algo} (masking: {', '.join(MASKABLE)})")
         validate_env_kwargs(self.env_id, self.env)
+        if self.mask:
+            mask_setting(self.env_id, self.env)  # ConfigError for an observation without rays
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -163,6 +187,10 @@ SAC_DEFAULTS = dict(env_id=CONTINUOUS_ENV_ID, steps=50_000, n_envs=1, learning_r
 """The SAC settings of ``default_config("sac")`` (its env: the continuous physics one; one env, so
 an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is one per four)."""
 
+RECURRENT_DEFAULTS = dict(n_steps=128, batch_size=256, lstm_hidden=64, lstm_layers=1)
+"""The recurrent-ppo settings of ``default_config("recurrent-ppo")`` (8 envs x 128 steps per
+rollout, sb3-contrib's default rollout length; PPO's other defaults)."""
+
 DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
                     exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
                     target_update_interval=2000)
@@ -171,5 +199,5 @@ DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=10
 
 def default_config(algo: str = "ppo", **overrides) -> RLConfig:
     """The default run of ``gridnav rl --algo ALGO`` (budget included), with ``overrides``."""
-    base = DQN_DEFAULTS if algo == "dqn" else SAC_DEFAULTS if algo == "sac" else {}
+    base = {"dqn": DQN_DEFAULTS, "sac": SAC_DEFAULTS, "recurrent-ppo": RECURRENT_DEFAULTS}.get(algo, {})
     return RLConfig(**{"algo": algo, **base, **overrides})

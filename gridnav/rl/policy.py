@@ -10,16 +10,20 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..directions import rule_code
 from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID
 from ..envs.config import GridNavConfig, split_env_kwargs
 from ..envs.grid_env import observe
 from ..envs.worlds import world_tables
 from ..errors import ConfigError, ModelFileError
 from ..features import feature_matrix
+from ..legality import legal_moves
+from ..sensors import lattice_readings
 from ..files import read_json, write_text_atomic
 from ..policy import Policy
 from .config import validate_env_kwargs
 from .preprocess import ObsTransform
+from .recurrent import ACTIVATIONS, RecurrentPolicyNet, lstm_parameters, recurrent_from_sb3
 
 ENV_IDS = (GRID_ENV_ID, PHYSICS_ENV_ID, CONTINUOUS_ENV_ID)
 """The environments a policy folder may name."""
@@ -28,7 +32,6 @@ FORMAT = "gridnav-rl-policy"
 FORMAT_VERSION = 1
 WEIGHTS = "policy.safetensors"
 META = "policy.json"
-ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 SQUASHES = (None, "tanh", "clip")
 """How a PolicyNet's outputs become an action: None, the argmax over the 8 moves; ``tanh``
 (SAC's squashed mean) or ``clip`` (PPO's Gaussian mean clipped to the Box [-1, 1]): a
@@ -44,8 +47,13 @@ class PolicyNet(nn.Module):
     argmax: its action is the deterministic command in [-1, 1]."""
 
     def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str, transform: dict | None = None,
-                 n_out: int = 8, squash: str | None = None):
+                 n_out: int = 8, squash: str | None = None, masked: bool = False):
         super().__init__()
+        if masked and squash is not None:
+            raise ConfigError("masked", masked, "False for a continuous-command policy (masking picks among the 8 moves)")
+        self.masked = bool(masked)
+        """Whether the policy acts only among the moves its rays show legal (gridnav.rl.masking;
+        applied by :class:`RLPolicy`, which knows the episode's diagonal rule)."""
         if squash not in SQUASHES:
             raise ConfigError("squash", squash, "None, tanh or clip")
         self.squash = squash
@@ -69,20 +77,25 @@ class PolicyNet(nn.Module):
         return "discrete" if self.squash is None else "box"
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy moves (int64) for a batch of observations; a box policy: (N, n_out) float32
-        commands in [-1, 1]."""
+    def act(self, obs: np.ndarray, legal: np.ndarray | None = None) -> np.ndarray:
+        """Greedy moves (int64) for a batch of observations (``legal`` (N, 8) bool: the best
+        among those); a box policy: (N, n_out) float32 commands in [-1, 1]."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim))
         out = self.forward(x)
         if self.squash is None:
+            if legal is not None:
+                return np.where(legal, out.numpy(), -np.inf).argmax(axis=1).astype(np.int64)
             return out.argmax(dim=1).numpy().astype(np.int64)
         out = torch.tanh(out) if self.squash == "tanh" else out.clamp(-1.0, 1.0)
         return out.numpy().astype(np.float32)
 
 
-def from_sb3(model, algo: str) -> PolicyNet:
-    """The acting part of a trained SB3 model as a PolicyNet with the very same weights and
-    observation transform (the model's features extractor, see gridnav.rl.train)."""
+def from_sb3(model, algo: str, masked: bool = False) -> PolicyNet | RecurrentPolicyNet:
+    """The acting part of a trained SB3 (or sb3-contrib) model as a PolicyNet (recurrent-ppo: a
+    RecurrentPolicyNet) with the very same weights and observation transform (the model's
+    features extractor, see gridnav.rl.train); ``masked`` is recorded on it."""
+    if algo == "recurrent-ppo":
+        return recurrent_from_sb3(model, masked)
     pol = model.policy
     squash = None
     if algo == "ppo":
@@ -103,7 +116,8 @@ def from_sb3(model, algo: str) -> PolicyNet:
     tr = getattr(ext, "transform", None)
     obs_dim = int(pol.observation_space.shape[0])
     hidden = tuple(l.out_features for l in linears[:-1])
-    net = PolicyNet(obs_dim, hidden, activation, None if tr is None else tr.spec, linears[-1].out_features, squash)
+    net = PolicyNet(obs_dim, hidden, activation, None if tr is None else tr.spec, linears[-1].out_features, squash,
+                    masked)
     mine = [m for m in net.net if isinstance(m, nn.Linear)]
     with torch.no_grad():
         for dst, src in zip(mine, linears):
@@ -112,12 +126,13 @@ def from_sb3(model, algo: str) -> PolicyNet:
     return net.eval()
 
 
-def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = None,
+def save_policy(net: PolicyNet | RecurrentPolicyNet, out_dir, env_kwargs: dict, info: dict | None = None,
                 env_id: str = GRID_ENV_ID) -> Path:
-    """Write ``policy.safetensors`` (the state dict: the linear layers) and ``policy.json``
-    (format, architecture, the observation transform, env ID and kwargs, what trained
-    it) into ``out_dir``; returns the directory. The JSON's float lists hold the float32
-    constants exactly (float32 -> float64 -> text round-trips)."""
+    """Write ``policy.safetensors`` (the state dict: the linear layers; a recurrent net's LSTM
+    tensors too) and ``policy.json`` (format, architecture, the observation transform, whether
+    it is masked, the LSTM of a recurrent one, env ID and kwargs, what trained it) into
+    ``out_dir``; returns the directory. The JSON's float lists hold the float32 constants
+    exactly (float32 -> float64 -> text round-trips)."""
     from safetensors.torch import save_file
 
     out = Path(out_dir)
@@ -128,7 +143,9 @@ def save_policy(net: PolicyNet, out_dir, env_kwargs: dict, info: dict | None = N
     meta = {"format": FORMAT, "version": FORMAT_VERSION, "kind": net.kind, "squash": net.squash,
             "obs_dim": net.obs_dim, "n_out": net.n_out, "hidden": list(net.hidden), "activation": net.activation,
             "obs_transform": net.transform.spec,
-            "env": env_id, "env_kwargs": env_kwargs, "info": info or {}}
+            "env": env_id, "env_kwargs": env_kwargs, "info": info or {}, "masked": net.masked,
+            "recurrent": ({"lstm_hidden": net.lstm_hidden, "lstm_layers": net.lstm_layers}
+                          if isinstance(net, RecurrentPolicyNet) else None)}
     write_text_atomic(out / META, json.dumps(meta, indent=2, sort_keys=True))
     return out
 
@@ -138,8 +155,12 @@ MAX_OBS_DIM = 2**22
 MAX_HIDDEN, MAX_LAYERS, MAX_PARAMETERS = 4096, 8, 2**26
 """Bounds of a policy folder's network, checked before anything is allocated: units per
 hidden layer, hidden layers, and weights in all (256 MiB of float32)."""
+MAX_LSTM_HIDDEN, MAX_LSTM_LAYERS = 1024, 4
+"""Bounds of a recurrent policy folder's LSTM: units per layer, layers."""
 _META_FIELDS = ("format", "version", "kind", "squash", "obs_dim", "n_out", "hidden", "activation", "obs_transform",
                 "env", "env_kwargs", "info")
+_OPTIONAL_FIELDS = {"masked": False, "recurrent": None}
+"""Fields a folder may leave out (written by later gridnav versions; their values when absent)."""
 
 
 def _is_int(v, lo: int, hi: int) -> bool:
@@ -154,8 +175,21 @@ def check_policy_meta(meta, d: Path) -> None:
 
     if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
         raise ModelFileError(f"{d}: not a {FORMAT} v{FORMAT_VERSION} directory")
-    for name in sorted(set(_META_FIELDS) ^ set(meta)):
+    for name in sorted((set(_META_FIELDS) ^ set(meta)) - set(_OPTIONAL_FIELDS)):
         raise bad(name, "is unknown" if name in meta else "is missing")
+    for name, absent in _OPTIONAL_FIELDS.items():
+        meta.setdefault(name, absent)
+    if not isinstance(meta["masked"], bool):
+        raise bad("masked", "is not true or false")
+    rec = meta["recurrent"]
+    if rec is not None and not (isinstance(rec, dict) and set(rec) == {"lstm_hidden", "lstm_layers"}):
+        raise bad("recurrent", "is not null or an object of lstm_hidden and lstm_layers")
+    if rec is not None and not _is_int(rec["lstm_hidden"], 1, MAX_LSTM_HIDDEN):
+        raise bad("recurrent", f"lstm_hidden is not an integer in [1, {MAX_LSTM_HIDDEN}]")
+    if rec is not None and not _is_int(rec["lstm_layers"], 1, MAX_LSTM_LAYERS):
+        raise bad("recurrent", f"lstm_layers is not an integer in [1, {MAX_LSTM_LAYERS}]")
+    if (meta["masked"] or rec is not None) and meta["kind"] != "discrete":
+        raise bad("kind", "is not discrete, but the policy is masked or recurrent (both act among the 8 moves)")
     if (meta["kind"], meta["squash"]) not in (("discrete", None), ("box", "tanh"), ("box", "clip")):
         raise ModelFileError(f"{d}: policy kind {meta['kind']!r} (squash {meta['squash']!r}) is not supported by this gridnav")
     if meta["activation"] not in ACTIVATIONS:
@@ -168,7 +202,13 @@ def check_policy_meta(meta, d: Path) -> None:
     if not (isinstance(hidden, list) and len(hidden) <= MAX_LAYERS and all(_is_int(h, 1, MAX_HIDDEN) for h in hidden)):
         raise bad("hidden", f"is not a list of at most {MAX_LAYERS} integers in [1, {MAX_HIDDEN}]")
     widths = [2 * meta["obs_dim"], *hidden, meta["n_out"]]  # an angle input can double the input width
-    if sum((a + 1) * b for a, b in zip(widths, widths[1:])) > MAX_PARAMETERS:
+    weights = sum((a + 1) * b for a, b in zip(widths, widths[1:]))
+    if rec is not None:  # two LSTMs (actor, critic) and two heads after them
+        h = rec["lstm_hidden"]
+        heads = [h, *hidden]
+        weights = (2 * lstm_parameters(2 * meta["obs_dim"], h, rec["lstm_layers"])
+                   + sum((a + 1) * b for a, b in zip(heads, heads[1:])) * 2 + (heads[-1] + 1) * 9)
+    if weights > MAX_PARAMETERS:
         raise bad("hidden", f"declares a network of more than {MAX_PARAMETERS} weights")
     for name, kind in (("env", str), ("env_kwargs", dict), ("info", dict)):
         if not isinstance(meta[name], kind):
@@ -186,7 +226,7 @@ def check_policy_meta(meta, d: Path) -> None:
         raise bad("obs_dim", f"is {meta['obs_dim']}, but its env_kwargs observe {grid.obs_size} values")
 
 
-def _load_weights(net: PolicyNet, path: Path, d: Path) -> None:
+def _load_weights(net: nn.Module, path: Path, d: Path) -> None:
     """The weights file into ``net``, after its header shows the shapes and dtype ``net``
     expects; ModelFileError for anything else (truncated, pickled, other shapes, non-finite)."""
     from safetensors import SafetensorError, safe_open
@@ -209,15 +249,21 @@ def _load_weights(net: PolicyNet, path: Path, d: Path) -> None:
     net.load_state_dict(state)
 
 
-def load_policy(path) -> tuple[PolicyNet, dict]:
-    """(net, metadata) from a directory written by :func:`save_policy`; ModelFileError when
-    the files are missing, are not a gridnav RL policy, or disagree with each other."""
+def load_policy(path) -> tuple[PolicyNet | RecurrentPolicyNet, dict]:
+    """(net, metadata) from a directory written by :func:`save_policy` (a recurrent folder: a
+    RecurrentPolicyNet); ModelFileError when the files are missing, are not a gridnav RL
+    policy, or disagree with each other."""
     d = Path(path)
     meta = read_json(d / META, ModelFileError, META, "policy")
     check_policy_meta(meta, d)
+    rec = meta["recurrent"]
     try:
-        net = PolicyNet(meta["obs_dim"], tuple(meta["hidden"]), meta["activation"], meta["obs_transform"],
-                        meta["n_out"], meta["squash"])
+        if rec is None:
+            net = PolicyNet(meta["obs_dim"], tuple(meta["hidden"]), meta["activation"], meta["obs_transform"],
+                            meta["n_out"], meta["squash"], meta["masked"])
+        else:
+            net = RecurrentPolicyNet(meta["obs_dim"], rec["lstm_hidden"], rec["lstm_layers"], tuple(meta["hidden"]),
+                                     meta["activation"], meta["obs_transform"], meta["masked"])
     except (KeyError, TypeError, ValueError, ConfigError) as e:
         raise ModelFileError(f"{d}: bad {META} field 'obs_transform' ({e})") from None
     if net.transform.in_dim != meta["obs_dim"]:
@@ -229,7 +275,10 @@ def load_policy(path) -> tuple[PolicyNet, dict]:
 
 class RLPolicy(Policy):
     """A loaded RL policy as a gridnav.evaluate Policy: builds the env's observation from the
-    evaluation's columns (feature sets) or from the world around the cell (``patch``)."""
+    evaluation's columns (feature sets) or from the world around the cell (``patch``). A masked
+    net (``net.masked``) moves only among the moves the rays show legal under the episode's
+    diagonal rule (:func:`gridnav.legality.mask_illegal`, the rule it trained with), so it never
+    attempts a move its rays show blocked."""
 
     memoryless = True  # greedy (argmax) on the current observation (feature set or world patch)
 
@@ -250,13 +299,21 @@ class RLPolicy(Policy):
         return cls.of(*load_policy(path), name)
 
     @classmethod
-    def of(cls, net: PolicyNet, meta: dict, name: str | None = None) -> "RLPolicy":
-        """The policy of a loaded folder (:func:`load_policy`'s net and metadata)."""
-        return cls(net, meta["env_kwargs"], name or f"rl-{meta['info'].get('algo', 'policy')}")
+    def of(cls, net: PolicyNet | RecurrentPolicyNet, meta: dict, name: str | None = None) -> "RLPolicy":
+        """The policy of a loaded folder (:func:`load_policy`'s net and metadata): a
+        :class:`RecurrentRLPolicy` for a recurrent net."""
+        kind = RecurrentRLPolicy if isinstance(net, RecurrentPolicyNet) else cls
+        return kind(net, meta["env_kwargs"], name or f"rl-{meta['info'].get('algo', 'policy')}")
 
     def reset(self, worlds, diagonal, first_index=0):
+        self._rule = rule_code(diagonal)
         if self.env_config.features == "patch":
             self._tables = [world_tables(w, diagonal) for w in worlds]
+
+    def legal(self, obs: dict) -> np.ndarray | None:
+        """(N, 8) bool: the moves the rows' rays show legal under the episode's diagonal rule
+        (gridnav.legality, as :func:`gridnav.legality.mask_illegal`); None for an unmasked net."""
+        return legal_moves(lattice_readings(obs), self._rule) if self.net.masked else None
 
     def observations(self, obs: dict, episodes: np.ndarray) -> np.ndarray:
         cfg = self.env_config
@@ -266,4 +323,24 @@ class RLPolicy(Policy):
                          for k, e in enumerate(episodes)])
 
     def act(self, obs, episodes):
-        return self.net.act(self.observations(obs, np.asarray(episodes)))
+        return self.net.act(self.observations(obs, np.asarray(episodes)), self.legal(obs))
+
+
+class RecurrentRLPolicy(RLPolicy):
+    """A loaded recurrent RL policy (``gridnav rl --algo recurrent-ppo``): episode i keeps its
+    own LSTM state, zero at its start (:meth:`reset`), so lockstep and one-at-a-time evaluation
+    give the same moves; masked as :class:`RLPolicy` when its net is."""
+
+    memoryless = False  # its LSTM state is the episode's past (no loop rule)
+
+    def reset(self, worlds, diagonal, first_index=0):
+        super().reset(worlds, diagonal, first_index)
+        self._h, self._c = self.net.initial_state(len(worlds))
+
+    def act(self, obs, episodes):
+        episodes = np.asarray(episodes, dtype=np.int64)
+        moves, (h, c) = self.net.act(self.observations(obs, episodes), (self._h[:, episodes], self._c[:, episodes]),
+                                     self.legal(obs))
+        self._h[:, episodes], self._c[:, episodes] = h, c
+        return moves
+

@@ -1,5 +1,6 @@
-"""Training stable-baselines3 PPO / DQN / SAC on gridnav's environments: seeded, silent (progress
-through a callback), returning the learning curve and a gridnav PolicyNet."""
+"""Training stable-baselines3 PPO / DQN / SAC (and sb3-contrib's MaskablePPO and RecurrentPPO) on
+gridnav's environments: seeded, silent (progress through a callback), returning the learning
+curve and a gridnav PolicyNet (recurrent-ppo: a RecurrentPolicyNet)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ from ..envs import register_envs
 from ..envs.config import GridNavConfig, split_env_kwargs
 from ..errors import ConfigError
 from .config import RLConfig
+from .masking import ObservationMasks, mask_setting
 from .policy import PolicyNet, from_sb3, save_policy
+from .recurrent import RecurrentPolicyNet
 from .preprocess import ObsTransform, transform_spec
 from .vec import NativeVecEnv
 
@@ -51,7 +54,7 @@ class LearningCurve:
 @dataclass
 class TrainResult:
     config: RLConfig
-    net: PolicyNet
+    net: PolicyNet | RecurrentPolicyNet
     """The greedy policy, weights copied from the SB3 model."""
     curve: LearningCurve
     wall_time: float
@@ -71,19 +74,31 @@ class TrainResult:
         return save_policy(self.net, out_dir, self.config.env, info, env_id=self.config.env_id)
 
 
+ON_POLICY = ("ppo", "recurrent-ppo")
+"""Algorithms that collect whole rollouts (progress is reported at each rollout's end)."""
+
+
 def make_train_env(config: RLConfig):
     """SB3 vector env of ``config.n_envs`` envs (env i seeded ``seed + i``) with episode
     statistics: the env's native vector env behind :class:`gridnav.rl.vec.NativeVecEnv`, or
-    SB3's DummyVecEnv of Monitor-wrapped scalar envs (``vec_env="sb3"``), made by Gymnasium ID."""
+    SB3's DummyVecEnv of Monitor-wrapped scalar envs (``vec_env="sb3"``), made by Gymnasium ID.
+    With ``config.mask`` and ppo, the env answers ``action_masks()`` (gridnav.rl.masking)."""
     from stable_baselines3.common.vec_env import VecMonitor
 
     register_envs()
+    masks = mask_setting(config.env_id, config.env) if config.mask and config.algo == "ppo" else None
     if config.vec_env == "native":
-        return VecMonitor(NativeVecEnv(config.n_envs, dict(config.env), seed=config.seed, env_id=config.env_id),
-                          info_keywords=("is_success",))
+        return VecMonitor(NativeVecEnv(config.n_envs, dict(config.env), seed=config.seed, env_id=config.env_id,
+                                       masks=masks), info_keywords=("is_success",))
     from stable_baselines3.common.env_util import make_vec_env
 
-    return make_vec_env(config.env_id, n_envs=config.n_envs, seed=config.seed, env_kwargs=dict(config.env))
+    def wrap(env):  # the grid env has its own action_masks(); the physics env gets them from its rays
+        if masks is None or hasattr(env.unwrapped, "action_masks"):
+            return env
+        return ObservationMasks(env, *masks)
+
+    return make_vec_env(config.env_id, n_envs=config.n_envs, seed=config.seed, env_kwargs=dict(config.env),
+                        wrapper_class=wrap)
 
 
 def _extractor(config: RLConfig, observation_space):
@@ -106,13 +121,32 @@ def _extractor(config: RLConfig, observation_space):
     return {"features_extractor_class": Preprocess}
 
 
+def _contrib():
+    """The sb3-contrib package; ConfigError with an install hint when it is missing."""
+    try:
+        import sb3_contrib
+    except ImportError:
+        raise ConfigError("algo", "recurrent-ppo or --mask", "an algorithm of stable-baselines3 unless sb3-contrib "
+                          "is installed (pip install 'sb3-contrib>=2.9,<2.10')") from None
+    return sb3_contrib
+
+
 def _build(config: RLConfig, env):
     import torch
     from stable_baselines3 import DQN, PPO, SAC
 
     ext = _extractor(config, env.observation_space)
+    if config.algo == "recurrent-ppo":
+        return _contrib().RecurrentPPO(
+            "MlpLstmPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
+            batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
+            ent_coef=config.ent_coef, seed=config.seed, device="cpu", verbose=0,
+            policy_kwargs=dict(net_arch=dict(pi=list(config.hidden), vf=list(config.hidden)),
+                               activation_fn=torch.nn.Tanh, lstm_hidden_size=config.lstm_hidden,
+                               n_lstm_layers=config.lstm_layers, **ext))
     if config.algo == "ppo":
-        return PPO("MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
+        algo = _contrib().MaskablePPO if config.mask else PPO
+        return algo("MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
                    batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
                    gae_lambda=config.gae_lambda, ent_coef=config.ent_coef, seed=config.seed, device="cpu",
                    verbose=0, policy_kwargs=dict(net_arch=dict(pi=list(config.hidden), vf=list(config.hidden)),
@@ -163,12 +197,12 @@ def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = 
                     rets.append(float(ep["r"]))
                     lens.append(int(ep["l"]))
                     succ.append(bool(info.get("is_success", False)))
-            if progress is not None and config.algo != "ppo" and self.num_timesteps % 1000 < self.training_env.num_envs:
+            if progress is not None and config.algo not in ON_POLICY and self.num_timesteps % 1000 < self.training_env.num_envs:
                 progress(min(self.num_timesteps, config.steps), config.steps, stats())
             return True
 
         def _on_rollout_end(self) -> None:
-            if progress is not None and config.algo == "ppo":
+            if progress is not None and config.algo in ON_POLICY:
                 progress(min(self.num_timesteps, config.steps), config.steps, stats())
 
         def _on_training_end(self) -> None:
@@ -194,7 +228,7 @@ def train(config: RLConfig, progress: Callable[[int, int, dict], None] | None = 
         torch.set_num_threads(threads)
     curve = LearningCurve(np.asarray(ts, dtype=np.int64), np.asarray(rets, dtype=np.float64),
                           np.asarray(lens, dtype=np.int64), np.asarray(succ, dtype=np.bool_))
-    return TrainResult(config, from_sb3(model, config.algo), curve, wall, model, int(model.num_timesteps))
+    return TrainResult(config, from_sb3(model, config.algo, config.mask), curve, wall, model, int(model.num_timesteps))
 
 
 def train_elsewhere(config: RLConfig) -> TrainResult:

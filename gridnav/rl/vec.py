@@ -15,6 +15,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ..envs import GRID_ENV_ID, register_envs
+from ..legality import observation_legal_moves
 
 
 class NativeVecEnv(VecEnv):
@@ -23,10 +24,13 @@ class NativeVecEnv(VecEnv):
 
     ``info`` per env: ``is_success``, ``collision``, ``optimal_actions``, SB3's
     ``TimeLimit.truncated`` (a time-out, so the value is bootstrapped) and, on a done,
-    ``terminal_observation``.
+    ``terminal_observation``. With ``masks`` (rays, rule code; gridnav.rl.masking.mask_setting)
+    each sub-env answers ``action_masks()`` (sb3-contrib's convention, through ``env_method``):
+    the moves its current observation's rays show legal (gridnav.legality).
     """
 
-    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID):
+    def __init__(self, num_envs: int, env_kwargs: dict, seed: int = 0, env_id: str = GRID_ENV_ID,
+                 masks: tuple[int, int] | None = None):
         import gymnasium
 
         register_envs()
@@ -37,12 +41,18 @@ class NativeVecEnv(VecEnv):
         self._seed = seed
         self._seeded = False
         self._actions = None
+        self._masks, self._obs = masks, None
+
+    def action_masks(self) -> np.ndarray:
+        """(num_envs, 8) bool: the legal moves of every sub-env's current observation."""
+        return observation_legal_moves(self._obs, *self._masks)
 
     def reset(self):
         seed = None if self._seeded else self._seed
         self._seeded = True
         obs, _ = self.venv.reset(seed=seed)
         self.reset_infos = [{} for _ in range(self.num_envs)]
+        self._obs = obs
         return obs
 
     def step_async(self, actions) -> None:
@@ -63,6 +73,7 @@ class NativeVecEnv(VecEnv):
             for i in idx:
                 infos[i]["terminal_observation"] = obs[i].copy()
             obs, _ = self.venv.reset(options={"reset_mask": done})
+        self._obs = obs
         return obs, rew.astype(np.float32), done, infos
 
     def close(self) -> None:
@@ -70,12 +81,17 @@ class NativeVecEnv(VecEnv):
 
     # -- the rest of SB3's VecEnv interface -----------------------------------
     def get_attr(self, attr_name, indices=None):
+        if attr_name == "action_masks" and self._masks is not None:
+            return [self.action_masks for _ in self._get_indices(indices)]
         return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None) -> None:
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        if method_name == "action_masks" and self._masks is not None:
+            masks = self.action_masks()
+            return [masks[i] for i in self._get_indices(indices)]
         return [getattr(self.venv, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
