@@ -1,6 +1,7 @@
 """Reinforcement learning beside imitation: PPO on gridnav/GridNav-v0 (0 walls, dist+dir), saved
 as safetensors + JSON, reloaded and scored in gridnav.evaluate's closed loop; or SAC on the
-continuous physics env, scored by its own env-based loop.
+continuous physics env, scored by the same closed loop on the physics backend (its velocity
+commands driven by the backend's own loop, physics.continuous).
 
     .venv/bin/python examples/rl_baseline.py [--steps N] [--worlds W] [--algo ppo|dqn|sac]
     .venv/bin/python examples/rl_baseline.py --algo ppo --env gridnav/PhysicsNav-v0 --steps 40000
@@ -16,7 +17,6 @@ import tempfile
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
 from gridnav.evaluate import EvalConfig, evaluate
 from gridnav.rl import RLPolicy, default_config, train
-from physics.continuous import evaluate_continuous
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--algo", default="ppo")
@@ -36,19 +36,15 @@ result = train(config)
 print(f"{config.algo}: {config.steps:,} steps in {result.wall_time:.1f} s, {len(result.curve.returns):,} episodes")
 with tempfile.TemporaryDirectory() as tmp:
     result.save(tmp)
-    if result.net.kind == "box":  # velocity commands: the continuous env's own loop
-        summary, _ = evaluate_continuous(tmp, args.worlds, seed=0)
-        name, backend = f"rl-{config.algo}", "continuous physics"
-    else:
-        policy = RLPolicy.load(tmp)  # safetensors + JSON, as `gridnav evaluate --policy DIR` loads it
-        backend = "grid" if config.env_id == "gridnav/GridNav-v0" else "physics"
-        grid_kw = split_env_kwargs(config.env)[0]
-        if backend == "physics":
-            import physics  # noqa: F401  (registers the "physics" evaluation backend)
+    policy = RLPolicy.load(tmp)  # safetensors + JSON, as `gridnav evaluate --policy DIR` loads it
+    backend = "grid" if config.env_id == "gridnav/GridNav-v0" else "physics"
+    grid_kw = split_env_kwargs(config.env)[0]
+    if backend == "physics":
+        import physics  # noqa: F401  (registers the "physics" evaluation backend)
 
-            grid_kw.setdefault("diagonal", "no-corner-cut")
-        world = GridNavConfig(**grid_kw).world_config
-        summary, _ = evaluate(policy, world, worlds=args.worlds, seed=0, config=EvalConfig(backend=backend))
-        name = policy.name
+        grid_kw.setdefault("diagonal", "no-corner-cut")
+    world = GridNavConfig(**grid_kw).world_config
+    summary, _ = evaluate(policy, world, worlds=args.worlds, seed=0, config=EvalConfig(backend=backend))
+    name = policy.name
 print(f"{name} ({backend}) on {args.worlds} fresh worlds: success {summary['success_rate']:.3f}, "
       f"SPL {summary['spl']:.3f}, collisions {summary['collision_rate']:.3f}")

@@ -146,13 +146,16 @@ class BackendSpec:
     """The diagonal rule its expert's optimum and labels use (None: the EvalConfig's own)."""
     options: type | None = None
     """The type of ``EvalConfig.options`` it accepts (None: it takes no options)."""
+    drive: Callable | None = None
+    """Its closed loop for velocity-command policies (``policy.continuous``): ``drive(policy,
+    worlds, config, seed, first_index) -> list[Episode]`` (None: it takes the 8 moves only)."""
 
 
 _SPECS: dict[str, BackendSpec] = {}
 
 
 def register_backend(name: str, factory: BackendFactory, *, diagonal: str | None = None,
-                     options: type | None = None) -> BackendSpec:
+                     options: type | None = None, drive: Callable | None = None) -> BackendSpec:
     """Make ``make_backend(name, ...)`` call ``factory`` (see :class:`BackendSpec` for the
     rest). Registering a name again replaces its spec (so re-importing a backend package is
     harmless)."""
@@ -164,7 +167,9 @@ def register_backend(name: str, factory: BackendFactory, *, diagonal: str | None
         rule_code(diagonal)
     if options is not None and not isinstance(options, type):
         raise ConfigError("options", options, "None or a type")
-    spec = _SPECS[name] = BackendSpec(name, factory, diagonal, options)
+    if drive is not None and not callable(drive):
+        raise ConfigError("drive", drive, "None or a callable (policy, worlds, config, seed, first_index) -> episodes")
+    spec = _SPECS[name] = BackendSpec(name, factory, diagonal, options, drive)
     return spec
 
 
@@ -172,7 +177,7 @@ def ensure_registered(spec: BackendSpec) -> None:
     """Register ``spec`` unless its name is registered already (a worker process that received
     it with its work)."""
     if spec.name not in _SPECS:
-        register_backend(spec.name, spec.factory, diagonal=spec.diagonal, options=spec.options)
+        register_backend(spec.name, spec.factory, diagonal=spec.diagonal, options=spec.options, drive=spec.drive)
 
 
 def backend_names() -> tuple[str, ...]:

@@ -228,7 +228,7 @@ def deviation_bucket(dev: float) -> str:
     return DEVIATION_BUCKETS[0] if dev < 2 else DEVIATION_BUCKETS[1] if dev < 4 else DEVIATION_BUCKETS[2]
 
 
-def _new_episode(world: GridWorld, rule: str) -> tuple[Episode, np.ndarray, np.ndarray]:
+def new_episode(world: GridWorld, rule: str) -> tuple[Episode, np.ndarray, np.ndarray]:
     path, cost = astar_with_cost(world.occupancy, world.start, world.goal, rule)
     dist = distance_field(world.occupancy, world.goal, rule)
     ep = Episode(world, cost, len(path) - 1, path_deviation(path, world.start, world.goal))
@@ -260,6 +260,15 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     lockstep; the episodes are the same."""
     if executor is not None:
         return _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index)
+    if getattr(policy, "continuous", False) is True:  # velocity commands: the backend's own loop
+        drive = backend_spec(config.backend).drive
+        if drive is None:
+            raise ConfigError("backend", config.backend, "a backend that drives velocity commands (physics) for "
+                              f"the continuous policy {policy.name!r}")
+        episodes = drive(policy, worlds, config, seed, first_index)
+        if progress is not None:
+            progress(len(worlds), len(worlds))
+        return episodes
     policy.reset(worlds, config.expert_rule, first_index)
     if lockstep:
         groups = [list(range(len(worlds)))]
@@ -305,7 +314,7 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
     eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
     window = loop_window_for(policy, config)
     for i in ids:
-        ep, dist, mask = _new_episode(worlds[i], config.expert_rule)
+        ep, dist, mask = new_episode(worlds[i], config.expert_rule)
         ep.loop_window = window
         b = make_backend(worlds[i], config, seed, first_index + i)
         b.reset(worlds[i].start)

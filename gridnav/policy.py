@@ -33,6 +33,16 @@ class Policy:
         """Moves (0..7) for the observed rows; ``episodes[k]`` is row k's episode index."""
         raise NotImplementedError
 
+    continuous: bool = False
+    """True for a velocity-command policy: the backend's ``drive`` runner
+    (:class:`gridnav.backend.BackendSpec`) asks its :meth:`command` instead of :meth:`act`."""
+
+    def command(self, obs: np.ndarray, episodes: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """A continuous policy's (N, 2) velocity commands in [-1, 1] (times the backend's top
+        speed): ``obs`` the (N, D) observation vectors of the environment it was trained on,
+        ``positions`` (N, 2) the agents' centres (world units), ``episodes[k]`` row k's episode."""
+        raise NotImplementedError
+
     def executed(self, episodes: np.ndarray, moves: np.ndarray) -> None:
         """Told the moves actually made after :meth:`act` when a mixture (DAgger's) overrode some
         of them; a policy that feeds its own last move back (the GRU) records them."""

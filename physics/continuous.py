@@ -1,101 +1,131 @@
-"""Closed-loop evaluation of a continuous-command policy (SAC or PPO on
-``gridnav/PhysicsNavContinuous-v0``) in fresh evaluation worlds, through the environment itself.
+"""The closed loop of velocity-command policies: the physics backend's ``drive`` runner
+(:class:`gridnav.backend.BackendSpec`), which :func:`gridnav.evaluate.run_episodes` calls for a
+policy with ``continuous = True`` (SAC or PPO on ``gridnav/PhysicsNavContinuous-v0``, or
+:class:`ExpertDrive`), so ``gridnav evaluate --backend physics`` scores a continuous policy with
+the metrics, intervals and deviation buckets of every other.
 
-gridnav.evaluate's closed loop asks a policy for one of the 8 moves; a velocity command has no
-place there, so these episodes run in the continuous env (:class:`physics.envs.PhysicsNavContinuousEnv`)
-on the evaluation worlds of :func:`gridnav.evaluate.eval_worlds`, world
-``i`` with the physics noise streams ``noise_streams(seed, i)`` that the evaluation's physics
-backend gives world ``i``. The policy is asked row by row: a batched float32 matmul can differ
+Episode i plays world i in a :class:`physics.envs.PhysicsNavContinuousEnv` built from the
+policy's ``env_kwargs`` (the env it was trained on; ``EvalConfig.options``, when given, replaces
+its physics), with the physics noise streams ``noise_streams(seed, first_index + i)`` that the
+8-move backend gives world i. The policy is asked row by row: a batched float32 matmul can differ
 in the last bit with the batch size, and the dynamics would amplify it, so the episodes do not
-depend on ``batch`` (tested).
+depend on how many run together (tested).
 
-Metrics per episode: success (the env's arrival within ``goal_radius``), SPL = success * L /
-max(L, P) with L the optimal 8-connected path cost (A*, no-corner-cut, start centre to goal
-centre) and P the agent's continuous path length (world units, one segment per command; an
-any-angle path can be shorter than L, so the ratio is capped at 1), collision (a contact began
-in the episode), timeout (truncated at the env's step limit), steps and path length.
+Each step is one command, held for the env's ``control_period``. Its status is ``collision``
+when a contact began during it, else ``drove``. An episode ends as ``success`` on arrival (the
+centre within ``goal_radius`` of the goal centre), as ``collision`` on a contact when
+``EvalConfig.on_collision`` is ``end``, as ``timeout`` when the env truncates it (its
+``max_steps`` commands, the horizon the policy trained with). The path length is the driven
+one (one segment per command), so SPL = success * L / max(L, P) with L the no-corner-cut optimum
+between the cell centres: an any-angle path can be shorter than L, and the ratio is capped at 1.
 """
 
 from __future__ import annotations
 
-import math
-from typing import Callable
+from dataclasses import asdict
+from typing import Sequence
 
 import numpy as np
 
-from gridnav.envs import CONTINUOUS_ENV_ID
 from gridnav.errors import ConfigError
-from gridnav.evaluate import eval_worlds
-from gridnav.expert import astar_with_cost
-from gridnav.rl.policy import PolicyNet, load_policy
-from gridnav.validate import check_int
+from gridnav.evaluate import Episode, new_episode
+from gridnav.expert import astar
+from gridnav.policy import Policy
+from gridnav.world import GridWorld
 
+from .envconfig import PhysicsNavConfig
 from .envs import PhysicsNavContinuousEnv
 
 
-def evaluate_continuous(policy, n_worlds: int = 1000, seed: int = 0, env_kwargs: dict | None = None,
-                        batch: int = 100, progress: Callable[[int, int], None] | None = None) -> tuple[dict, list[dict]]:
-    """(summary, episodes) of ``policy`` on ``n_worlds`` evaluation worlds of ``seed``.
-
-    ``policy``: a box :class:`gridnav.rl.PolicyNet` or a policy directory (then its saved env
-    keyword arguments are used, updated by ``env_kwargs``); ``batch``: envs stepped together.
-    The summary holds ``episodes``, ``success_rate``, ``spl``, ``collision_rate``,
-    ``timeout_rate``, ``mean_steps``, ``mean_path_length`` (world units); each episode dict
-    success, spl, collision, timeout, steps, path_length, optimal_cost.
-    """
-    check_int("n_worlds", n_worlds, 1)
-    check_int("batch", batch, 1)
-    kwargs = {}
-    if not isinstance(policy, PolicyNet):
-        policy, meta = load_policy(policy)
-        if meta.get("env") != CONTINUOUS_ENV_ID:
-            raise ConfigError("policy", meta.get("env"), f"a policy trained on {CONTINUOUS_ENV_ID}")
-        kwargs = dict(meta.get("env_kwargs", {}))
-    if policy.kind != "box":
-        raise ConfigError("policy", "a policy of the 8 moves", "a continuous (box) policy; use gridnav.evaluate")
-    kwargs.update(env_kwargs or {})
-    first = PhysicsNavContinuousEnv(**kwargs)
-    worlds = eval_worlds(first.config.grid.world_config, n_worlds, seed)
-    episodes: list[dict] = []
-    envs = [first] + [PhysicsNavContinuousEnv(**kwargs) for _ in range(min(batch, n_worlds) - 1)]
-    for lo in range(0, n_worlds, batch):
-        ids = list(range(lo, min(lo + batch, n_worlds)))
-        obs = np.stack([envs[k].reset(seed=seed, options={"world": worlds[i], "noise": (seed, i)})[0]
-                        for k, i in enumerate(ids)])
-        eps = [{"success": False, "collision": False, "timeout": False, "steps": 0} for _ in ids]
-        active = list(range(len(ids)))
-        while active:
-            still = []
-            for k in active:
-                o, _, te, tr, info = envs[k].step(policy.act(obs[k:k + 1])[0])
-                obs[k] = o
-                e = eps[k]
-                e["steps"] += 1
-                e["collision"] |= bool(info["collision"])
-                if te or tr:
-                    e["success"] = bool(info["is_success"])
-                    e["timeout"] = bool(tr and not te)
-                else:
-                    still.append(k)
-            active = still
-        for k, i in enumerate(ids):
-            w = worlds[i]
-            _, cost = astar_with_cost(w.occupancy, w.start, w.goal, "no-corner-cut")
-            p = float(envs[k].path_length)
-            e = eps[k]
-            e.update(path_length=p, optimal_cost=float(cost),
-                     spl=float(e["success"]) * (cost / max(cost, p) if max(cost, p) > 0 else 1.0))
-            episodes.append(e)
-        if progress is not None:
-            progress(len(episodes), n_worlds)
-    for e in envs:
-        e.close()
-    return summarize_continuous(episodes), episodes
+def _env(policy, config, shapes: set) -> PhysicsNavContinuousEnv:
+    kwargs = dict(getattr(policy, "env_kwargs", None) or {})
+    if config.options is not None:
+        kwargs["physics"] = asdict(config.options)
+    kwargs["end_on_collision"] = config.on_collision == "end"
+    kwargs["diagonal"] = config.expert_rule
+    if len(shapes) == 1 and len({*next(iter(shapes))}) == 1:  # square worlds: the env's size
+        kwargs["size"] = next(iter(shapes))[0]
+    return PhysicsNavContinuousEnv(**kwargs)
 
 
-def summarize_continuous(episodes: list[dict]) -> dict:
-    """Means of the per-episode metrics (see :func:`evaluate_continuous`)."""
-    n = len(episodes)
-    mean = lambda key: float(np.mean([float(e[key]) for e in episodes])) if n else math.nan  # noqa: E731
-    return {"episodes": n, "success_rate": mean("success"), "spl": mean("spl"), "collision_rate": mean("collision"),
-            "timeout_rate": mean("timeout"), "mean_steps": mean("steps"), "mean_path_length": mean("path_length")}
+def drive_episodes(policy: Policy, worlds: Sequence[GridWorld], config, seed: int = 0,
+                   first_index: int = 0) -> list[Episode]:
+    """The episodes of the continuous ``policy`` on ``worlds`` (see the module docstring); the
+    physics backend's ``drive`` runner."""
+    env = _env(policy, config, {w.occupancy.shape for w in worlds})
+    if env.config.grid.features == "patch":
+        raise ConfigError("policy", policy.name, "a continuous policy observing a feature set (not patch)")
+    policy.reset(worlds, config.expert_rule, first_index)
+    episodes = []
+    for i, world in enumerate(worlds):
+        obs, _ = env.reset(seed=seed, options={"world": world, "noise": (seed, first_index + i)})
+        ep, dist, mask = new_episode(world, config.expert_rule)
+        ep.cells.append(tuple(env.cell))
+        ep.positions.append(tuple(env.position))
+        row = np.array([i], dtype=np.int64)
+        while True:
+            x, y = env.cell
+            a = np.asarray(policy.command(obs[None], row, np.array([env.position])), dtype=np.float64).reshape(-1)
+            ep.optimal.append(int(mask[y, x]))
+            ep.sensors.append(env.readings.copy())
+            obs, _, terminated, truncated, info = env.step(a)
+            ep.actions.append((float(a[0]), float(a[1])))
+            ep.statuses.append("collision" if info["collision"] else "drove")
+            ep.trajectory.append(np.array([env.position]))
+            ep.contacts.append(())
+            ep.sim_time.append(info["sim_time"])
+            ep.cells.append(tuple(env.cell))
+            ep.positions.append(tuple(env.position))
+            if terminated or truncated:
+                ep.outcome = "success" if info["is_success"] else "collision" if info["collision"] else "timeout"
+                break
+        ep.path_length = float(env.path_length)
+        cx, cy = env.cell
+        ep.final_cost_to_go = 0.0 if ep.outcome == "success" else float(dist[cy, cx])
+        episodes.append(ep)
+    env.close()
+    return episodes
+
+
+def _turns(path: np.ndarray) -> np.ndarray:
+    """The cells of a path where it changes direction, with its two ends."""
+    d = np.diff(path, axis=0)
+    keep = np.r_[True, np.any(d[1:] != d[:-1], axis=1), True]
+    return path[keep]
+
+
+class ExpertDrive(Policy):
+    """The A* expert as velocity commands: along its no-corner-cut path, each command heads for
+    the centre of the next cell where the path turns (or its goal), at top speed while that is
+    more than two commands' travel away and within that at the speed that covers half the
+    distance in one command, so it stops there before turning (at top speed the controller's
+    bounded force would carry it into the wall ahead); the centre counts as reached within
+    ``reach``. It reads the agents' positions (not the observation); ``env_kwargs``: the
+    continuous env's keyword arguments it drives."""
+
+    name = "expert-drive"
+    continuous = True
+
+    def __init__(self, env_kwargs: dict | None = None, reach: float = 0.05):
+        self.env_kwargs = dict(env_kwargs or {})
+        cfg = PhysicsNavConfig.from_kwargs(dict(self.env_kwargs), True)
+        self._step = cfg.physics.max_speed * cfg.control_period
+        self.reach = float(reach)
+
+    def reset(self, worlds, diagonal, first_index=0):
+        self._paths = [_turns(np.array(astar(w.occupancy, w.start, w.goal, "no-corner-cut"), dtype=np.float64)) + 0.5
+                       for w in worlds]
+        self._next = [1] * len(worlds)
+
+    def command(self, obs, episodes, positions):
+        out = np.zeros((len(episodes), 2))
+        for k, e in enumerate(np.asarray(episodes).tolist()):
+            path, p = self._paths[e], np.asarray(positions[k], dtype=np.float64)
+            j = self._next[e]
+            while j < len(path) - 1 and np.hypot(*(path[j] - p)) <= self.reach:
+                j += 1
+            self._next[e] = j
+            d = path[j] - p
+            n = float(np.hypot(*d))
+            out[k] = d / max(n, 2.0 * self._step) if n > 0 else 0.0  # half the way in one command near it
+        return out

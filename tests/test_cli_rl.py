@@ -79,16 +79,21 @@ def test_tiny_run_writes_policy_and_curve_then_evaluates(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.json", "ppo"]
 
 
-def test_physics_runs_sac_is_refused_by_evaluate_ppo_runs_on_the_physics_backend(tmp_path, capsys):
+def test_sac_is_scored_on_the_physics_backend_only_and_ppo_on_it_too(tmp_path, capsys):
     sac = tmp_path / "sac"
     assert main(["rl", "--algo", "sac", "--steps", "400", "--out", str(sac)]) == 0  # default env: the continuous one
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["env"] == "gridnav/PhysicsNavContinuous-v0" and line["algo"] == "sac"
     meta = json.loads((sac / "policy.json").read_text())
     assert meta["kind"] == "box" and meta["squash"] == "tanh" and meta["env"] == line["env"]
-    assert main(["evaluate", "--policy", str(sac), "--worlds", "5"]) == 2
+    assert main(["evaluate", "--policy", str(sac), "--worlds", "5"]) == 2  # the grid backend takes the 8 moves
     err = _err(capsys)
-    assert "continuous" in err and "evaluate_continuous" in err
+    assert "velocity-command" in err and "--backend" in err
+    js = tmp_path / "sac.json"
+    assert main(["evaluate", "--policy", str(sac), "--worlds", "5", "--backend", "physics", "--json", str(js)]) == 0
+    capsys.readouterr()
+    rec = json.loads(js.read_text())
+    assert rec["episodes"] == 5 and rec["backend"] == "physics" and "by_deviation" in rec
     ppo = tmp_path / "ppo"
     assert main(["rl", "--algo", "ppo", "--env", "gridnav/PhysicsNav-v0", "--steps", "512", "--out", str(ppo)]) == 0
     capsys.readouterr()

@@ -220,14 +220,19 @@ def test_physics_train_save_reload_acts_identically(tmp_path, algo, env_id):
         assert got.dtype == np.float32 and got.shape == (len(obs), 2)
         np.testing.assert_allclose(got, want, atol=1e-6)  # SB3's own squash / clip
         assert np.abs(got).max() <= 1.0 and np.unique(got[:, 0]).size > 10
-        with pytest.raises(ConfigError, match="moves"):
-            RLPolicy.load(out)
-        from physics.continuous import evaluate_continuous
+        pol = RLPolicy.load(out)  # a ContinuousRLPolicy, driven by the physics backend's own loop
+        assert pol.continuous and pol.env_kwargs == meta["env_kwargs"]
+        import physics  # noqa: F401  (registers the backend)
+        from gridnav.world import WorldConfig
 
-        s1, e1 = evaluate_continuous(out, n_worlds=4, seed=3, batch=3)
-        s2, e2 = evaluate_continuous(net, n_worlds=4, seed=3, env_kwargs=env)
-        assert e1 == e2 and s1["episodes"] == 4 and all(e["steps"] >= 1 for e in e1)
-        assert s1["spl"] <= s1["success_rate"]
+        cfg_e = EvalConfig(backend="physics")
+        wc = WorldConfig(size=env.get("size", 20), diagonal="no-corner-cut")
+        s1, e1 = evaluate(pol, wc, worlds=4, seed=3, config=cfg_e)
+        s2, e2 = evaluate(RLPolicy.load(out), wc, worlds=4, seed=3, config=cfg_e)
+        assert [e.actions for e in e1] == [e.actions for e in e2] and s1["episodes"] == 4
+        assert all(e.steps >= 1 for e in e1) and s1["spl"] <= s1["success_rate"]
+        with pytest.raises(ConfigError, match="velocity commands"):
+            evaluate(pol, wc, worlds=2, seed=3, config=EvalConfig())
 
 
 def test_physics_evaluation_drives_the_body_the_policy_was_trained_with(tmp_path, capsys):

@@ -279,7 +279,7 @@ def dataset_config_from_args(args):
     return replace(base, world=world, **kw)
 
 
-POLICY_KINDS = ("expert", "random", "mapping", "bug2")
+POLICY_KINDS = ("expert", "random", "mapping", "bug2", "expert-drive")
 """The policies ``--policy`` names (besides a model or DAgger folder)."""
 
 
@@ -307,7 +307,8 @@ def policy_rays(policy, explicit: int | None) -> int:
 
 
 def load_policy(spec: str, seed: int = 0, features: str | None = None):
-    """``expert``, ``random``, ``mapping``, ``bug2``, a saved model directory, a DAgger output
+    """``expert``, ``random``, ``mapping``, ``bug2``, ``expert-drive`` (the expert's velocity
+    commands, for the physics backend), a saved model directory, a DAgger output
     folder (its final iteration) or an RL policy directory (from ``gridnav rl``) -> a Policy;
     with ``features``, the model must have been trained on (the RL policy must observe) that
     feature set. A GRU folder gives a :class:`gridnav.models.gru.GRUPolicy`, a model on the
@@ -322,15 +323,16 @@ def load_policy(spec: str, seed: int = 0, features: str | None = None):
         from ..policies import Bug2Policy, MappingPolicy
 
         return MappingPolicy() if spec == "mapping" else Bug2Policy()
+    if spec == "expert-drive":  # the A* expert as velocity commands (physics.ExpertDrive)
+        from physics import ExpertDrive
+
+        return ExpertDrive()
     if not Path(spec).is_dir():
         raise UsageError(f"--policy: {spec!r} is not {', '.join(POLICY_KINDS)}, or a model, DAgger or RL folder")
     if _is_rl_policy(Path(spec)):  # a folder from `gridnav rl`
         from ..rl.policy import RLPolicy, load_policy as load_rl_policy
 
         net, meta = load_rl_policy(spec)
-        if net.kind != "discrete":
-            raise UsageError(f"--policy: {spec!r} is a continuous-command policy ({meta['env']}); the closed loop "
-                             "takes the 8 moves: score it with physics.continuous.evaluate_continuous")
         policy = RLPolicy.of(net, meta)
         if features is not None and features != policy.env_config.features:
             raise UsageError(f"--features: the RL policy in {spec!r} observes {policy.env_config.features!r}, not {features!r}")

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..backend import backend_spec
 from .args import (
     Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window,
     number_in, out_file, policy_rays, register_backends, seed, walls, worlds,
@@ -17,7 +18,8 @@ from .reports import evaluation_report, loop_rule, results_tables
 
 def parser_evaluate(sub):
     p = sub.add_parser("evaluate", help="closed-loop success, SPL and collisions of a policy in new worlds")
-    p.add_argument("--policy", required=True, help="expert, random, or a model directory from `gridnav train`")
+    p.add_argument("--policy", required=True, help="expert, random, mapping, bug2, expert-drive (velocity commands, physics), "
+                   "or a model, DAgger or RL folder")
     p.add_argument("--worlds", type=worlds, default=1000)
     p.add_argument("--backend", default="grid", help="grid (default) or physics")
     p.add_argument("--diagonal", help="grid rule: free (default) or no-corner-cut (the default with --scen, "
@@ -64,6 +66,12 @@ def cmd_evaluate(args) -> int:
                   file=sys.stderr)
     register_backends()
     policy = load_policy(args.policy, args.seed, args.features)
+    if getattr(policy, "continuous", False):
+        if backend_spec(args.backend).drive is None:
+            raise UsageError(f"--backend: {args.backend} takes the 8 moves, but {args.policy!r} is a velocity-command "
+                             "policy: give a backend that drives one (physics)")
+        if args.map is not None:
+            raise UsageError(f"--map: a velocity-command policy ({args.policy!r}) runs on random worlds only")
     if args.map is not None:
         return _evaluate_on_map(args, policy)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,

@@ -4,8 +4,8 @@
 writes safetensors + JSON; ``RLPolicy.load(dir)`` is a gridnav.evaluate Policy (the 8 moves;
 ``algo="recurrent-ppo"``, sb3-contrib's RecurrentPPO: a RecurrentRLPolicy carrying its LSTM state
 per episode; ``mask=True``: moves the rays show blocked are masked, gridnav.rl.masking);
-a continuous policy (SAC on gridnav/PhysicsNavContinuous-v0) is scored by the physics layer's
-``physics.continuous.evaluate_continuous``. Importing this package imports torch (it is not imported by ``import gridnav``).
+a continuous policy (SAC or PPO on gridnav/PhysicsNavContinuous-v0) loads as a
+ContinuousRLPolicy, which gridnav.evaluate drives on the physics backend (its ``drive`` loop). Importing this package imports torch (it is not imported by ``import gridnav``).
 """
 
 from .config import ALGOS, RLConfig, check_algo_env, default_config

@@ -285,7 +285,7 @@ class RLPolicy(Policy):
     def __init__(self, net: PolicyNet, env_kwargs: dict, name: str = "rl"):
         if net.kind != "discrete":
             raise ConfigError("policy", f"a {net.kind} policy",
-                              "a policy of the 8 moves (a continuous one runs in physics.continuous.evaluate_continuous)")
+                              "a policy of the 8 moves (a continuous one is a ContinuousRLPolicy)")
         self.net = net
         grid_kwargs, extras = split_env_kwargs(env_kwargs)
         self.env_config = GridNavConfig(**grid_kwargs)
@@ -299,11 +299,15 @@ class RLPolicy(Policy):
         return cls.of(*load_policy(path), name)
 
     @classmethod
-    def of(cls, net: PolicyNet | RecurrentPolicyNet, meta: dict, name: str | None = None) -> "RLPolicy":
+    def of(cls, net: PolicyNet | RecurrentPolicyNet, meta: dict, name: str | None = None) -> "Policy":
         """The policy of a loaded folder (:func:`load_policy`'s net and metadata): a
-        :class:`RecurrentRLPolicy` for a recurrent net."""
+        :class:`RecurrentRLPolicy` for a recurrent net, a :class:`ContinuousRLPolicy` for a
+        velocity-command one."""
+        name = name or f"rl-{meta['info'].get('algo', 'policy')}"
+        if isinstance(net, PolicyNet) and net.kind == "box":
+            return ContinuousRLPolicy(net, meta["env_kwargs"], name)
         kind = RecurrentRLPolicy if isinstance(net, RecurrentPolicyNet) else cls
-        return kind(net, meta["env_kwargs"], name or f"rl-{meta['info'].get('algo', 'policy')}")
+        return kind(net, meta["env_kwargs"], name)
 
     def reset(self, worlds, diagonal, first_index=0):
         self._rule = rule_code(diagonal)
@@ -344,3 +348,25 @@ class RecurrentRLPolicy(RLPolicy):
         self._h[:, episodes], self._c[:, episodes] = h, c
         return moves
 
+
+class ContinuousRLPolicy(Policy):
+    """A loaded velocity-command RL policy (SAC or PPO on gridnav/PhysicsNavContinuous-v0) as a
+    gridnav.evaluate Policy: :meth:`command` maps the continuous env's observation vectors to
+    its greedy commands, row by row (a batched float32 matmul can differ in the last bit with
+    the batch size, which the dynamics would amplify). A backend's ``drive`` runner asks it
+    (``gridnav evaluate --backend physics``); ``env_kwargs`` are the env it was trained on."""
+
+    continuous = True
+
+    def __init__(self, net: PolicyNet, env_kwargs: dict, name: str = "rl"):
+        if net.kind != "box":
+            raise ConfigError("policy", f"a {net.kind} policy", "a velocity-command (box) policy")
+        self.net = net
+        self.env_kwargs = dict(env_kwargs)
+        grid_kwargs, self.env_extras = split_env_kwargs(env_kwargs)
+        self.env_config = GridNavConfig(**grid_kwargs)
+        self.name = name
+
+    def command(self, obs, episodes, positions):
+        obs = np.asarray(obs, dtype=np.float32)
+        return np.concatenate([self.net.act(obs[k:k + 1]) for k in range(obs.shape[0])]).astype(np.float64)
