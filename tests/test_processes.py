@@ -94,6 +94,31 @@ def test_a_jobs_error_is_raised_as_itself_and_a_dead_worker_is_reported():
             list(pool.imap(_dies, range(10)))
 
 
+def _echo(job):  # a result as large as the job: both directions of the pipe fill at once
+    return bytes(len(job))
+
+
+def test_large_jobs_and_large_results_at_once_do_not_deadlock():
+    """The parent writing the next 2 MB job to a worker that is writing its 2 MB result: with the
+    jobs written by the thread that reads the results, each waited for the other for ever."""
+    out = []
+    pool = ProcessPool(2, ahead=2)
+    runner = threading.Thread(target=lambda: out.extend(len(r) for r in pool.imap(_echo, [bytes(2 << 20)] * 12)),
+                              daemon=True)
+    runner.start()
+    runner.join(60)
+    stuck = runner.is_alive()
+    pool.close()
+    assert not stuck, "the pool deadlocked"
+    assert out == [2 << 20] * 12
+
+
+def test_a_job_that_cannot_be_sent_is_raised_and_the_pool_stops():
+    with ProcessPool(2) as pool:
+        with pytest.raises(Exception, match="pickle"):
+            list(pool.imap(_square, [1, 2, lambda: 3, 4]))
+
+
 def test_stopping_while_workers_write_large_results_reaps_them_all():
     pool = ProcessPool(2, ahead=2)
     results = pool.imap(_big, range(8))

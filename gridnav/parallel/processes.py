@@ -8,6 +8,11 @@ result (a chunk's frame, megabytes) fills the result pipe while holding the lock
 parent then needs to post its own sentinel, and the parent waits forever (CPython issues
 #96995 and #73945, both open; 1 in ~100 interrupted 2-worker ``generate`` runs hung 30 s).
 
+Jobs are written to a worker's pipe by a thread of the parent's own (one per worker), never by
+the thread that reads the results: a worker blocked writing a large result waits for the parent
+to read it, and a parent blocked writing the next large job to that worker would wait for it
+for ever (seen with 1 MB jobs and results, and with `generate --map` on a 512 x 512 map).
+
 Jobs go to whichever worker has the fewest jobs outstanding; at most ``ahead`` jobs per worker
 are submitted and not yet consumed, so memory is bounded by the work in flight; results come
 back in the order of the jobs, so they never depend on the number of workers (``ordered=False``:
@@ -21,7 +26,9 @@ left computing.
 from __future__ import annotations
 
 import multiprocessing
+import queue
 import signal
+import threading
 from collections import deque
 from multiprocessing.connection import wait
 from typing import Any, Callable, Iterable, Iterator
@@ -73,6 +80,27 @@ def _serve(conn, others, initializer) -> None:
             conn.send((False, ExecutorError(f"a worker could not send its result: {type(exc).__name__}: {exc}")))
 
 
+class _Feeder(threading.Thread):
+    """Writes the jobs put to it to a worker's pipe, in order (see the module docstring); a
+    failed write is kept in ``error`` and ends it."""
+
+    def __init__(self, conn):
+        super().__init__(daemon=True)
+        self.conn, self.jobs, self.error = conn, queue.SimpleQueue(), None
+        self.start()
+
+    def run(self) -> None:
+        while (msg := self.jobs.get()) is not None:
+            try:
+                self.conn.send(msg)
+            except BaseException as exc:  # the worker is gone, or the job cannot be pickled
+                self.error = exc
+                return
+
+    def stop(self) -> None:
+        self.jobs.put(None)
+
+
 class ProcessPool:
     """``workers`` forked processes (``start="spawn"``: fresh interpreters, for work such as
     torch or OpenMP models that must not inherit the parent's threads; spawn also where fork is
@@ -89,6 +117,7 @@ class ProcessPool:
         self.ahead = max(1, int(ahead))
         self._procs: list = []
         self._conns: list = []
+        self._feeders: list[_Feeder] = []
         # Interrupts are blocked while the workers fork, so that a worker never starts with the
         # parent's handler (its KeyboardInterrupt would print a traceback; the initializer
         # unblocks them). Another thread of the parent can still take the signal, so the forks
@@ -106,6 +135,7 @@ class ProcessPool:
                     self._procs.append(proc)
                     proc.start()
                     child.close()
+                    self._feeders.append(_Feeder(parent))
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
         except BaseException:
             try:
@@ -132,10 +162,7 @@ class ProcessPool:
                     exhausted = True
                     break
                 w = min(range(len(queued)), key=lambda i: len(queued[i]))
-                try:
-                    self._conns[w].send((fn, job))
-                except OSError:  # its end of the pipe is closed: the worker is gone
-                    raise self._died(w) from None
+                self._feeders[w].jobs.put((fn, job))
                 queued[w].append(submitted)
                 submitted += 1
             if consumed == submitted:
@@ -147,13 +174,24 @@ class ProcessPool:
                     try:
                         ok, value = conn.recv()
                     except (EOFError, OSError):
-                        raise self._died(w) from None
+                        raise self._failed(w) from None
                     if not ok:
                         raise value
                     done[queued[w].popleft()] = value
+                for w in range(len(queued)):
+                    if queued[w] and self._feeders[w].error is not None:
+                        raise self._failed(w)
                 check_interrupt()
             yield done.pop(consumed if ordered else next(iter(done)))
             consumed += 1
+
+    def _failed(self, w: int) -> BaseException:
+        """Why worker ``w`` cannot go on: a job its feeder could not pickle (that error), else
+        its death."""
+        err = self._feeders[w].error
+        if err is not None and not isinstance(err, OSError):
+            return err
+        return self._died(w)
 
     def _died(self, w: int) -> ExecutorError:
         proc = self._procs[w]
@@ -170,9 +208,13 @@ class ProcessPool:
             for proc in self._procs:
                 if proc.pid is not None:
                     proc.join()
+            for feeder in self._feeders:  # a write in flight fails: its worker is gone
+                feeder.stop()
+            for feeder in self._feeders:
+                feeder.join(1.0)
             for conn in self._conns:
                 conn.close()
-            self._procs, self._conns = [], []
+            self._procs, self._conns, self._feeders = [], [], []
 
     def __enter__(self) -> "ProcessPool":
         return self
