@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from gridnav.app.cli import main
+from test_cli import _files, run_main
 from gridnav.dagger import DaggerConfig, dagger
 from gridnav.dataset import (
     DatasetConfig, DatasetMap, dataset_config, expert_path, generate_dataset, load_dataset, rebuild_world,
@@ -41,14 +41,6 @@ RECT = """\
 """  # 31 wide, 9 high: wider than a random world's 20 cells, and not square
 
 
-def _files(root: Path):
-    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
-
-
-def run_main(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 @pytest.fixture
