@@ -158,6 +158,10 @@ def test_default_configs():
     assert sac.env_id == "gridnav/PhysicsNavContinuous-v0" and check_algo_env("ppo", sac.env_id) == "box"
     assert ppo.algo == "ppo" and ppo.steps == 200_000 and "shaping_gamma" not in ppo.env
     assert dqn.algo == "dqn" and dqn.steps == 10 and dqn.learning_rate == 5e-4 and dqn.n_envs == 4
+    phys = default_config("ppo", env_id="gridnav/PhysicsNav-v0")  # the env's own budget
+    assert phys.steps == 1_000_000 and default_config("ppo", env_id="gridnav/PhysicsNav-v0", steps=7).steps == 7
+    rec = default_config("recurrent-ppo")
+    assert (rec.n_envs, rec.n_steps, rec.n_epochs, rec.batch_size) == (32, 64, 4, 1024) and rec.steps == 200_000
 
 
 def test_rl_baseline_example_runs():

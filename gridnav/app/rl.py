@@ -30,7 +30,7 @@ def parser_rl(sub):
     p.add_argument("--env", help=f"Gymnasium ID (default {GRID_ENV_ID}; with --algo sac {CONTINUOUS_ENV_ID}); "
                                  "also gridnav/PhysicsNav-v0")
     p.add_argument("--steps", type=int_in(1, 10**9, "steps"), help="training env steps, rounded up to the algorithm's whole rollouts (default: the "
-                   "algorithm's, see gridnav.rl.config)")
+                   "algorithm's, or the env's in gridnav.rl.config.BUDGETS)")
     p.add_argument("--seed", type=model_seed, default=0, help="network, algorithm and training-env seed (default 0)")
     p.add_argument("--walls", type=walls, default=0, help="walls per world (default 0)")
     p.add_argument("--out", required=True, type=Path, help="folder for policy.json + policy.safetensors + curve.*")
@@ -60,7 +60,7 @@ def cmd_rl(args) -> int:
         args.env = CONTINUOUS_ENV_ID if args.algo == "sac" else GRID_ENV_ID
     check_algo_env(args.algo, args.env)  # unknown algo / env, or a mismatch: one line, before any work
     check_policy_out(args.out)
-    base = default_config(args.algo)
+    base = default_config(args.algo, env_id=args.env)
     env = {**base.env, "walls": args.walls, **({} if args.rays is None else {"rays": args.rays})}
     steps = base.steps if args.steps is None else args.steps
     config = RLConfig(**{**base.to_dict(), "hidden": base.hidden, "env": env, "env_id": args.env, "steps": steps,

@@ -187,9 +187,15 @@ SAC_DEFAULTS = dict(env_id=CONTINUOUS_ENV_ID, steps=50_000, n_envs=1, learning_r
 """The SAC settings of ``default_config("sac")`` (its env: the continuous physics one; one env, so
 an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is one per four)."""
 
-RECURRENT_DEFAULTS = dict(n_steps=128, batch_size=256, lstm_hidden=64, lstm_layers=1)
-"""The recurrent-ppo settings of ``default_config("recurrent-ppo")`` (8 envs x 128 steps per
-rollout, sb3-contrib's default rollout length; PPO's other defaults)."""
+RECURRENT_DEFAULTS = dict(n_envs=32, n_steps=64, n_epochs=4, batch_size=1024, lstm_hidden=64, lstm_layers=1)
+"""The recurrent-ppo settings of ``default_config("recurrent-ppo")``: 32 envs x 64 steps per
+rollout, 4 epochs of minibatches of 1,024 (1,611 env-steps/s on the grid env with 3 walls,
+against 400 with 8 envs x 128 steps, 10 epochs of 256: the LSTM's forward over a batch of 8 was
+the cost); PPO's other defaults."""
+
+BUDGETS = {("ppo", PHYSICS_ENV_ID): 1_000_000}
+"""Training steps of ``gridnav rl`` where the algorithm's default does not fit the env: the
+physics env's masked PPO reaches its target at 1 M steps (docs/rl.md), not at 200 k."""
 
 DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
                     exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
@@ -198,6 +204,9 @@ DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=10
 
 
 def default_config(algo: str = "ppo", **overrides) -> RLConfig:
-    """The default run of ``gridnav rl --algo ALGO`` (budget included), with ``overrides``."""
+    """The default run of ``gridnav rl --algo ALGO`` (budget included: the env's of
+    :data:`BUDGETS` where it has one), with ``overrides``."""
     base = {"dqn": DQN_DEFAULTS, "sac": SAC_DEFAULTS, "recurrent-ppo": RECURRENT_DEFAULTS}.get(algo, {})
-    return RLConfig(**{"algo": algo, **base, **overrides})
+    env_id = overrides.get("env_id", base.get("env_id", GRID_ENV_ID))
+    budget = {"steps": BUDGETS[algo, env_id]} if (algo, env_id) in BUDGETS else {}
+    return RLConfig(**{"algo": algo, **base, **budget, **overrides})
