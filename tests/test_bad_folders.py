@@ -1,4 +1,4 @@
-"""Tampered RL policy and GRU folders: every one refused by ``gridnav evaluate --policy`` with
+"""Tampered RL policy, GRU and egomap folders: every one refused by ``gridnav evaluate --policy`` with
 exit 2 and one line naming the problem, before any network is built from it, the folder
 unchanged (the refusal contract of tests/test_bad_input.py)."""
 
@@ -14,6 +14,7 @@ import torch
 
 from gridnav.rl.policy import META, WEIGHTS, PolicyNet, load_policy, save_policy
 from gridnav.errors import ModelFileError
+from gridnav.features import feature_columns
 from test_bad_input import refused
 
 
@@ -390,3 +391,64 @@ def test_fidelity_dt_below_its_stated_range_is_one_line(tmp_path, capsys, value)
     line = refused(capsys, ["fidelity", "--preset", "paper-3k", "--runs", 5, "--dt", value, "--out", out], ["--dt"],
                    [], [out])
     assert "0.0001" in line or "1e-04" in line, line
+
+
+# ----------------------------------------------------------------------------- egomap folders
+
+@pytest.fixture(scope="module")
+def egomap(tmp_path_factory):
+    """A DAgger folder whose model observes the robot's own map (feature set egomap)."""
+    from gridnav.app.cli import main
+
+    root = tmp_path_factory.mktemp("ego")
+    assert main(["dagger", "--model", "nb", "--features", "egomap", "--iterations", "0", "--runs", "12",
+                 "--eval-worlds", "3", "--out", str(root / "d")]) == 0
+    return root / "d"
+
+
+def _ego_forge(edit):
+    from test_bad_input import _forge
+
+    return lambda d: _forge(d / "iteration_0", edit)
+
+
+def _ego_columns(m):  # the map cells dropped from the columns, the count kept consistent
+    m["feature_names"] = [c for c in m["feature_names"] if not c.startswith("map_free")]
+    m["n_features"] = len(m["feature_names"])
+
+
+EGO_CASES = {  # id -> (tamper, words); every manifest edit re-signed, so only the field checks can catch it
+    "map-columns-dropped": (_ego_forge(_ego_columns), ["'feature_names'"]),
+    "n-features-of-another-set": (_ego_forge(lambda m: m.update(n_features=11)), ["'n_features'"]),
+    "feature-set-renamed-to-dist-dir": (_ego_forge(lambda m: m.update(feature_set="dist+dir-sincos")),
+                                        ["'feature_names'", "dist+dir-sincos"]),
+    "renamed-with-its-columns": (_ego_forge(lambda m: m.update(feature_set="dist+dir-sincos",
+                                                               feature_names=feature_columns("dist+dir-sincos"),
+                                                               n_features=len(feature_columns("dist+dir-sincos")))),
+                                 ["'n_features'", "weights take"]),
+    "map-columns-reordered": (_ego_forge(lambda m: m["feature_names"].insert(11, m["feature_names"].pop(12))),
+                              ["'feature_names'"]),
+    "weights-truncated": (lambda d: (d / "iteration_0" / "model.skops").write_bytes(
+        (d / "iteration_0" / "model.skops").read_bytes()[:500]), ["model.skops"]),
+    "weights-gone": (lambda d: (d / "iteration_0" / "model.skops").unlink(), ["model.skops"]),
+}
+
+
+@pytest.mark.parametrize("case", EGO_CASES, ids=list(EGO_CASES))
+def test_a_tampered_egomap_folder_is_refused_in_one_line(egomap, tmp_path, capsys, case):
+    tamper, words = EGO_CASES[case]
+    d = tmp_path / "ego"
+    shutil.copytree(egomap, d)
+    tamper(d)
+    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
+            [tmp_path / "e.json"])
+
+
+def test_the_untampered_egomap_folder_loads_as_a_map_policy_and_scores(egomap, tmp_path, capsys):
+    from gridnav.app.args import load_policy as load_cli_policy
+    from gridnav.app.cli import main
+    from gridnav.mapfeatures import MapFeaturePolicy
+
+    assert isinstance(load_cli_policy(str(egomap)), MapFeaturePolicy)
+    assert main(["evaluate", "--policy", str(egomap), "--worlds", "3", "--json", str(tmp_path / "e.json")]) == 0
+    assert json.loads((tmp_path / "e.json").read_text())["episodes"] == 3
