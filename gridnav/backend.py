@@ -149,13 +149,18 @@ class BackendSpec:
     drive: Callable | None = None
     """Its closed loop for velocity-command policies (``policy.continuous``): ``drive(policy,
     worlds, config, seed, first_index) -> list[Episode]`` (None: it takes the 8 moves only)."""
+    batch: Callable | None = None
+    """Its episodes stepped together: ``batch(worlds, config, seed, indices) -> Batch`` (see
+    :class:`Singles`, the protocol, which steps one backend per world), used by the
+    evaluation's lockstep loop when ``config.trace`` is off; None: one backend per world."""
 
 
 _SPECS: dict[str, BackendSpec] = {}
 
 
 def register_backend(name: str, factory: BackendFactory, *, diagonal: str | None = None,
-                     options: type | None = None, drive: Callable | None = None) -> BackendSpec:
+                     options: type | None = None, drive: Callable | None = None,
+                     batch: Callable | None = None) -> BackendSpec:
     """Make ``make_backend(name, ...)`` call ``factory`` (see :class:`BackendSpec` for the
     rest). Registering a name again replaces its spec (so re-importing a backend package is
     harmless)."""
@@ -169,7 +174,9 @@ def register_backend(name: str, factory: BackendFactory, *, diagonal: str | None
         raise ConfigError("options", options, "None or a type")
     if drive is not None and not callable(drive):
         raise ConfigError("drive", drive, "None or a callable (policy, worlds, config, seed, first_index) -> episodes")
-    spec = _SPECS[name] = BackendSpec(name, factory, diagonal, options, drive)
+    if batch is not None and not callable(batch):
+        raise ConfigError("batch", batch, "None or a callable (worlds, config, seed, indices) -> a batch")
+    spec = _SPECS[name] = BackendSpec(name, factory, diagonal, options, drive, batch)
     return spec
 
 
@@ -177,7 +184,8 @@ def ensure_registered(spec: BackendSpec) -> None:
     """Register ``spec`` unless its name is registered already (a worker process that received
     it with its work)."""
     if spec.name not in _SPECS:
-        register_backend(spec.name, spec.factory, diagonal=spec.diagonal, options=spec.options, drive=spec.drive)
+        register_backend(spec.name, spec.factory, diagonal=spec.diagonal, options=spec.options, drive=spec.drive,
+                         batch=spec.batch)
 
 
 def backend_names() -> tuple[str, ...]:
@@ -197,6 +205,38 @@ def backend_spec(name: str) -> BackendSpec:
 def make_backend(name: str, world: GridWorld, config, seed: int = 0, index: int = 0) -> Backend:
     """A new backend ``name`` holding ``world``, built by its registered factory."""
     return backend_spec(name).factory(world, config, seed, index)
+
+
+class Singles:
+    """A group of episodes, one backend each: what the evaluation's lockstep loop steps. A
+    backend's own batch (``BackendSpec.batch``) has the same methods; ``ks`` are positions in
+    the group."""
+
+    def __init__(self, backends):
+        self.backends = list(backends)
+
+    @classmethod
+    def make(cls, worlds, config, seed: int, indices) -> "Singles":
+        """``make_backend`` for world ``indices[k]`` of ``seed`` (``worlds[k]``), each agent on
+        its start."""
+        group = cls(make_backend(config.backend, w, config, seed, int(i)) for w, i in zip(worlds, indices))
+        for b, w in zip(group.backends, worlds):
+            b.reset(w.start)
+        return group
+
+    def cell(self, k: int) -> tuple[int, int]:
+        return tuple(self.backends[k].cell)
+
+    def position(self, k: int) -> tuple[float, float]:
+        return tuple(self.backends[k].position)
+
+    def read_sensors(self, ks) -> np.ndarray:
+        """(len(ks), rays) readings at the agents of ``ks``."""
+        return np.vstack([self.backends[k].read_sensors() for k in ks])
+
+    def step(self, ks, actions) -> list[Outcome]:
+        """One move of each agent of ``ks`` (``actions[j]`` for ``ks[j]``)."""
+        return [self.backends[k].step(int(a)) for k, a in zip(ks, actions)]
 
 
 def _grid_factory(world: GridWorld, config, seed: int, index: int) -> GridBackend:

@@ -86,10 +86,11 @@ class DaggerConfig:
 
     def collect_config(self, rays: int = 8) -> EvalConfig:
         """How the label-gathering rollouts run: the evaluation's backend, rule, step cap and
-        options with ``rays`` sensors, the agent staying after a collision, no loop rule."""
+        options with ``rays`` sensors, the agent staying after a collision, no loop rule, no
+        sub-step trace (a backend's batch steps them together)."""
         ev = self.eval
         return EvalConfig(backend=ev.backend, diagonal=ev.diagonal, on_collision="stay", loop_window=0,
-                          step_cap_factor=ev.step_cap_factor, options=ev.options, rays=rays)
+                          step_cap_factor=ev.step_cap_factor, options=ev.options, rays=rays, trace=False)
 
     def mixture_seed(self, i: int) -> int:
         """The seed of iteration ``i``'s mixture coin flips."""

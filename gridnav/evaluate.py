@@ -10,12 +10,12 @@ no evaluation world can repeat a training world's draws.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
 
-from .backend import backend_spec, ensure_registered
+from .backend import Singles, backend_spec, ensure_registered
 from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
@@ -134,6 +134,10 @@ class EvalConfig:
     rays: int = 8
     """Range sensors the backend reads (gridnav.sensors.RAYS: 8, 16 or 32): observations hold
     sensor_0 .. sensor_{rays-1}."""
+    trace: bool = True
+    """Keep each step's sub-step trajectory and contacts in the episodes (recordings, video need
+    them). Off, a backend with a batch of its own (``BackendSpec.batch``: physics) steps a
+    lockstep group together, which records neither (the rest of the episode is the same)."""
 
     def __post_init__(self):
         spec = backend_spec(self.backend)
@@ -239,13 +243,7 @@ def observe(backends, goals, rays: int = 8) -> dict[str, np.ndarray]:
     """The observation columns (sensor_0..sensor_{rays-1}, distance_to_goal, goal_direction,
     cell_x, cell_y) of each backend's agent (built with that many rays); goal features from its
     cell."""
-    cells = np.array([b.cell for b in backends], dtype=np.int64).reshape(-1, 2)
-    sens = np.vstack([b.read_sensors() for b in backends]) if backends else np.zeros((0, rays))
-    g = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
-    distance, direction = goal_features(cells[:, 0], cells[:, 1], g[:, 0], g[:, 1])
-    obs = {f"sensor_{i}": sens[:, i] for i in range(sens.shape[1])}
-    obs.update(distance_to_goal=distance, goal_direction=direction, cell_x=cells[:, 0], cell_y=cells[:, 1])
-    return obs
+    return _observe(Singles(backends), range(len(backends)), goals, rays)
 
 
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
@@ -311,47 +309,51 @@ def _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, firs
 
 
 def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
-    eps, dists, masks, backends, caps, recent = [], [], [], [], [], []
+    eps, dists, masks, caps, recent = [], [], [], [], []
     window = loop_window_for(policy, config)
-    for i in ids:
+    spec = backend_spec(config.backend)
+    make = spec.batch if spec.batch is not None and not config.trace else Singles.make
+    batch = make([worlds[i] for i in ids], config, seed, [first_index + i for i in ids])
+    for k, i in enumerate(ids):
         ep, dist, mask = new_episode(worlds[i], config.expert_rule)
         ep.loop_window = window
-        b = make_backend(worlds[i], config, seed, first_index + i)
-        b.reset(worlds[i].start)
-        ep.cells.append(tuple(b.cell))
-        ep.positions.append(tuple(b.position))
+        ep.cells.append(batch.cell(k))
+        ep.positions.append(batch.position(k))
         eps.append(ep)
         dists.append(dist)
         masks.append(mask)
-        backends.append(b)
         caps.append(math.ceil(config.step_cap_factor * ep.optimal_moves))
-        recent.append([tuple(b.cell)])
+        recent.append([batch.cell(k)])
     active = list(range(len(ids)))
     while active:
-        obs = observe([backends[k] for k in active], [eps[k].world.goal for k in active], config.rays)
-        actions = policy.act(obs, np.array([ids[k] for k in active], dtype=np.int64))
-        still = []
+        obs = _observe(batch, active, [eps[k].world.goal for k in active], config.rays)
+        actions = np.asarray(policy.act(obs, np.array([ids[k] for k in active], dtype=np.int64)))
         for row, k in enumerate(active):
-            ep, b, a = eps[k], backends[k], int(actions[row])
-            x, y = b.cell
+            ep, a = eps[k], int(actions[row])
+            x, y = ep.cells[-1]
             ep.actions.append(a)
             ep.optimal.append(int(masks[k][y, x]))
             ep.sensors.append(np.array([obs[f"sensor_{i}"][row] for i in range(config.rays)]))
-            out = b.step(a)
+        outcomes = batch.step(active, [int(a) for a in actions])
+        still = []
+        for k, out in zip(active, outcomes):
+            ep = eps[k]
+            a = ep.actions[-1]
             ep.statuses.append(out.status)
             ep.trajectory.append(out.trajectory)
             ep.contacts.append(tuple(getattr(out, "contacts", ())))
             ep.sim_time.append(out.sim_time)
-            ep.cells.append(tuple(b.cell))
-            ep.positions.append(tuple(b.position))
+            cell = batch.cell(k)
+            ep.cells.append(cell)
+            ep.positions.append(batch.position(k))
             end = None
             if out.status == "arrived":
                 ep.path_length += float(STEP_LENGTH[a])
-                if tuple(b.cell) == tuple(ep.world.goal):
+                if cell == tuple(ep.world.goal):
                     end = "success"
-                elif window and tuple(b.cell) in recent[k][-window:]:
+                elif window and cell in recent[k][-window:]:
                     end = "loop"
-                recent[k].append(tuple(b.cell))
+                recent[k].append(cell)
             elif out.status == "collision":
                 if config.on_collision == "end":
                     end = "collision"
@@ -363,10 +365,21 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
                 still.append(k)
             else:
                 ep.outcome = end
-                cx, cy = b.cell
+                cx, cy = cell
                 ep.final_cost_to_go = float(dists[k][cy, cx])
         active = still
     return eps
+
+
+def _observe(batch, ks, goals, rays: int) -> dict[str, np.ndarray]:
+    """:func:`observe` of the agents ``ks`` of a batch (:class:`gridnav.backend.Singles`)."""
+    cells = np.array([batch.cell(k) for k in ks], dtype=np.int64).reshape(-1, 2)
+    sens = batch.read_sensors(ks) if len(ks) else np.zeros((0, rays))
+    g = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
+    distance, direction = goal_features(cells[:, 0], cells[:, 1], g[:, 0], g[:, 1])
+    obs = {f"sensor_{i}": sens[:, i] for i in range(sens.shape[1])}
+    obs.update(distance_to_goal=distance, goal_direction=direction, cell_x=cells[:, 0], cell_y=cells[:, 1])
+    return obs
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -462,6 +475,8 @@ def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: 
     episode's 9 summary values are kept (72 bytes a world) and the episode list is empty.
     ``executor``: each chunk's worlds run elsewhere in sub-chunks (see :func:`run_episodes`)."""
     check_int("worlds", worlds, 1)
+    if not keep_episodes:  # nothing reads the sub-step trace: a backend's batch may run the chunk
+        config = replace(config, trace=False)
     chunk = eval_chunk(world_config, worlds)
     table: dict[str, list] = {}
     kept: list[Episode] = []

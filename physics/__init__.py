@@ -11,6 +11,7 @@ from gridnav.backend import register_backend
 
 from .config import PhysicsConfig
 from .contacts import Contact, ContactLog
+from .evalbatch import PhysicsBatch
 from .continuous import ExpertDrive, drive_episodes
 from .geometry import AGENT_CATEGORY, SENSOR_FILTER, merged_rectangles
 from .replay import Replay, expert_replay, is_squeeze, replay_path
@@ -28,10 +29,11 @@ def make_backend(world, config, seed: int, index: int) -> PhysicsWorld:
 
 
 # a circle cannot squeeze past a corner, so the expert's optimum (and labels) in physics forbid it
-register_backend("physics", make_backend, diagonal="no-corner-cut", options=PhysicsConfig, drive=drive_episodes)
+register_backend("physics", make_backend, diagonal="no-corner-cut", options=PhysicsConfig, drive=drive_episodes,
+                 batch=PhysicsBatch.make)
 
 __all__ = [
     "PhysicsConfig", "PhysicsWorld", "SensorRays", "merged_rectangles", "AGENT_CATEGORY", "SENSOR_FILTER",
     "CORNER_EPS", "Replay", "replay_path", "expert_replay", "is_squeeze", "PhysicsOutcome", "DriveResult",
-    "Contact", "ContactLog", "ExpertDrive", "drive_episodes", "NOISE_STREAM", "noise_streams", "make_backend",
+    "Contact", "ContactLog", "ExpertDrive", "drive_episodes", "PhysicsBatch", "NOISE_STREAM", "noise_streams", "make_backend",
 ]

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import lib
 from numba import njit
 
 OBSTACLE_CATEGORY = 0b01
@@ -68,10 +69,13 @@ def merged_rectangles(occupancy) -> list[tuple[int, int, int, int]]:
 
 
 def _static(shapes):
+    """The static shapes' filter, friction and elasticity, through the chipmunk setters pymunk's
+    properties call (its attribute checks were a third of building a world's boxes)."""
     for shape in shapes:
-        shape.filter = OBSTACLE_FILTER
-        shape.friction = STATIC_FRICTION
-        shape.elasticity = STATIC_ELASTICITY
+        cp = shape._shape
+        lib.cpShapeSetFilter(cp, OBSTACLE_FILTER)
+        lib.cpShapeSetFriction(cp, STATIC_FRICTION)
+        lib.cpShapeSetElasticity(cp, STATIC_ELASTICITY)
     return shapes
 
 

@@ -91,7 +91,7 @@ def _closed_loop(base, data: dict, names: list, worlds: int, seed: int, out: Pat
 
     results, policies = {}, {}
     for rule, backend in (("free", "grid"), ("no-corner-cut", "physics")):
-        ev = EvalConfig(backend=backend, diagonal=rule)
+        ev = EvalConfig(backend=backend, diagonal=rule, trace=False)  # summaries only
         wc = replace(base.world, diagonal=ev.expert_rule)
         summary, _ = evaluate(ExpertPolicy(), wc, worlds, seed, ev)
         results[f"expert ({backend})"] = summary

@@ -190,7 +190,7 @@ def cmd_dagger(args) -> int:
         dmap = DatasetMap.of(gmap)
     learner = _dagger_learner(args, memory)
     register_backends()
-    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=args.rays or 8)
+    ev = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=args.rays or 8, trace=False)  # summaries only
     if dmap is not None:
         MapSampler(dmap.source, ev.expert_rule)  # a map without two connected free cells fails now
     train = DatasetConfig(runs=args.runs, world=WorldConfig(wall_count=args.walls, diagonal=ev.expert_rule),

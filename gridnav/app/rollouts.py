@@ -115,7 +115,8 @@ def _evaluate_on_map(args, policy) -> int:
     gmap = load_map(args.map)
     options = _map_physics(args, gmap, _trained_physics(policy)) if args.backend == "physics" else None
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
-                        loop_window=args.loop_window, rays=policy_rays(policy, args.rays), options=options)
+                        loop_window=args.loop_window, rays=policy_rays(policy, args.rays), options=options,
+                        trace=False)  # summaries and per-episode rows only
     if args.scen is None:
         scens = None
         worlds = [draw_world(gmap, eval_rng(args.seed, i), config.expert_rule) for i in range(args.worlds)]
