@@ -2,6 +2,7 @@
 writes the policy, the curve and its plot, and `gridnav evaluate --policy DIR` runs it."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -130,3 +131,15 @@ def test_rl_reports_the_steps_it_trained_not_the_steps_asked(tmp_path, capsys):
     base = default_config("ppo")
     assert summary["steps_asked"] == 1 and summary["steps"] == base.n_steps * base.n_envs
     assert json.loads((out / "policy.json").read_text())["info"]["steps_done"] == summary["steps"]
+
+
+def test_the_learning_curves_example_plots_every_seed(tmp_path):
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "curves.png"
+    r = subprocess.run([sys.executable, "examples/rl_curves.py", "--out", str(out)], cwd=root, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "2 curves" in r.stdout and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
