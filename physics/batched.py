@@ -338,7 +338,7 @@ class BatchedSpace:
         else:
             ws = self._pool_space(slot, occ)
         self.site[i] = slot
-        x, y = (int(v) for v in self.store.start[slot])
+        x, y = self.store.start[slot].tolist()
         self._home[i] = -1
         self._place(i, x, y)
         renew_joints(*self._joints[i], self.physics)

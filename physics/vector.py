@@ -82,6 +82,8 @@ class PhysicsNavVectorEnv(VectorEnv):
         self._sensor_rngs: list[np.random.Generator | None] = [None] * n
         self.world_indices = np.zeros(n, dtype=np.int64)
         self._steps = np.zeros(n, dtype=np.int64)
+        self._cost = np.zeros(n)  # the continuous env's cost-to-go at each agent's position ...
+        self._cost_stale = np.ones(n, dtype=np.bool_)  # ... unless it was reset since
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._obs = np.zeros((n,) + self.single_observation_space.shape, dtype=np.float32)
@@ -129,6 +131,7 @@ class PhysicsNavVectorEnv(VectorEnv):
             self._sensor_rngs[i] = sensor
         self.world_indices[idx] = keys
         self._steps[idx] = 0
+        self._cost_stale[idx] = True
 
     def _observe(self, idx: np.ndarray) -> None:
         """Observations and infos (but collision and sim_time) of envs ``idx``, as
@@ -200,10 +203,16 @@ class PhysicsNavVectorEnv(VectorEnv):
         """Velocity commands (PhysicsNavContinuousEnv.step): all agents driven together."""
         cfg, sim = self.config, self._sim
         g, st = cfg.grid, sim.store
-        d0, d1 = np.zeros(self.num_envs), np.zeros(self.num_envs)
-        costs_to_go(st.dist, st.occ, sim.site, sim.pos, d0)
+        stale = np.flatnonzero(self._cost_stale)  # the others' is the last command's d1
+        if stale.size:
+            fresh = np.zeros(stale.size)
+            costs_to_go(st.dist, st.occ, sim.site[stale], sim.pos[stale], fresh)
+            self._cost[stale] = fresh
+        d0, d1 = self._cost.copy(), np.zeros(self.num_envs)
         touched = sim.drive(acts * cfg.physics.max_speed, moving, cfg.control_period) & moving
         costs_to_go(st.dist, st.occ, sim.site, sim.pos, d1)
+        self._cost[:] = d1
+        self._cost_stale[:] = False
         shaping = g.shaping_gamma is not None
         params = (cfg.goal_radius, cfg.step_cost, cfg.progress_scale, g.collision_penalty, g.arrival_reward,
                   g.end_on_collision, shaping, g.shaping_gamma if shaping else 0.0, g.shaping_scale)
