@@ -187,11 +187,15 @@ SAC_DEFAULTS = dict(env_id=CONTINUOUS_ENV_ID, steps=50_000, n_envs=1, learning_r
 """The SAC settings of ``default_config("sac")`` (its env: the continuous physics one; one env, so
 an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is one per four)."""
 
-RECURRENT_DEFAULTS = dict(n_envs=32, n_steps=64, n_epochs=4, batch_size=1024, lstm_hidden=64, lstm_layers=1)
+RECURRENT_DEFAULTS = dict(n_envs=32, n_steps=64, n_epochs=4, batch_size=1024, lstm_hidden=64, lstm_layers=1,
+                          env={"features": "dist+dir", "walls": 0, "shaping_gamma": 0.99, "end_on_collision": False})
 """The recurrent-ppo settings of ``default_config("recurrent-ppo")``: 32 envs x 64 steps per
 rollout, 4 epochs of minibatches of 1,024 (1,611 env-steps/s on the grid env with 3 walls,
 against 400 with 8 envs x 128 steps, 10 epochs of 256: the LSTM's forward over a batch of 8 was
-the cost); PPO's other defaults."""
+the cost); PPO's other defaults. Its env trains with the potential-based shaping on the
+expert's cost-to-go (gamma = the algorithm's) and goes on after a collision (the penalty stays):
+ending on one would make a crash far from the goal pay the shaping banked before it. Picked on
+validation worlds (docs/rl.md): 3-wall grid success 0.913 with it, 0.693 without."""
 
 BUDGETS = {("ppo", PHYSICS_ENV_ID): 1_000_000}
 """Training steps of ``gridnav rl`` where the algorithm's default does not fit the env: the
