@@ -197,9 +197,11 @@ expert's cost-to-go (gamma = the algorithm's) and goes on after a collision (the
 ending on one would make a crash far from the goal pay the shaping banked before it. Picked on
 validation worlds (docs/rl.md): 3-wall grid success 0.913 with it, 0.693 without."""
 
-BUDGETS = {("ppo", PHYSICS_ENV_ID): 1_000_000}
-"""Training steps of ``gridnav rl`` where the algorithm's default does not fit the env: the
-physics env's masked PPO reaches its target at 1 M steps (docs/rl.md), not at 200 k."""
+BUDGETS = {("ppo", PHYSICS_ENV_ID): 1_000_000, ("recurrent-ppo", GRID_ENV_ID): 2_000_000,
+           ("recurrent-ppo", PHYSICS_ENV_ID): 1_200_000}
+"""Training steps of ``gridnav rl`` where the algorithm's default does not fit the env, each
+about 17 minutes of one core (docs/rl.md): masked PPO on the physics env (0.954 on 0-wall
+worlds), recurrent PPO on the grid (0.930 with 3 walls) and in physics (0.905 with 3 walls)."""
 
 DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
                     exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
