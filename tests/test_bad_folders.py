@@ -18,6 +18,20 @@ from gridnav.features import feature_columns
 from test_bad_input import refused
 
 
+def refused_tampered(capsys, tmp_path, folder, tamper, words, load=None):
+    """Copy ``folder``, ``tamper`` with the copy, and assert that ``load`` (a library loader, if
+    given) raises ModelFileError and that ``gridnav evaluate --policy`` refuses it in one line,
+    leaving it unchanged and writing nothing."""
+    d = tmp_path / folder.name
+    shutil.copytree(folder, d)
+    tamper(d)
+    if load is not None:
+        with pytest.raises(ModelFileError):
+            load(d)
+    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
+            [tmp_path / "e.json"])
+
+
 @pytest.fixture(scope="module")
 def policy(tmp_path_factory):
     """A valid policy folder (an untrained 10 -> 16 -> 16 -> 8 net on dist+dir observations)."""
@@ -119,14 +133,7 @@ CASES = {  # id -> (tamper, words in the one line)
 
 @pytest.mark.parametrize("case", CASES, ids=list(CASES))
 def test_a_tampered_policy_folder_is_refused_in_one_line(policy, tmp_path, capsys, case):
-    tamper, words = CASES[case]
-    d = tmp_path / "ppo"
-    shutil.copytree(policy, d)
-    tamper(d)
-    with pytest.raises(ModelFileError):
-        load_policy(d)
-    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
-            [tmp_path / "e.json"])
+    refused_tampered(capsys, tmp_path, policy, *CASES[case], load=load_policy)
 
 
 def test_the_untampered_folder_loads_and_scores(policy, tmp_path, capsys):
@@ -212,14 +219,7 @@ GRU_CASES = {  # id -> (tamper, words in the one line)
 def test_a_tampered_gru_folder_is_refused_in_one_line(gru, tmp_path, capsys, case):
     from gridnav.models.gru import load_gru
 
-    tamper, words = GRU_CASES[case]
-    d = tmp_path / "gru"
-    shutil.copytree(gru, d)
-    tamper(d)
-    with pytest.raises(ModelFileError):
-        load_gru(d)
-    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
-            [tmp_path / "e.json"])
+    refused_tampered(capsys, tmp_path, gru, *GRU_CASES[case], load=load_gru)
 
 
 def test_the_untampered_gru_folder_loads_and_scores(gru, tmp_path):
@@ -436,12 +436,7 @@ EGO_CASES = {  # id -> (tamper, words); every manifest edit re-signed, so only t
 
 @pytest.mark.parametrize("case", EGO_CASES, ids=list(EGO_CASES))
 def test_a_tampered_egomap_folder_is_refused_in_one_line(egomap, tmp_path, capsys, case):
-    tamper, words = EGO_CASES[case]
-    d = tmp_path / "ego"
-    shutil.copytree(egomap, d)
-    tamper(d)
-    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
-            [tmp_path / "e.json"])
+    refused_tampered(capsys, tmp_path, egomap, *EGO_CASES[case])
 
 
 def test_the_untampered_egomap_folder_loads_as_a_map_policy_and_scores(egomap, tmp_path, capsys):

@@ -17,13 +17,14 @@ import torch  # noqa: E402
 from gridnav.backend import GridBackend  # noqa: E402
 from gridnav.envs import PHYSICS_ENV_ID  # noqa: E402
 from gridnav.envs.grid_env import GridNavEnv  # noqa: E402
-from gridnav.errors import ConfigError, ModelFileError  # noqa: E402
+from gridnav.errors import ConfigError  # noqa: E402
 from gridnav.evaluate import EvalConfig, evaluate, run_episodes  # noqa: E402
 from gridnav.rl import RLConfig, RLPolicy, default_config, load_policy, save_policy, train  # noqa: E402
 from gridnav.rl.policy import META, WEIGHTS, RecurrentRLPolicy  # noqa: E402
 from gridnav.rl.recurrent import RecurrentPolicyNet  # noqa: E402
 from gridnav.rl.vec import NativeVecEnv  # noqa: E402
 from gridnav.world import WorldConfig  # noqa: E402
+from test_bad_folders import refused_tampered  # noqa: E402
 from test_bad_input import refused  # noqa: E402
 
 ENV3 = {"features": "dist+dir", "walls": 3, "end_on_collision": False}
@@ -349,14 +350,7 @@ REC_CASES = {  # id -> (tamper, words in the one line)
 
 @pytest.mark.parametrize("case", REC_CASES, ids=list(REC_CASES))
 def test_a_tampered_recurrent_folder_is_refused_in_one_line(rec_folder, tmp_path, capsys, case):
-    tamper, words = REC_CASES[case]
-    d = tmp_path / "rec"
-    shutil.copytree(rec_folder, d)
-    tamper(d)
-    with pytest.raises(ModelFileError):
-        load_policy(d)
-    refused(capsys, ["evaluate", "--policy", d, "--worlds", 3, "--json", tmp_path / "e.json"], words, [d],
-            [tmp_path / "e.json"])
+    refused_tampered(capsys, tmp_path, rec_folder, *REC_CASES[case], load=load_policy)
 
 
 def test_the_untampered_recurrent_folder_loads_and_scores(rec_folder, tmp_path):
