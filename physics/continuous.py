@@ -77,7 +77,7 @@ def drive_episodes(policy: Policy, worlds: Sequence[GridWorld], config, seed: in
             ep.cells.append(tuple(env.cell))
             ep.positions.append(tuple(env.position))
             if terminated or truncated:
-                ep.outcome = "success" if info["is_success"] else "collision" if info["collision"] else "timeout"
+                ep.outcome = "success" if info["is_success"] else "collision" if terminated else "timeout"
                 break
         ep.path_length = float(env.path_length)
         cx, cy = env.cell
