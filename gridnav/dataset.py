@@ -33,9 +33,7 @@ occupancy, its shape), never the cells, so rebuilding its worlds needs the map a
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field, replace
-from functools import partial
 from itertools import tee
 from pathlib import Path
 from typing import Callable, Iterator
@@ -54,11 +52,12 @@ from .paper_expert import paper_astar, paper_clean, paper_scratch, paper_search_
 from .datafile import METADATA_KEY, read_dataset
 from .files import AtomicFile, check_out_path, utf8_name
 from .interrupts import check as check_interrupt
-from .maps import MAX_SIDE, GridMap, MapSampler, default_distance, occupancy_sha256
+from .maps import GridMap, MapSampler
+from .mapdata import DatasetMap
 from .parallel import local_or
 from .portable import atan2_cw
 from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
-from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int, check_number
+from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int
 from .world import GridWorld, WorldConfig, build_from_stream, failure_message, generate_world, kernel_args
 from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; its names stay importable from here)
     COLUMN_RULES, COLUMNS, DTYPES, FLOAT_SENSOR, MAX_SIZE, PAPER_COLUMNS, SENSOR_COLUMNS, ColumnRule, column_rules,
@@ -71,64 +70,6 @@ EXPERTS: tuple[str, ...] = ("paper", "bearing", "astar-goal")
 LEGACY_EXPERT = "astar-goal"
 """The expert of a dataset whose metadata names none (written before the field existed)."""
 ProgressFn = Callable[[int, int], None]
-
-
-@dataclass(frozen=True)
-class DatasetMap:
-    """The map a dataset's runs share, as its metadata records it: the map's identity (its
-    file's name, the SHA-256 of its occupancy, :func:`gridnav.maps.occupancy_sha256`, and its
-    shape) and the least start-goal distance of its draws. ``source`` (not recorded, not
-    compared) is the map itself, needed to generate or rebuild the runs: :meth:`of` sets it,
-    :func:`with_map` attaches it to a record read from a file after checking it is that map."""
-
-    name: str
-    """The map file's name (no folders), for messages; the digest decides identity."""
-    sha256: str
-    """Hex SHA-256 of the occupancy (:func:`gridnav.maps.occupancy_sha256`)."""
-    height: int
-    """Rows (cells along y)."""
-    width: int
-    """Columns (cells along x)."""
-    min_distance: float
-    """Least Euclidean distance between start and goal cell centres, in cells."""
-    source: GridMap | None = field(default=None, compare=False, repr=False)
-    """The map's occupancy (:class:`gridnav.maps.GridMap`), or None for a bare record."""
-
-    def __post_init__(self):
-        if not isinstance(self.name, str) or not 0 < len(self.name) <= 255:
-            raise ConfigError("map.name", self.name, "a file name of 1 to 255 characters")
-        if not (isinstance(self.sha256, str) and len(self.sha256) == 64
-                and all(c in "0123456789abcdef" for c in self.sha256)):
-            raise ConfigError("map.sha256", self.sha256, "64 lower-case hex digits")
-        check_int("map.height", self.height, 1, MAX_SIDE)
-        check_int("map.width", self.width, 1, MAX_SIDE)
-        check_number("map.min_distance", self.min_distance, 0.0, math.hypot(self.height - 1, self.width - 1))
-        if self.source is not None and not isinstance(self.source, GridMap):
-            raise ConfigError("map.source", type(self.source).__name__, "a gridnav.maps.GridMap or None")
-
-    @classmethod
-    def of(cls, gmap: GridMap, min_distance: float | None = None) -> "DatasetMap":
-        """The record of ``gmap`` (with it as ``source``); ``min_distance`` None: a quarter of
-        the shorter side (:func:`gridnav.maps.default_distance`)."""
-        if not isinstance(gmap, GridMap):
-            raise ConfigError("map", type(gmap).__name__, "a gridnav.maps.GridMap (gridnav.maps.load_map)")
-        least = default_distance(gmap) if min_distance is None else min_distance
-        return cls(gmap.path.name or str(gmap.path), occupancy_sha256(gmap.occupancy), gmap.height, gmap.width,
-                   float(least), gmap)
-
-    def describe(self) -> str:
-        return f"{self.name!r} ({self.width} x {self.height}, sha256 {self.sha256[:12]}...)"
-
-    def to_dict(self) -> dict:
-        return {"name": self.name, "sha256": self.sha256, "height": self.height, "width": self.width,
-                "min_distance": self.min_distance}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "DatasetMap":
-        if not isinstance(d, dict) or set(d) != {"name", "sha256", "height", "width", "min_distance"}:
-            raise ConfigError("map", d if not isinstance(d, dict) else sorted(d),
-                              "an object with name, sha256, height, width and min_distance")
-        return cls(d["name"], d["sha256"], d["height"], d["width"], d["min_distance"])
 
 
 @dataclass(frozen=True)
@@ -215,7 +156,7 @@ def with_map(config: DatasetConfig, gmap: GridMap | None) -> DatasetConfig:
     check_config(config)
     if gmap is None:
         if config.map is not None and config.map.source is None:
-            raise _map_missing(config.map)
+            raise config.map.missing()
         return config
     if config.map is None:
         raise DatasetError(f"dataset: its runs are random worlds, not worlds on a map; drop the map "
@@ -227,24 +168,12 @@ def with_map(config: DatasetConfig, gmap: GridMap | None) -> DatasetConfig:
     return replace(config, map=replace(config.map, source=gmap))
 
 
-def _map_missing(record: DatasetMap) -> DatasetError:
-    return DatasetError(f"dataset: its runs lie on the map {record.describe()}; give that map (the CLI: --map; "
-                        "gridnav.dataset.with_map) to rebuild its worlds")
-
-
-def _map_source(config: DatasetConfig) -> GridMap:
-    """The map of a map dataset's config; DatasetError when only its record is there."""
-    if config.map.source is None:
-        raise _map_missing(config.map)
-    return config.map.source
-
-
 def map_worlds(config: DatasetConfig, rngs) -> list[GridWorld]:
     """One world on ``config``'s map per generator of ``rngs``: start and goal drawn by
     :class:`gridnav.maps.MapSampler` under ``config.world``'s rule with the map's least
     distance (the dataset's runs from :func:`run_rng`; DAgger's evaluation worlds from the
     evaluation streams)."""
-    gmap = _map_source(config)
+    gmap = config.map.require_source()
     sampler = MapSampler(gmap, config.world.diagonal)
     occ = np.ascontiguousarray(gmap.occupancy, dtype=np.bool_)
     return [GridWorld(occ, *sampler.draw(rng, config.map.min_distance, config.world.max_attempts)) for rng in rngs]
@@ -431,7 +360,7 @@ def _map_chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     (:class:`gridnav.maps.MapSampler`, the run's stream), its goal's distance field
     (:func:`gridnav.expert.distance_kernel`) for the optimal moves, and the same expert
     paths, sensors and row rule as the random worlds' kernel."""
-    gmap = _map_source(config)
+    gmap = config.map.require_source()
     occ = np.ascontiguousarray(gmap.occupancy, dtype=np.bool_)
     h, w = occ.shape
     ncell = h * w
@@ -483,23 +412,8 @@ IN_FLIGHT = 2
 """Chunks submitted ahead per worker (results waiting to be written are bounded by it)."""
 
 
-_POOL_MAPS: dict[str, GridMap] = {}
-"""In a worker of the local pool: the map of its map-dataset jobs, by SHA-256, set by the pool's
-initializer (:func:`_hold_map`), so each job sent down the pipe holds the map's record only
-(a job of a few hundred kB, a large map's cells, could block the pipe while the worker sends
-its result)."""
-
-
-def _hold_map(sha256: str, gmap: GridMap) -> None:
-    _POOL_MAPS.clear()
-    _POOL_MAPS[sha256] = gmap
-
-
 def _chunk_job(job):
-    config, lo, hi = job
-    if config.map is not None and config.map.source is None:  # a pool worker's job: the map it holds
-        config = replace(config, map=replace(config.map, source=_POOL_MAPS[config.map.sha256]))
-    return _chunk_frame(config, lo, hi)
+    return _chunk_frame(*job)
 
 
 def chunk_runs_for(config: DatasetConfig, chunk_runs: int = 20000, workers: int | None = None) -> int:
@@ -528,7 +442,7 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
     of ``config.workers`` processes; the frames are the same."""
     check_config(config)
     if config.map is not None:
-        MapSampler(_map_source(config), config.world.diagonal)  # a map with no start and goal fails here, once
+        MapSampler(config.map.require_source(), config.world.diagonal)  # a map with no start and goal fails here, once
     workers = None if executor is None else executor.parallelism
     offset = 0
     done = 0
@@ -545,12 +459,8 @@ def iter_chunks(config: DatasetConfig, chunk_runs: int = 20000,
 
     one = config.workers == 1 or config.runs <= chunk_runs_for(config, chunk_runs)
     local_workers = 1 if one else min(config.workers, -(-config.runs // chunk_runs_for(config, chunk_runs)))
-    pool, sent_config = {}, config
-    if config.map is not None and executor is None and local_workers > 1:  # each worker holds the map once
-        pool["initializer"] = partial(_hold_map, config.map.sha256, config.map.source)
-        sent_config = replace(config, map=replace(config.map, source=None))
-    jobs = ((sent_config, lo, hi) for lo, hi in _chunks(config, chunk_runs, workers))
-    with local_or(executor, local_workers, ahead=IN_FLIGHT, **pool) as ex:  # a local pool stops at once on an interrupt
+    jobs = ((config, lo, hi) for lo, hi in _chunks(config, chunk_runs, workers))  # a map dataset's carry the map
+    with local_or(executor, local_workers, ahead=IN_FLIGHT) as ex:  # a local pool stops at once on an interrupt
         sent, seen = tee(jobs)  # the executor pulls a bounded window ahead; tee holds only that
         frames = ex.imap(_chunk_job, sent)
         try:
