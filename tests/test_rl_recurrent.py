@@ -24,7 +24,8 @@ from gridnav.rl.policy import META, WEIGHTS, RecurrentRLPolicy  # noqa: E402
 from gridnav.rl.recurrent import RecurrentPolicyNet  # noqa: E402
 from gridnav.rl.vec import NativeVecEnv  # noqa: E402
 from gridnav.world import WorldConfig  # noqa: E402
-from test_bad_folders import refused_tampered  # noqa: E402
+from test_bad_folders import _meta, _weights, refused_tampered  # noqa: E402
+from test_bad_folders import _state as _state_at  # noqa: E402
 from test_bad_input import refused  # noqa: E402
 
 ENV3 = {"features": "dist+dir", "walls": 3, "end_on_collision": False}
@@ -308,22 +309,8 @@ def rec_folder(tmp_path_factory):
     return save_policy(net, tmp_path_factory.mktemp("r") / "rec", {"features": "dist+dir"}, {"algo": "recurrent-ppo"})
 
 
-def _meta(edit):
-    def apply(d):
-        meta = json.loads((d / META).read_text())
-        edit(meta)
-        (d / META).write_text(json.dumps(meta))
-    return apply
-
-
-def _state(edit):
-    from safetensors.torch import load_file, save_file
-
-    def apply(d):
-        state = load_file(str(d / WEIGHTS))
-        edit(state)
-        save_file(state, str(d / WEIGHTS))
-    return apply
+def _state(edit):  # the folder's tensors, edited
+    return _weights(_state_at(edit))
 
 
 def _nan(state):
