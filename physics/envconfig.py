@@ -14,7 +14,7 @@ from gridnav.validate import check_number
 
 from .config import PhysicsConfig
 
-CONTINUOUS_FIELDS = ("control_period", "goal_radius", "progress_scale")
+CONTINUOUS_FIELDS = ("control_period", "goal_radius", "progress_scale", "observe_velocity")
 """Keyword arguments only the continuous environment takes."""
 NOISE_KEYS = 2 ** 62
 """Range of the per-episode noise key drawn from ``np_random`` (see PhysicsNavEnv, Seeding)."""
@@ -42,6 +42,11 @@ class PhysicsNavConfig:
     """Continuous env: reward per world unit by which the cost-to-go shrinks in a step (as
     PointGoal navigation's reward; at 0.1 the -1 of a crash outweighs all progress, and SAC
     learned to creep about: 0.000 success at 10k steps against 0.067 at 1.0)."""
+    observe_velocity: bool = False
+    """Continuous env: append the agent's velocity (vx, vy) / ``max_speed`` to the observation,
+    each clipped to [-1, 1]. A command cannot reverse the velocity within one control period at
+    the bounded acceleration, so without it the observation leaves out what the next command
+    does (SAC on validation worlds: 0.385 success with it at 100k steps, 0.255 without)."""
 
     @classmethod
     def from_kwargs(cls, kwargs: dict, continuous: bool) -> "PhysicsNavConfig":
@@ -69,18 +74,30 @@ class PhysicsNavConfig:
         check_number("control_period", self.control_period, 0.0, 60.0, lo_open=True)
         check_number("goal_radius", self.goal_radius, 0.0, 1.0, lo_open=True)
         check_number("progress_scale", self.progress_scale, 0.0)
+        if not isinstance(self.observe_velocity, bool):
+            raise ConfigError("observe_velocity", self.observe_velocity, "True or False")
+        if self.observe_velocity and self.grid.features == "patch":
+            raise ConfigError("observe_velocity", True, "False with the patch observation (a feature set's only)")
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """float32 (low, high): GridNav-v0's, widened for readings off a cell centre (a physics
         reading is distance / step length - 0.5 >= -0.5, and < side) and for a continuous
-        distance to the goal (< side * sqrt 2; side: the worlds' longer side, the map's on a map)."""
+        distance to the goal (< side * sqrt 2; side: the worlds' longer side, the map's on a map);
+        with ``observe_velocity``, then [-1, 1] for each velocity column."""
         g = self.grid
         low, high = g.obs_bounds()
         n_sens = 0 if g.features == "patch" else g.rays
         low[:n_sens], high[:n_sens] = -0.5, g.side
         k = g.patch_size ** 2 if g.features == "patch" else g.rays
         high[k] = np.float32(g.side * math.sqrt(2.0))
+        if self.observe_velocity:
+            low, high = np.r_[low, -1.0, -1.0].astype(np.float32), np.r_[high, 1.0, 1.0].astype(np.float32)
         return low, high
+
+    def velocity_columns(self, velocity: np.ndarray) -> np.ndarray:
+        """The observation's velocity columns of (N, 2) agent velocities, cells per second:
+        each divided by ``max_speed`` and clipped to [-1, 1], float32."""
+        return np.clip(np.asarray(velocity, dtype=np.float64) / self.physics.max_speed, -1.0, 1.0).astype(np.float32)
 
     @property
     def step_cost(self) -> float:

@@ -7,7 +7,8 @@ pymunk is imported until one is made. Their worlds, world stream, observation la
 terms are those of ``gridnav/GridNav-v0`` (:mod:`gridnav.envs`), read from the same config
 (:class:`gridnav.envs.config.GridNavConfig`) and the same world pool; the physics adds a
 :class:`physics.PhysicsConfig` (keyword ``physics``: a PhysicsConfig or a dict of its fields)
-and, for the continuous env, ``control_period``, ``goal_radius`` and ``progress_scale``.
+and, for the continuous env, ``control_period``, ``goal_radius``, ``progress_scale`` and
+``observe_velocity``.
 
 Units: world units are cells, times simulated seconds, speeds cells per second.
 """
@@ -135,7 +136,10 @@ class PhysicsNavEnv(gym.Env):
             return obs
         cols = {f"sensor_{i}": [float(self.readings[i])] for i in range(g.rays)}
         cols.update(distance_to_goal=[float(dist)], goal_direction=[float(bear)])
-        return feature_matrix(cols, g.features)[0].astype(np.float32)
+        obs = feature_matrix(cols, g.features)[0].astype(np.float32)
+        if self.config.observe_velocity:
+            obs = np.r_[obs, self.config.velocity_columns(np.array([pw.velocity]))[0]]
+        return obs
 
     def _success(self) -> bool:
         if self.continuous:
@@ -237,7 +241,8 @@ class PhysicsNavContinuousEnv(PhysicsNavEnv):
 
     ## Observation space
     As PhysicsNav-v0, but the goal features are taken from the continuous centre: distance to
-    the goal cell's centre (world units) and bearing to it (radians clockwise from north).
+    the goal cell's centre (world units) and bearing to it (radians clockwise from north); with
+    ``observe_velocity``, then the agent's velocity (vx, vy) / ``max_speed``, clipped to [-1, 1].
 
     ## Rewards
     Per command: ``-step_cost * max_speed * control_period``; ``+progress_scale * (d - d')``

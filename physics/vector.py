@@ -157,6 +157,8 @@ class PhysicsNavVectorEnv(VectorEnv):
             cols = {f"sensor_{i}": readings[:, i] for i in range(g.rays)}
             cols.update(distance_to_goal=dist, goal_direction=bear)
             obs = feature_matrix(cols, g.features).astype(np.float32)
+            if self.config.observe_velocity:
+                obs = np.c_[obs, self.config.velocity_columns(sim.vel[idx])]
         self._obs[idx] = obs
         optimal = np.zeros(len(idx), dtype=np.int64)
         optimal_actions(st.occ, st.dist_flat, st.reach, site, cells, self._rule, optimal)

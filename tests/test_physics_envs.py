@@ -207,6 +207,26 @@ def test_vector_env_equals_sync_env_with_noise_and_other_sensors(env_id):
     assert ends >= 4 * 6 and collisions > 5
 
 
+def test_observed_velocity_is_the_agents_and_the_vector_env_agrees():
+    """``observe_velocity``: two trailing columns, the body's velocity / max_speed clipped to
+    [-1, 1] (zero at a reset), the same in the vector env; the 8-move env and the patch
+    observation refuse it."""
+    env = gym.make(CONTINUOUS_ENV_ID, walls=0, size=12, min_distance=6.0, observe_velocity=True)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (12,) and env.observation_space.contains(obs) and np.array_equal(obs[-2:], [0.0, 0.0])
+    body = env.unwrapped.physics_world.agent_body
+    for v, seen in (((1.5, -0.75), [0.5, -0.25]), ((4.5, -9.0), [1.0, -1.0])):  # max_speed 3
+        body.velocity = v
+        np.testing.assert_allclose(env.unwrapped._observe()[-2:], seen, rtol=0, atol=1e-7)
+    kw = dict(walls=2, size=12, min_distance=4.0, num_worlds=0, observe_velocity=True)
+    ends, collisions, vec = _parity(CONTINUOUS_ENV_ID, kw, n=4, steps=120)
+    assert ends > 10 and collisions > 5
+    with pytest.raises(ConfigError, match="observe_velocity"):
+        gym.make(PHYSICS_ENV_ID, observe_velocity=True)
+    with pytest.raises(ConfigError, match="observe_velocity"):
+        gym.make(CONTINUOUS_ENV_ID, features="patch", observe_velocity=True)
+
+
 def test_vector_env_patch_observation_and_eviction(monkeypatch):
     """More pool worlds than kept Spaces: the least recently used free one is rebuilt for the
     next world, results unchanged; the patch observation."""

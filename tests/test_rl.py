@@ -17,7 +17,7 @@ from gridnav.envs.grid_env import GridNavEnv  # noqa: E402
 from gridnav.errors import ConfigError, ModelFileError  # noqa: E402
 from gridnav.evaluate import EvalConfig, evaluate  # noqa: E402
 from gridnav.rl import RLConfig, RLPolicy, check_algo_env, default_config, load_policy, train  # noqa: E402
-from gridnav.rl.preprocess import ObsTransform, transform_spec  # noqa: E402
+from gridnav.rl.preprocess import ObsTransform, column_kinds, transform_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -122,6 +122,12 @@ def test_observation_transform_values_and_json_round_trip():
     np.testing.assert_allclose(y[:, 9:], [[0.0, 1.0], [1.0, 0.0]], atol=1e-6)
     with pytest.raises(ConfigError):
         ObsTransform({**spec, "kinds": spec["kinds"][:-1]})
+    # an env's columns past the feature set's (the continuous env's velocity) are linear;
+    # the ray count comes from the env, not from the width
+    assert column_kinds("dist+dir", 12) == ["nearness"] * 8 + ["linear", "angle", "linear", "linear"]
+    assert column_kinds("dist+dir", 18, rays=16) == ["nearness"] * 16 + ["linear", "angle"]
+    with pytest.raises(ConfigError, match="obs_dim"):
+        column_kinds("dist+dir", 12, rays=16)
 
 
 def test_native_adapter_steps_the_same_episodes_as_scalar_envs():
@@ -156,6 +162,7 @@ def test_default_configs():
     ppo, dqn = default_config("ppo"), default_config("dqn", steps=10)
     sac = default_config("sac")
     assert sac.env_id == "gridnav/PhysicsNavContinuous-v0" and check_algo_env("ppo", sac.env_id) == "box"
+    assert sac.env["observe_velocity"] and default_config("ppo", env_id=sac.env_id).env["observe_velocity"]
     assert ppo.algo == "ppo" and ppo.steps == 200_000 and "shaping_gamma" not in ppo.env
     assert dqn.algo == "dqn" and dqn.steps == 10 and dqn.learning_rate == 5e-4 and dqn.n_envs == 4
     phys = default_config("ppo", env_id="gridnav/PhysicsNav-v0")  # the env's own budget
@@ -197,7 +204,7 @@ def _env_observations(env_id, env_kwargs, n=150, seed=9):
 
 @pytest.mark.parametrize("algo,env_id", [("sac", CONT), ("ppo", CONT), ("ppo", PHYS)])
 def test_physics_train_save_reload_acts_identically(tmp_path, algo, env_id):
-    env = {"features": "dist+dir", "max_steps": 25}
+    env = {"features": "dist+dir", "max_steps": 25, **({"observe_velocity": True} if algo == "sac" else {})}
     cfg = RLConfig(algo=algo, env_id=env_id, env=env, steps=1200, n_envs=2, n_steps=128, batch_size=64,
                    n_epochs=1, learning_starts=200)
     res = train(cfg)

@@ -214,5 +214,7 @@ def default_config(algo: str = "ppo", **overrides) -> RLConfig:
     :data:`BUDGETS` where it has one), with ``overrides``."""
     base = {"dqn": DQN_DEFAULTS, "sac": SAC_DEFAULTS, "recurrent-ppo": RECURRENT_DEFAULTS}.get(algo, {})
     env_id = overrides.get("env_id", base.get("env_id", GRID_ENV_ID))
+    if env_id == CONTINUOUS_ENV_ID:  # the agent's velocity in the observation (PhysicsNavConfig.observe_velocity)
+        base = {**base, "env": {**base.get("env", _default_env()), "observe_velocity": True}}
     budget = {"steps": BUDGETS[algo, env_id]} if (algo, env_id) in BUDGETS else {}
     return RLConfig(**{"algo": algo, **base, **budget, **overrides})

@@ -21,25 +21,28 @@ import torch
 from torch import nn
 
 from ..errors import ConfigError
-from ..features import FEATURE_SETS, feature_columns
-from ..sensors import RAYS
+from ..features import feature_columns
 
 KINDS = ("linear", "nearness", "angle")
 
 
-def column_kinds(features: str, obs_dim: int) -> list[str]:
-    """The kind of each observation column of feature set ``features`` (``patch``: all linear)."""
+def column_kinds(features: str, obs_dim: int, rays: int = 8) -> list[str]:
+    """The kind of each observation column of feature set ``features`` with ``rays`` sensors
+    (``patch``: all linear); columns past the feature set's (an env's extra ones, such as the
+    continuous env's velocity) are linear."""
     if features == "patch":
         return ["linear"] * obs_dim
-    cols = FEATURE_SETS[features]
-    rays = obs_dim - len(cols) + 8  # 8, 16 or 32 sensors lead the observation
-    cols = feature_columns(features, rays) if rays in RAYS else cols
-    return ["nearness" if c.startswith("sensor_") else "angle" if c == "goal_direction" else "linear" for c in cols]
+    cols = feature_columns(features, rays)
+    if obs_dim < len(cols):
+        raise ConfigError("obs_dim", obs_dim, f"at least the {len(cols)} columns of {features} with {rays} rays")
+    kinds = ["nearness" if c.startswith("sensor_") else "angle" if c == "goal_direction" else "linear" for c in cols]
+    return kinds + ["linear"] * (obs_dim - len(cols))
 
 
-def transform_spec(observation_space, features: str, enabled: bool = True) -> dict:
+def transform_spec(observation_space, features: str, enabled: bool = True, rays: int = 8) -> dict:
     """The JSON-able transform of a Box observation space: ``offset``, ``scale`` (float32
-    values as floats, exact), ``kinds``. ``enabled=False``: the identity (all linear, 0, 1)."""
+    values as floats, exact), ``kinds`` (:func:`column_kinds`). ``enabled=False``: the identity
+    (all linear, 0, 1)."""
     low = np.asarray(observation_space.low, dtype=np.float64)
     high = np.asarray(observation_space.high, dtype=np.float64)
     n = low.shape[0]
@@ -49,7 +52,7 @@ def transform_spec(observation_space, features: str, enabled: bool = True) -> di
     offset = (low + half).astype(np.float32)
     scale = np.where(half > 0, half, 1.0).astype(np.float32)
     return {"offset": [float(v) for v in offset], "scale": [float(v) for v in scale],
-            "kinds": column_kinds(features, n)}
+            "kinds": column_kinds(features, n, rays)}
 
 
 class ObsTransform(nn.Module):

@@ -106,8 +106,8 @@ def _extractor(config: RLConfig, observation_space):
     gridnav.rl.preprocess (the identity with ``scale_obs=False``)."""
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-    features = GridNavConfig(**split_env_kwargs(config.env)[0]).features
-    spec = transform_spec(observation_space, features, config.scale_obs)
+    grid = GridNavConfig(**split_env_kwargs(config.env)[0])
+    spec = transform_spec(observation_space, grid.features, config.scale_obs, grid.rays)
 
     class Preprocess(BaseFeaturesExtractor):
         def __init__(self, space):
