@@ -87,7 +87,7 @@ def test_sac_is_scored_on_the_physics_backend_only_and_ppo_on_it_too(tmp_path, c
     assert line["env"] == "gridnav/PhysicsNavContinuous-v0" and line["algo"] == "sac"
     meta = json.loads((sac / "policy.json").read_text())
     assert meta["kind"] == "box" and meta["squash"] == "tanh" and meta["env"] == line["env"]
-    assert meta["env_kwargs"]["observe_velocity"] and meta["obs_dim"] == 12  # 8 rays, the goal, the velocity
+    assert meta["env_kwargs"]["observe_velocity"] and meta["obs_dim"] == 20  # 16 rays, the goal, the velocity
     assert main(["evaluate", "--policy", str(sac), "--worlds", "5"]) == 2  # the grid backend takes the 8 moves
     err = _err(capsys)
     assert "velocity-command" in err and "--backend" in err

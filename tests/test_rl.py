@@ -168,7 +168,7 @@ def test_default_configs():
     phys = default_config("ppo", env_id="gridnav/PhysicsNav-v0")  # the env's own budget
     assert phys.steps == 1_000_000 and default_config("ppo", env_id="gridnav/PhysicsNav-v0", steps=7).steps == 7
     rec = default_config("recurrent-ppo")
-    assert (rec.n_envs, rec.n_steps, rec.n_epochs, rec.batch_size) == (32, 64, 4, 1024) and rec.steps == 2_000_000
+    assert (rec.n_envs, rec.n_steps, rec.n_epochs, rec.batch_size) == (32, 64, 4, 1024) and rec.steps == 3_000_000
     assert rec.env["shaping_gamma"] == rec.gamma and rec.env["end_on_collision"] is False
     assert default_config("recurrent-ppo", env_id="gridnav/PhysicsNav-v0").steps == 1_200_000
 

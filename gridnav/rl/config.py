@@ -181,11 +181,17 @@ class RLConfig:
         return cls(**d)
 
 
-SAC_DEFAULTS = dict(env_id=CONTINUOUS_ENV_ID, steps=50_000, n_envs=1, learning_rate=3e-4,
-                    batch_size=256, buffer_size=100_000, learning_starts=1000, train_freq=1, gradient_steps=1,
+SAC_DEFAULTS = dict(env_id=CONTINUOUS_ENV_ID, steps=200_000, n_envs=1, learning_rate=3e-4,
+                    batch_size=256, buffer_size=200_000, learning_starts=5000, train_freq=1, gradient_steps=1,
                     hidden=(64, 64))
 """The SAC settings of ``default_config("sac")`` (its env: the continuous physics one; one env, so
-an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is one per four)."""
+an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is one per four).
+200k steps take about 17 minutes of one core (~200 steps/s, the gradient steps most of it)."""
+
+CONTINUOUS_OBSERVATION = {"rays": 16, "observe_velocity": True}
+"""What ``default_config`` adds to the continuous env's keyword arguments, picked with SAC on
+validation worlds at 100k steps (docs/rl.md): 0.255 success with 8 rays and no velocity, 0.385
+with the velocity, 0.545 with it and 16 rays (0.410 with 32: more collisions)."""
 
 RECURRENT_DEFAULTS = dict(n_envs=32, n_steps=64, n_epochs=4, batch_size=1024, lstm_hidden=64, lstm_layers=1,
                           env={"features": "dist+dir", "walls": 0, "shaping_gamma": 0.99, "end_on_collision": False})
@@ -197,11 +203,12 @@ expert's cost-to-go (gamma = the algorithm's) and goes on after a collision (the
 ending on one would make a crash far from the goal pay the shaping banked before it. Picked on
 validation worlds (docs/rl.md): 3-wall grid success 0.913 with it, 0.693 without."""
 
-BUDGETS = {("ppo", PHYSICS_ENV_ID): 1_000_000, ("recurrent-ppo", GRID_ENV_ID): 2_000_000,
+BUDGETS = {("ppo", PHYSICS_ENV_ID): 1_000_000, ("recurrent-ppo", GRID_ENV_ID): 3_000_000,
            ("recurrent-ppo", PHYSICS_ENV_ID): 1_200_000}
 """Training steps of ``gridnav rl`` where the algorithm's default does not fit the env, each
-about 17 minutes of one core (docs/rl.md): masked PPO on the physics env (0.954 on 0-wall
-worlds), recurrent PPO on the grid (0.930 with 3 walls) and in physics (0.905 with 3 walls)."""
+at most about 17 minutes of one core (docs/rl.md): masked PPO on the physics env (0.954 on
+0-wall worlds), recurrent PPO on the grid (0.968 on validation worlds with 3 walls, 0.931 at
+2M steps) and in physics (0.905 with 3 walls)."""
 
 DQN_DEFAULTS = dict(n_envs=4, learning_rate=5e-4, batch_size=128, buffer_size=100_000, exploration_fraction=0.3,
                     exploration_final_eps=0.02, learning_starts=1000, train_freq=1, gradient_steps=1,
@@ -214,7 +221,7 @@ def default_config(algo: str = "ppo", **overrides) -> RLConfig:
     :data:`BUDGETS` where it has one), with ``overrides``."""
     base = {"dqn": DQN_DEFAULTS, "sac": SAC_DEFAULTS, "recurrent-ppo": RECURRENT_DEFAULTS}.get(algo, {})
     env_id = overrides.get("env_id", base.get("env_id", GRID_ENV_ID))
-    if env_id == CONTINUOUS_ENV_ID:  # the agent's velocity in the observation (PhysicsNavConfig.observe_velocity)
-        base = {**base, "env": {**base.get("env", _default_env()), "observe_velocity": True}}
+    if env_id == CONTINUOUS_ENV_ID:
+        base = {**base, "env": {**base.get("env", _default_env()), **CONTINUOUS_OBSERVATION}}
     budget = {"steps": BUDGETS[algo, env_id]} if (algo, env_id) in BUDGETS else {}
     return RLConfig(**{"algo": algo, **base, **budget, **overrides})
