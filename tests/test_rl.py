@@ -178,7 +178,12 @@ def test_rl_baseline_example_runs():
     r = subprocess.run([sys.executable, "examples/rl_baseline.py", "--steps", "1024", "--worlds", "10"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert r.returncode == 0, r.stderr
-    assert "ppo: 1,024 steps" in r.stdout and "on 10 fresh worlds: success" in r.stdout
+    assert "ppo: 1,024 steps" in r.stdout and "on 10 fresh worlds of seed 0: success" in r.stdout
+    kw = '{"features": "dist+dir", "walls": 0, "rays": 8}'  # an observation variant, on validation worlds
+    r = subprocess.run([sys.executable, "examples/rl_baseline.py", "--algo", "sac", "--steps", "300", "--worlds", "3",
+                        "--eval-seed", "7", "--env-kwargs", kw], capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "(physics, {'features': 'dist+dir', 'walls': 0, 'rays': 8}) on 3 fresh worlds of seed 7" in r.stdout
 
 
 # ----------------------------------------------------------------------------- physics envs
