@@ -190,8 +190,8 @@ an update per transition, SB3's usual ratio: with 4 envs and train_freq 1 it is 
 
 CONTINUOUS_OBSERVATION = {"rays": 16, "observe_velocity": True}
 """What ``default_config`` adds to the continuous env's keyword arguments, picked with SAC on
-validation worlds at 100k steps (docs/rl.md): 0.255 success with 8 rays and no velocity, 0.385
-with the velocity, 0.545 with it and 16 rays (0.410 with 32: more collisions)."""
+validation worlds at 100k steps (docs/rl.md): 0.255 success with 8 rays and no velocity, 0.440
+with the velocity, 0.570 with it and 16 rays (0.525 with 32)."""
 
 RECURRENT_DEFAULTS = dict(n_envs=32, n_steps=64, n_epochs=4, batch_size=1024, lstm_hidden=64, lstm_layers=1,
                           env={"features": "dist+dir", "walls": 0, "shaping_gamma": 0.99, "end_on_collision": False})
