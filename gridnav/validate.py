@@ -60,6 +60,13 @@ def check_number(field: str, value, lo: float | None = None, hi: float | None = 
     return v
 
 
+def check_bool(field: str, value) -> bool:
+    """``value`` if it is True or False (a Python bool: it goes into JSON as it is)."""
+    if not isinstance(value, bool):
+        raise ConfigError(field, value, "True or False")
+    return value
+
+
 def check_choice(field: str, value, choices) -> str:
     """``value`` if it is one of ``choices``."""
     if value not in choices:

@@ -10,7 +10,7 @@ import numpy as np
 
 from gridnav.errors import ConfigError
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
-from gridnav.validate import check_number
+from gridnav.validate import check_bool, check_number
 
 from .config import PhysicsConfig
 
@@ -74,8 +74,7 @@ class PhysicsNavConfig:
         check_number("control_period", self.control_period, 0.0, 60.0, lo_open=True)
         check_number("goal_radius", self.goal_radius, 0.0, 1.0, lo_open=True)
         check_number("progress_scale", self.progress_scale, 0.0)
-        if not isinstance(self.observe_velocity, bool):
-            raise ConfigError("observe_velocity", self.observe_velocity, "True or False")
+        check_bool("observe_velocity", self.observe_velocity)
         if self.observe_velocity and self.grid.features == "patch":
             raise ConfigError("observe_velocity", True, "False with the patch observation (a feature set's only)")
 

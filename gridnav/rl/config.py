@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field
 
 from ..envs import CONTINUOUS_ENV_ID, GRID_ENV_ID, PHYSICS_ENV_ID, register_envs
 from ..errors import ConfigError
-from ..validate import MAX_MODEL_SEED, check_choice, check_int, check_number
+from ..validate import MAX_MODEL_SEED, check_bool, check_choice, check_int, check_number
 from .masking import mask_setting
 
 ALGOS = ("ppo", "dqn", "sac", "recurrent-ppo")
@@ -157,12 +157,10 @@ class RLConfig:
         for name in ("learning_starts", "train_freq", "gradient_steps", "target_update_interval"):
             check_int(name, getattr(self, name), 0 if name == "learning_starts" else 1)
         check_choice("vec_env", self.vec_env, ("native", "sb3"))
-        if not isinstance(self.scale_obs, bool):
-            raise ConfigError("scale_obs", self.scale_obs, "True or False")
+        check_bool("scale_obs", self.scale_obs)
         check_int("lstm_hidden", self.lstm_hidden, 1, 1024)
         check_int("lstm_layers", self.lstm_layers, 1, 4)
-        if not isinstance(self.mask, bool):
-            raise ConfigError("mask", self.mask, "True or False")
+        check_bool("mask", self.mask)
         if self.mask and self.algo not in MASKABLE:
             raise ConfigError("mask", True, f"False with --algo {self.algo} (masking: {', '.join(MASKABLE)})")
         validate_env_kwargs(self.env_id, self.env)
