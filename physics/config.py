@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from gridnav.errors import ConfigError
+from gridnav.inflation import MAX_RADIUS
 from gridnav.validate import MIN_DT, check_int, check_number
 
 
@@ -24,8 +25,9 @@ class PhysicsConfig:
     """
 
     agent_radius: float = 0.3
-    """Radius of the circular agent, world units (cells); in (0, 0.5) so it fits in a cell with
-    room to spare (at 0.5 it would touch every neighbour)."""
+    """Radius of the circular agent, world units (cells), in (0, 64]. On a raw grid it must fit
+    in a cell with room to settle (:attr:`fits_a_cell`); a wider disc runs on a
+    :class:`gridnav.inflation.InflatedWorld` inflated by at least this radius."""
     mass: float = 1.0
     """Mass of the agent's body (> 0); its moment is that of a uniform disc."""
     friction: float = 0.2
@@ -75,7 +77,7 @@ class PhysicsConfig:
     """Actuation noise: each velocity command is turned by ``N(0, std)`` radians (>= 0)."""
 
     def __post_init__(self):
-        check_number("agent_radius", self.agent_radius, 0.0, 0.5, lo_open=True, hi_open=True)
+        check_number("agent_radius", self.agent_radius, 0.0, MAX_RADIUS, lo_open=True)
         check_number("mass", self.mass, 0.0, lo_open=True)
         check_number("friction", self.friction, 0.0)
         check_number("elasticity", self.elasticity, 0.0, 1.0)
@@ -98,6 +100,12 @@ class PhysicsConfig:
         check_number("sensor_noise_std", self.sensor_noise_std, 0.0)
         check_number("speed_noise_std", self.speed_noise_std, 0.0)
         check_number("heading_noise_std", self.heading_noise_std, 0.0)
+
+    @property
+    def fits_a_cell(self) -> bool:
+        """Whether the disc moves through one-cell corridors on a raw grid: a radius of at most
+        half a cell less the settle tolerance (0.48 cells by default)."""
+        return self.agent_radius <= 0.5 - self.settle_tolerance
 
     @property
     def substep_dt(self) -> float:

@@ -71,6 +71,9 @@ class PhysicsNavConfig:
         return cls(GridNavConfig(**grid_kw), phys, continuous, **rest)
 
     def __post_init__(self):
+        if not self.physics.fits_a_cell:  # the envs run on raw grids: no inflated worlds
+            raise ConfigError("physics.agent_radius", self.physics.agent_radius,
+                              f"at most {0.5 - self.physics.settle_tolerance:g} cells (the envs' worlds are not inflated)")
         check_number("control_period", self.control_period, 0.0, 60.0, lo_open=True)
         check_number("goal_radius", self.goal_radius, 0.0, 1.0, lo_open=True)
         check_number("progress_scale", self.progress_scale, 0.0)

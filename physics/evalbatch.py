@@ -17,6 +17,7 @@ import numpy as np
 
 from gridnav.backend import STATUSES, Outcome, Singles
 from gridnav.errors import ConfigError
+from gridnav.inflation import InflatedWorld
 
 from .batched import BatchedSpace
 from .config import PhysicsConfig
@@ -49,9 +50,9 @@ class PhysicsBatch:
     @classmethod
     def make(cls, worlds, config, seed: int, indices):
         """The batch of ``worlds``, or :class:`gridnav.backend.Singles` where the engine cannot
-        hold them (worlds that are not squares of one size)."""
+        hold them (worlds that are not squares of one size, or inflated for a wide disc)."""
         shapes = {w.occupancy.shape for w in worlds}
-        if len(shapes) != 1 or len(set(next(iter(shapes)))) != 1:
+        if len(shapes) != 1 or len(set(next(iter(shapes)))) != 1 or any(isinstance(w, InflatedWorld) for w in worlds):
             return Singles.make(worlds, config, seed, indices)
         return cls(worlds, config, seed, indices)
 

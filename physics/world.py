@@ -46,6 +46,7 @@ from pymunk._chipmunk_cffi import ffi, lib
 from gridnav.backend import Outcome
 from gridnav.directions import DX, DY
 from gridnav.errors import ConfigError
+from gridnav.inflation import InflatedWorld
 from gridnav.streams import NOISE_STREAM
 from gridnav.validate import check_number
 from gridnav.world import GridWorld
@@ -184,8 +185,14 @@ class PhysicsWorld:
             raise ConfigError("actuation_rng", None,
                               "a numpy.random.Generator when speed_noise_std or heading_noise_std > 0")
         self.world, self.config, self.rng, self.actuation_rng = world, config, rng, actuation_rng
-        occ = np.ascontiguousarray(world.occupancy, dtype=bool)
-        self._occ = occ
+        occ = np.ascontiguousarray(world.obstacles if isinstance(world, InflatedWorld) else world.occupancy,
+                                   dtype=bool)  # what the disc meets and its sensors measure
+        if not config.fits_a_cell and not (isinstance(world, InflatedWorld) and world.radius >= config.agent_radius):
+            raise ConfigError("agent_radius", config.agent_radius,
+                              f"at most {0.5 - config.settle_tolerance:g} cells on a raw grid (half a cell less the "
+                              "settle tolerance); a wider disc needs a gridnav.inflation.InflatedWorld inflated by "
+                              "at least its radius")
+        self._occ = world.occupancy  # where the centre may stand
         self.height, self.width = occ.shape
 
         space = pymunk.Space()

@@ -70,7 +70,7 @@ def corner_model(occ, x, y, i) -> int:
 # ----------------------------------------------------------------------------- config
 
 @pytest.mark.parametrize("field, value", [
-    ("agent_radius", 0.0), ("agent_radius", -0.1), ("agent_radius", 0.5), ("agent_radius", 0.7),
+    ("agent_radius", 0.0), ("agent_radius", -0.1), ("agent_radius", 64.5), ("agent_radius", 1e9),
     ("agent_radius", float("nan")), ("agent_radius", "0.3"), ("agent_radius", True),
     ("dt", 0.0), ("dt", -1.0), ("substeps", 0), ("substeps", 1.5), ("substeps", True),
     ("sensor_noise_std", -0.01), ("max_speed", 0.0), ("max_speed", 100.0), ("max_speed", 3.01),
