@@ -630,13 +630,24 @@ def test_rrd_trail_is_the_outcomes_trajectories(rrd, tracks):
         ep = t.episode
         # independently of viz.scene: the start, then every step's trajectory after its first point
         expected = np.vstack([np.asarray(ep.trajectory[0])[:1]] + [np.asarray(tr)[1:] for tr in ep.trajectory])
-        rows = dict(_rows(e[f"/episodes/{i}/agent/trail"], "LineStrips3D:strips", "step"))
-        last = np.array(rows[t.steps][0], dtype=np.float64)
+        rows = _rows(e[f"/episodes/{i}/agent/trail"], "LineStrips3D:strips", "step")
+        last = trail_up_to(rows, t.steps)
         assert last.shape == (len(expected), 3)
         np.testing.assert_allclose(last[:, :2], expected, atol=1e-5)
         assert len(expected) > 3 * t.states  # many points per move, not the cell centres
-        first_move = np.array(rows[1][0], dtype=np.float64)[:, :2]
-        np.testing.assert_allclose(first_move, np.asarray(ep.trajectory[0]), atol=1e-5)
+        np.testing.assert_allclose(trail_up_to(rows, 1)[:, :2], np.asarray(ep.trajectory[0]), atol=1e-5)
+
+
+def trail_up_to(rows, t: int) -> np.ndarray:
+    """(P, 3) the trail a view with the recording's history range shows at step ``t``: every
+    stretch logged on steps 0..t, in step order, each after the first without the point it
+    shares with the one before."""
+    got = sorted((s, k, v) for k, (s, v) in enumerate(rows) if s <= t)
+    assert [s for s, _, _ in got] == list(range(t + 1))  # one stretch per state
+    strips = [np.array(v[0], dtype=np.float64) for _, _, v in got]
+    for a, b in zip(strips, strips[1:]):
+        np.testing.assert_array_equal(a[-1], b[0])  # each stretch starts where the last one ended
+    return np.vstack([strips[0][:1]] + [p[1:] for p in strips[1:]])
 
 
 def test_rrd_contacts_of_an_episode_that_collides(bump):

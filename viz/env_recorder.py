@@ -7,15 +7,18 @@ paths of :mod:`viz.record`::
     world/obstacles      Boxes3D, static: a unit cube per blocked cell (class 1)
     world/start, world/goal  Points3D, static
     agent/body           Ellipsoids3D: the agent's centre after each step (z = its radius)
-    agent/trail          LineStrips3D: the centres so far
+    agent/trail          LineStrips3D: per step, the segment from the previous centre to this
+                         one; the blueprint's 3D view shows every segment up to the time cursor
+                         (:func:`viz.record.history_ranges`): the centres so far
     agent/rays/physics   LineStrips3D: the 8 sensor rays after each step (physics envs; the
                          grid env's under agent/rays/grid), their ends in ``.../hits``
     reward, action       Scalars: the step's reward; the action (a move index, or vx and vy)
     log                  TextLog: each step's action, reward and info; the outcome last
 
-Timeline ``step`` (state 0 = after reset). The recording is written when the wrapper is closed
-(to a temporary name, renamed into place): nothing is logged from inside the environment, and an
-episode still running at ``close`` is logged as far as it went.
+Timeline ``step`` (state 0 = after reset). A default blueprint gives each episode a tab: its 3D
+view beside the reward, the action and the log. The recording is written when the wrapper is
+closed (to a temporary name, renamed into place): nothing is logged from inside the environment,
+and an episode still running at ``close`` is logged as far as it went.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import numpy as np
 from gridnav.directions import DX, DY, NAMES
 from gridnav.files import AtomicFile, check_out_path
 
-from .record import _rgba, _strict
+from .record import TRAIL_Z, _rgba, _strict, history_ranges
 from .scene import COLORS
 
 _DIRS = np.stack([DX, DY], axis=1).astype(np.float64)
@@ -113,6 +116,7 @@ def write_episodes(episodes: list[dict], path, application_id: str = "gridnav") 
         rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid4()))
         try:
             rec.save(tmp)
+            rec.send_blueprint(_blueprint(len(episodes)), make_active=True, make_default=True)
             rec.send_recording_name(f"{len(episodes)} env episodes")
             for k, ep in enumerate(episodes):
                 _log_episode(rec, ep, f"episodes/{k}")
@@ -120,6 +124,23 @@ def write_episodes(episodes: list[dict], path, application_id: str = "gridnav") 
         finally:
             rec.disconnect()
     return path
+
+
+def _blueprint(n: int):
+    """One tab per episode: its 3D view (the trail shown up to the time cursor) beside the
+    reward and action plots and the log."""
+    import rerun.blueprint as rrb
+
+    tabs = []
+    for k in range(n):
+        p = f"/episodes/{k}"
+        view3d = rrb.Spatial3DView(origin=p, name=f"episode {k}: 3D", line_grid=rrb.LineGrid3D(visible=False),
+                                   overrides={f"{p}/agent/trail": history_ranges(("step",))})
+        plots = rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}/reward", name="reward"),
+                             rrb.TimeSeriesView(origin=f"{p}/action", name="action"),
+                             rrb.TextLogView(origin=f"{p}/log", name="log"))
+        tabs.append(rrb.Horizontal(view3d, plots, column_shares=[3, 2], name=f"episode {k}"))
+    return rrb.Blueprint(tabs[0] if n == 1 else rrb.Tabs(*tabs), rrb.TimePanel(timeline="step"), collapse_panels=False)
 
 
 def _log_episode(rec, ep: dict, prefix: str) -> None:
@@ -144,11 +165,12 @@ def _log_episode(rec, ep: dict, prefix: str) -> None:
     index = [rr.TimeColumn("step", sequence=np.arange(S))]
     rec.send_columns(j("agent/body"), indexes=index, columns=rr.Ellipsoids3D.columns(
         centers=np.column_stack([pos, np.full(S, r)])))
+    ends = np.column_stack([pos, np.full(S, TRAIL_Z)])
+    segments = np.stack([np.vstack([ends[:1], ends[:-1]]), ends], axis=1)  # step s: centre s-1 to s (0: the start)
+    rec.send_columns(j("agent/trail"), indexes=index, columns=rr.LineStrips3D.columns(
+        strips=segments, radii=np.full(S, 0.03, np.float32), colors=np.tile(_rgba(COLORS["trail"]), (S, 1))))
     for s in range(S):
         rec.set_time("step", sequence=s)
-        pts = pos[: s + 1] if s else np.repeat(pos[:1], 2, axis=0)
-        rec.log(j("agent/trail"), rr.LineStrips3D([np.column_stack([pts, np.full(len(pts), 0.02)])], radii=0.03,
-                                                  colors=[_rgba(COLORS["trail"])]))
         readings = ep["readings"][s]
         if readings is not None:
             ends = pos[s] + (readings[:, None] + 0.5) * _DIRS  # distance = (reading + 0.5) step lengths

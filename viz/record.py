@@ -16,10 +16,14 @@ when each has its own file); world frame RIGHT_HAND_Z_UP, one cell = one unit::
     agent/body           Ellipsoids3D: a sphere resting on the floor (centre z = radius);
                          one position per state on ``step`` and ``sim_time``, plus the
                          physics sub-steps (or the grid's glide) on ``sim_time`` only
-    agent/trail          LineStrips3D: the continuous path so far (physics: the outcomes'
-                         trajectories, one point per control period; see viz.scene)
-    agent/contacts       Points3D: where the agent touched an obstacle or an edge so far,
-                         labelled ``impulse <mass * cells / s>`` (physics only)
+    agent/trail          LineStrips3D: per state, the stretch of the continuous path its
+                         move added (physics: the outcomes' trajectories, one point per
+                         control period; see viz.scene), so the data grow linearly with the
+                         moves; the blueprint's 3D view shows every stretch up to the time
+                         cursor (see :data:`HISTORY`): the path so far
+    agent/contacts       Points3D: one row per contact, where the agent touched an obstacle or
+                         an edge, labelled ``impulse <mass * cells / s>`` (physics only); shown
+                         up to the time cursor as the trail is
     agent/rays/grid      LineStrips3D: 8 rays per state, coloured by reading (cyan where the
                          backends disagree)
     agent/rays/grid/hits Points3D: their 8 end points
@@ -57,6 +61,13 @@ from .camera import AZIMUTH, ELEVATION
 from .scene import COLORS, SENSOR_COLORS, Track, reading_colors
 
 LAYOUTS = ("tree", "files")
+HISTORY = ("agent/trail", "agent/contacts")
+"""Entities logged as one row per new piece (a stretch of trail, a contact) and shown with a
+visible time range from the timeline's start to the cursor (:func:`history_ranges`), Rerun's
+idiom for trails: at any time the view draws every piece logged so far. A view of one's own
+shows them with latest-at semantics (the newest piece alone) until it is given that range."""
+TRAIL_Z = 0.02
+"""Height of the trail above the floor, world units."""
 CONTACT_Z = 0.1
 """Height of the contact markers, world units (above the floor, below the sphere's centre)."""
 RAY_RADIUS = 0.025
@@ -101,9 +112,20 @@ def _join(prefix: str, path: str) -> str:
     return f"{prefix}/{path}" if prefix else path
 
 
+def history_ranges(timelines: Sequence[str] = ("step", "sim_time")):
+    """Visible time ranges from the start of each of ``timelines`` to the time cursor: an
+    entity given them in a view shows every row logged up to the cursor, not the latest alone."""
+    import rerun.blueprint as rrb
+
+    return rrb.VisibleTimeRanges([rrb.VisibleTimeRange(t, start=rrb.TimeRangeBoundary.infinite(),
+                                                       end=rrb.TimeRangeBoundary.cursor_relative())
+                                  for t in timelines])
+
+
 def default_blueprint(prefixes: Sequence[str], titles: Sequence[str] | None = None, eyes=None):
     """A blueprint with, for each episode prefix, a 3D view beside the grid and physics sensor
-    plots, the disagreement count and the log; one tab per episode when there are several."""
+    plots, the disagreement count and the log; one tab per episode when there are several. The
+    3D view shows the :data:`HISTORY` entities up to the time cursor."""
     import rerun.blueprint as rrb
 
     tabs = []
@@ -116,7 +138,8 @@ def default_blueprint(prefixes: Sequence[str], titles: Sequence[str] | None = No
             pos, target = eyes[k]
             eye = rrb.EyeControls3D(position=pos, look_target=target, eye_up=(0.0, 0.0, 1.0))
         view3d = rrb.Spatial3DView(origin=root, contents=["$origin/world/**", "$origin/agent/**", "$origin/expert/**"],
-                                   name=f"{title}: 3D", line_grid=rrb.LineGrid3D(visible=False), eye_controls=eye)
+                                   name=f"{title}: 3D", line_grid=rrb.LineGrid3D(visible=False), eye_controls=eye,
+                                   overrides={sub(e): history_ranges() for e in HISTORY})
         plots = rrb.Vertical(
             rrb.TimeSeriesView(origin=sub("sensors/grid"), name="grid sensors (free cells)"),
             rrb.TimeSeriesView(origin=sub("sensors/physics"), name="physics sensors (free cells)"),
@@ -247,10 +270,10 @@ def log_track(rec, track: Track, prefix: str = "") -> None:
         rec.send_columns(j("agent/body"), indexes=[rr.TimeColumn("sim_time", duration=track.sub_times)],
                          columns=rr.Ellipsoids3D.columns(centers=sub))
     trails = []
-    for s in range(S):
-        pts = track.trail_until(s)
+    for s in range(S):  # each state's own stretch; the blueprint shows them all up to the cursor
+        pts = track.trail_step(s)
         pts = np.repeat(pts[:1], 2, axis=0) if len(pts) < 2 else pts
-        trails.append(np.column_stack([pts, np.full(len(pts), 0.02)]))
+        trails.append(np.column_stack([pts, np.full(len(pts), TRAIL_Z)]))
     trails = _strip_array(trails)
     rec.send_columns(j("agent/trail"), indexes=index,
                      columns=rr.LineStrips3D.columns(strips=trails, radii=np.full(S, 0.03, np.float32),
@@ -270,9 +293,9 @@ def log_track(rec, track: Track, prefix: str = "") -> None:
 
 
 def _log_contacts(rec, track: Track, path: str) -> None:
-    """Every contact so far, from the one that began it: a point on the touched surface
-    labelled with the solver's impulse (on ``step``: the state after the move; on ``sim_time``:
-    when it began)."""
+    """One row per contact: a point on the touched surface labelled with the solver's impulse
+    (on ``step``: the state after the move; on ``sim_time``: when it began); the blueprint
+    shows every row up to the cursor (:data:`HISTORY`)."""
     import rerun as rr
 
     C = len(track.contacts)
@@ -280,15 +303,11 @@ def _log_contacts(rec, track: Track, path: str) -> None:
         return
     pts = np.column_stack([track.contacts, np.full(C, CONTACT_Z)])
     labels = [f"impulse {v:.3f}" for v in track.contact_impulse]
-    rows = [np.arange(k + 1) for k in range(C)]
     index = [rr.TimeColumn("step", sequence=track.contact_step + 1),
              rr.TimeColumn("sim_time", duration=track.contact_time)]
-    flat = np.concatenate(rows)
     rec.send_columns(path, indexes=index,
-                     columns=rr.Points3D.columns(positions=pts[flat], labels=[labels[i] for i in flat],
-                                                 radii=np.full(len(flat), 0.08, np.float32),
-                                                 colors=np.tile(_rgba(COLORS["contact"]), (len(flat), 1)))
-                     .partition([len(r) for r in rows]))
+                     columns=rr.Points3D.columns(positions=pts, labels=labels, radii=np.full(C, 0.08, np.float32),
+                                                 colors=np.tile(_rgba(COLORS["contact"]), (C, 1))))
 
 
 def _eye(track: Track):

@@ -238,6 +238,15 @@ class Track:
         """The continuous path from the start to state ``step``."""
         return self.trail[: int(self.trail_end[min(step, self.steps)]) + 1]
 
+    def trail_step(self, step: int) -> np.ndarray:
+        """The stretch of the continuous path that reaching state ``step`` adds: from the point
+        where state ``step - 1`` was reached to the one where ``step`` is, both included (state
+        0: the start alone). The stretches of states 0..s, each after the first without its
+        first point, make :meth:`trail_until` (s)."""
+        step = min(step, self.steps)
+        first = int(self.trail_end[step - 1]) if step > 0 else 0
+        return self.trail[first: int(self.trail_end[step]) + 1]
+
     @property
     def states(self) -> int:
         return len(self.positions)
