@@ -17,7 +17,7 @@ from .directions import rule_code
 from .features import FEATURE_SETS, feature_matrix
 from .legality import mask_illegal
 from .models import predict_model
-from .policies.beliefs import BeliefMaps, egocentric_crops
+from .policies.beliefs import BeliefMaps, arena_shape, egocentric_crops
 from .policy import Policy
 
 EGOMAP = "egomap"
@@ -28,10 +28,11 @@ assert len(MAP_COLUMNS) == 2 * (2 * RADIUS + 1) ** 2
 
 
 class MapTracker:
-    """Belief maps of a batch of episodes -> ``egomap`` feature rows."""
+    """Belief maps of a batch of episodes -> ``egomap`` feature rows; ``shape``: the arena's
+    (height, width) in cells, or one int for a square's side."""
 
-    def __init__(self, episodes: int, size: int):
-        self.maps = BeliefMaps(episodes, size)
+    def __init__(self, episodes: int, shape):
+        self.maps = BeliefMaps(episodes, shape)
 
     def columns(self, obs, episodes) -> dict:
         """The observation columns plus the map_* columns, after folding the rows into their maps."""
@@ -60,7 +61,7 @@ class MapFeaturePolicy(Policy):
 
     def reset(self, worlds, diagonal, first_index=0):
         self._rule = rule_code(diagonal)
-        self.tracker = MapTracker(len(worlds), worlds[0].size if len(worlds) else 1)
+        self.tracker = MapTracker(len(worlds), arena_shape(worlds))
 
     def act(self, obs, episodes):
         X = self.tracker.features(obs, episodes)

@@ -2,8 +2,9 @@
 its rays (a belief map), batched over many episodes.
 
 Everything here uses only the observation columns of :func:`gridnav.evaluate.observe`
-(sensor_0..7, distance_to_goal, goal_direction, cell_x, cell_y) and the arena's side (the
-robot knows the size of the square it drives in), never a world's occupancy.
+(sensor_0..7, distance_to_goal, goal_direction, cell_x, cell_y) and the arena's height and
+width in cells (the robot knows the size of the rectangle it drives in), never a world's
+occupancy.
 
 Readings -> cells, the grid's rule (:mod:`gridnav.sensors`): a reading of ``k`` along ray ``i``
 says the ``k`` cells after the agent's cell are free and the next one (when inside the arena)
@@ -71,13 +72,21 @@ def _update(free, blocked, eps, xs, ys, reads):
                 blocked[e, y, x] += 1
 
 
-class BeliefMaps:
-    """One belief map per episode, ``[episode, y, x]``: counts of free and blocked evidence."""
+def arena_shape(worlds) -> tuple[int, int]:
+    """(height, width) in cells of the arena a batch of episodes drives in (its first world's;
+    (1, 1) for an empty batch)."""
+    return tuple(int(v) for v in worlds[0].occupancy.shape) if len(worlds) else (1, 1)
 
-    def __init__(self, episodes: int, size: int):
-        self.size = int(size)
-        self.free = np.zeros((episodes, size, size), dtype=np.int32)
-        self.blocked = np.zeros((episodes, size, size), dtype=np.int32)
+
+class BeliefMaps:
+    """One belief map per episode, ``[episode, y, x]``: counts of free and blocked evidence.
+    ``shape``: the arena's (height, width) in cells, or one int for a square's side."""
+
+    def __init__(self, episodes: int, shape):
+        h, w = (shape, shape) if np.ndim(shape) == 0 else shape
+        self.shape = (int(h), int(w))
+        self.free = np.zeros((episodes, *self.shape), dtype=np.int32)
+        self.blocked = np.zeros((episodes, *self.shape), dtype=np.int32)
 
     def update(self, obs, episodes) -> None:
         """Add the evidence of each observation row (its cell and its 8 rays) to its episode's map."""
@@ -92,7 +101,7 @@ class BeliefMaps:
 
     def state(self, e: int) -> np.ndarray:
         """``[y, x]`` int8: UNKNOWN, FREE or BLOCKED (blocked when blocked evidence wins)."""
-        out = np.full((self.size, self.size), UNKNOWN, dtype=np.int8)
+        out = np.full(self.shape, UNKNOWN, dtype=np.int8)
         out[self.free[e] > 0] = FREE
         out[self.blocked[e] > self.free[e]] = BLOCKED
         return out
@@ -110,11 +119,11 @@ def egocentric_crops(maps: BeliefMaps, episodes, xs, ys, radius: int) -> np.ndar
     side = 2 * r + 1
     n = len(episodes)
     out = np.zeros((n, 2, side, side), dtype=np.float32)
-    s = maps.size
+    h, w = maps.shape
     for k, e in enumerate(np.asarray(episodes, dtype=np.int64)):
         st = maps.state(int(e))
-        padded = np.full((s + 2 * r, s + 2 * r), BLOCKED, dtype=np.int8)
-        padded[r:r + s, r:r + s] = st
+        padded = np.full((h + 2 * r, w + 2 * r), BLOCKED, dtype=np.int8)
+        padded[r:r + h, r:r + w] = st
         x, y = int(xs[k]), int(ys[k])
         win = padded[y:y + side, x:x + side][::-1]  # rows y-r..y+r, flipped so north is row 0
         out[k, 0] = win == FREE

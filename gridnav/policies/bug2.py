@@ -21,10 +21,10 @@ and 2, never the evaluation seed 0, with no loop rule: success 0.951 / 0.955 wit
   robot that squeezes diagonally round one blocked cell of a cluster comes back to its hit
   point and declares a reachable goal unreachable.
 - ``reverse_at_edge``: when the boundary being followed reaches the arena's edge (the last
-  blocked neighbour lies outside the arena, whose side the robot knows), the obstacle is fused
-  with the edge and the way round lies the other way: the robot turns back once per hit point
-  and follows the boundary in the other direction (its circuit record cleared). Without it, it
-  follows the whole arena's edge round, past the 3x step cap.
+  blocked neighbour lies outside the arena, whose height and width the robot knows), the
+  obstacle is fused with the edge and the way round lies the other way: the robot turns back
+  once per hit point and follows the boundary in the other direction (its circuit record
+  cleared). Without it, it follows the whole arena's edge round, past the 3x step cap.
 
 It *leaves* the boundary at an m-line cell with more progress than the hit point, from which
 the m-line move is legal. A repeated tracing state (cell and blocked direction: Jacob's stopping
@@ -34,8 +34,8 @@ advance strictly along the m-line and each boundary is followed at most once eac
 hit point, so the robot still stops on every map: it reaches the goal or declares failure.
 
 Only the robot's observations are used: its 8 readings (is each neighbour free?), its cell, its
-goal features (the goal cell from the first observation) and the arena's side; never the
-world's occupancy.
+goal features (the goal cell from the first observation) and the arena's height and width;
+never the world's occupancy.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from ..legality import free_neighbour_mask
 from ..policy import Policy
 from ..portable import norm
 from ..sensors import bearing
-from .beliefs import goal_cells, readings
+from .beliefs import arena_shape, goal_cells, readings
 
 
 def line_cells(start, goal) -> list[tuple[int, int]]:
@@ -73,11 +73,12 @@ def line_cells(start, goal) -> list[tuple[int, int]]:
 class _Bug:
     """One episode's Bug2 state. Positions on the m-line are measured continuously: ``side`` is
     the signed perpendicular distance (cells) of a cell centre from the start-goal line and
-    ``progress`` its projection along it (cells from the start)."""
+    ``progress`` its projection along it (cells from the start). ``shape``: the arena's (height,
+    width) in cells; None: no edge is known."""
 
-    def __init__(self, start, goal, choose_side: bool = True, size: int = 0, rehit: bool = True,
-                 reverse_at_edge: bool = True):
-        self.choose_side, self.size, self.rehit, self.reverse_at_edge = choose_side, size, rehit, reverse_at_edge
+    def __init__(self, start, goal, choose_side: bool = True, shape: tuple[int, int] | None = None,
+                 rehit: bool = True, reverse_at_edge: bool = True):
+        self.choose_side, self.shape, self.rehit, self.reverse_at_edge = choose_side, shape, rehit, reverse_at_edge
         self.reversed = False
         self.start = np.asarray(start, dtype=np.float64)
         d = np.asarray(goal, dtype=np.float64) - self.start
@@ -157,7 +158,7 @@ class _Bug:
         """Whether the boundary being followed has reached the arena's edge here (the last
         blocked neighbour lies outside the arena)."""
         x, y = cell[0] + int(DX[self.back]), cell[1] + int(DY[self.back])
-        return self.size > 0 and not (0 <= x < self.size and 0 <= y < self.size)
+        return self.shape is not None and not (0 <= x < self.shape[1] and 0 <= y < self.shape[0])
 
     def _first_free(self, legal: int, turn: int) -> int:
         for k in range(1, 9):
@@ -205,7 +206,7 @@ class Bug2Policy(Policy):
 
     def reset(self, worlds, diagonal, first_index=0):
         self._rule = rule_code(diagonal)
-        self._size = worlds[0].size if len(worlds) else 0
+        self._shape = arena_shape(worlds)
         self._bugs: list[_Bug | None] = [None] * len(worlds)
 
     def act(self, obs, episodes):
@@ -220,7 +221,7 @@ class Bug2Policy(Policy):
         for k, e in enumerate(episodes):
             cell = (int(xs[k]), int(ys[k]))
             if self._bugs[e] is None:
-                self._bugs[e] = _Bug(cell, tuple(goals[k]), self.choose_side, self._size, self.rehit,
+                self._bugs[e] = _Bug(cell, tuple(goals[k]), self.choose_side, self._shape, self.rehit,
                                      self.reverse_at_edge)
             out[k] = self._bugs[e].step(cell, int(legal[k]), int(free[k]))
         lost = out < 0

@@ -21,7 +21,7 @@ from ..directions import closest_to_bearing, from_delta, rule_code
 from ..expert import Workspace, search_kernel
 from ..legality import free_neighbour_mask
 from ..policy import Policy
-from .beliefs import BeliefMaps, goal_cells, readings
+from .beliefs import BeliefMaps, arena_shape, goal_cells, readings
 
 
 class MappingPolicy(Policy):
@@ -42,10 +42,10 @@ class MappingPolicy(Policy):
     def reset(self, worlds, diagonal, first_index=0):
         self._recent = [[] for _ in worlds]
         self._rule = rule_code(diagonal)
-        self._size = worlds[0].size if len(worlds) else 1
-        self.maps = BeliefMaps(len(worlds), self._size)
+        self._shape = arena_shape(worlds)
+        self.maps = BeliefMaps(len(worlds), self._shape)
         self._goals = np.full((len(worlds), 2), -1, dtype=np.int64)
-        self._ws = Workspace(self._size * self._size)
+        self._ws = Workspace(self._shape[0] * self._shape[1])
 
     def observe(self, obs, episodes) -> None:
         """Fold the rows into the belief maps (and learn each new episode's goal cell)."""
@@ -67,11 +67,11 @@ class MappingPolicy(Policy):
         ys = np.asarray(obs["cell_y"], dtype=np.int64)
         out = np.zeros(len(episodes), dtype=np.int64)
         fallback = []
-        w = self._size
+        h, w = self._shape
         for k, e in enumerate(episodes):
             sx, sy = int(xs[k]), int(ys[k])
             gx, gy = (int(v) for v in self._goals[e])
-            if (sx, sy) == (gx, gy) or not (0 <= gx < w and 0 <= gy < w):
+            if (sx, sy) == (gx, gy) or not (0 <= gx < w and 0 <= gy < h):
                 fallback.append(k)
                 continue
             nxt = self._first_move(e, sx, sy, gx, gy, avoid=True)
@@ -102,7 +102,7 @@ class MappingPolicy(Policy):
         cost = search_kernel(occ, sx, sy, gx, gy, self._rule, False, *self._ws.arrays())
         if not cost < np.inf:
             return -1
-        return int(self._ws.parent[sy * self._size + sx])
+        return int(self._ws.parent[sy * self._shape[1] + sx])
 
     def act(self, obs, episodes):
         self.observe(obs, episodes)

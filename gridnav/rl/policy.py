@@ -4,6 +4,7 @@ zip, which unpickles objects on load), and a gridnav Policy for the closed-loop 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -313,6 +314,7 @@ class RLPolicy(Policy):
         self._rule = rule_code(diagonal)
         if self.env_config.features == "patch":
             self._tables = [world_tables(w, diagonal) for w in worlds]
+            self._observed = _covering(self.env_config, worlds)
 
     def legal(self, obs: dict) -> np.ndarray | None:
         """(N, 8) bool: the moves the rows' rays show legal under the episode's diagonal rule
@@ -323,11 +325,20 @@ class RLPolicy(Policy):
         cfg = self.env_config
         if cfg.features != "patch":
             return feature_matrix(obs, cfg.features, cfg.rays).astype(np.float32)
-        return np.stack([observe(cfg, self._tables[e], (int(obs["cell_x"][k]), int(obs["cell_y"][k])))
+        return np.stack([observe(self._observed, self._tables[e], (int(obs["cell_x"][k]), int(obs["cell_y"][k])))
                          for k, e in enumerate(episodes)])
 
     def act(self, obs, episodes):
         return self.net.act(self.observations(obs, np.asarray(episodes)), self.legal(obs))
+
+
+def _covering(config: GridNavConfig, worlds) -> GridNavConfig:
+    """``config``, or for worlds with a side longer than its worlds' (a policy trained on 20 x 20
+    worlds driving on a 9 x 23 map) the same observation over that longer side: the patch's
+    goal features are looked up by goal offset in a table that must hold every offset of the
+    world, and an offset has the same features in any table that holds it."""
+    side = max([config.side] + [max(w.occupancy.shape) for w in worlds])
+    return config if side == config.side else replace(config, size=side, map=None, num_worlds=0)
 
 
 class RecurrentRLPolicy(RLPolicy):
