@@ -17,6 +17,7 @@ import pandas as pd
 from .columns import PAPER_COLUMNS, column_rules, columns
 from .directions import DX, DY
 from .errors import ConfigError, DatasetError
+from .reading import bounded_stream
 from .sensors import RAYS, ray_vectors, sensor_columns
 from .validate import MAX_RUNS, MAX_SIZE
 from .world import WorldConfig
@@ -25,6 +26,11 @@ METADATA_KEY = b"gridnav"
 """The Parquet schema-metadata key of gridnav's JSON (config, seed, version)."""
 
 _TOLERANCE = 1e-6  # cells: how far the goal that distance and direction point to may sit off the grid
+CSV_MAX_BYTES = 2**34
+"""The largest CSV dataset read (16 GiB)."""
+CSV_MAX_FIELDS = max(len(columns(rays)) for rays in RAYS)
+"""The most fields a CSV dataset's header may have (every column of the 32-ray table); no later
+line may have more than the header."""
 
 
 class _Where:
@@ -211,13 +217,17 @@ def check_frame(df: pd.DataFrame, where: _Where, size: int, runs: int) -> pd.Dat
 def read_dataset(path: Path, config_type) -> pd.DataFrame:
     """The checked frame of the file at ``path`` (Parquet, or CSV by its suffix), with the
     metadata validated through ``config_type`` in ``attrs['gridnav']``; DatasetError if
-    anything is off."""
+    anything is off. A CSV is read through :func:`gridnav.reading.bounded_stream`: at most
+    :data:`CSV_MAX_BYTES`, a header of at most :data:`CSV_MAX_FIELDS` fields and no line with
+    more fields than the header, refused at the line that breaks a cap before pandas parses it."""
     csv = path.suffix.lower() == ".csv"
     where = _Where(path, csv)
     meta = None
     try:
-        if csv:
-            df = pd.read_csv(path, low_memory=False)  # pandas >= 3 parses floats exactly (round trip)
+        if csv:  # bounded as pandas reads it: bytes, and fields per line (checked chunk by chunk)
+            with bounded_stream(path, "data", DatasetError, CSV_MAX_BYTES,
+                                {"sep": b",", "max_fields": CSV_MAX_FIELDS}) as stream:
+                df = pd.read_csv(stream, low_memory=False)  # pandas >= 3 parses floats exactly (round trip)
         else:
             import pyarrow.parquet as pq
 
