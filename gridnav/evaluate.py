@@ -15,7 +15,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .backend import Singles, backend_spec, ensure_registered
+from .backend import Backend, Singles, backend_spec, ensure_registered
 from .backend import make_backend as _make_backend
 from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
 from .errors import ConfigError
@@ -28,7 +28,8 @@ from .policy import Policy
 from .portable import norm
 from .sensors import check_rays, goal_features
 from .streams import EVAL_STREAM
-from .validate import check_choice, check_int, check_number
+from .validate import (MAX_RUNS, check_bool, check_callable, check_choice, check_columns, check_instance, check_int,
+                       check_items, check_methods, check_number, check_policy, check_real_array, check_seed)
 from .world import GridWorld, WorldConfig, generate_world
 
 OUTCOMES = ("success", "collision", "loop", "timeout")
@@ -38,12 +39,13 @@ DEVIATION_BUCKETS = ("0-1", "2-3", "4+")
 
 def eval_rng(seed: int, index: int, stream: int = EVAL_STREAM) -> np.random.Generator:
     """Generator of evaluation world ``index``: disjoint from every dataset run's stream."""
+    seed, index, stream = check_seed("seed", seed), check_int("index", index, 0), check_int("stream", stream, 0)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(stream, index))))
 
 
 def eval_worlds(config: WorldConfig, n: int, seed: int, stream: int = EVAL_STREAM) -> list[GridWorld]:
     """``n`` fresh worlds for evaluation (or any use that must not reuse training worlds)."""
-    return [generate_world(config, eval_rng(seed, i, stream)) for i in range(n)]
+    return [generate_world(config, eval_rng(seed, i, stream)) for i in range(check_int("n", n, 0, MAX_RUNS))]
 
 
 # ----------------------------------------------------------------------------- policies
@@ -78,7 +80,7 @@ class RandomPolicy(Policy):
     memoryless = False
 
     def __init__(self, seed: int = 0):
-        self.seed = seed
+        self.seed = check_seed("seed", seed)
 
     def reset(self, worlds, diagonal, first_index: int = 0):
         self._rngs = [np.random.default_rng([self.seed, first_index + i]) for i in range(len(worlds))]
@@ -95,9 +97,9 @@ class ModelPolicy(Policy):
     memoryless = True
 
     def __init__(self, model, feature_set: str | None = None, name: str | None = None):
-        self.model = model
-        self.feature_set = feature_set or model.feature_set
-        self.name = name or getattr(model, "model_name", "model")
+        self.model = check_methods("model", model, ("predict",), "a fitted model (with predict)")
+        self.feature_set = getattr(model, "feature_set", None) if feature_set is None else feature_set  # checked on use
+        self.name = getattr(model, "model_name", "model") if name is None else name
 
     def act(self, obs, episodes):
         X = feature_matrix(obs, self.feature_set, getattr(self.model, "rays", None))  # a loaded model's own ray count
@@ -149,6 +151,7 @@ class EvalConfig:
         check_int("loop_window", self.loop_window, 0)
         check_number("step_cap_factor", self.step_cap_factor, 1.0)
         check_rays(self.rays)
+        check_bool("trace", self.trace)
 
     @property
     def expert_rule(self) -> str:
@@ -208,20 +211,21 @@ def is_memoryless(policy) -> bool:
 def loop_window_for(policy, config: EvalConfig) -> int:
     """The loop window applied to ``policy``'s episodes: ``config.loop_window`` for a memoryless
     policy, 0 (no loop rule) for any other."""
-    return config.loop_window if is_memoryless(policy) else 0
+    return check_instance("config", config, EvalConfig).loop_window if is_memoryless(policy) else 0
 
 
 def make_backend(world: GridWorld, config: EvalConfig, seed: int = 0, index: int = 0):
     """The backend named by ``config.backend`` for evaluation world ``index`` of ``seed``, from
     the registry of :mod:`gridnav.backend`."""
-    return _make_backend(config.backend, world, config, seed, index)
+    world, config = check_instance("world", world, GridWorld), check_instance("config", config, EvalConfig)
+    return _make_backend(config.backend, world, config, check_seed("seed", seed), check_int("index", index, 0))
 
 
 def path_deviation(path, start, goal) -> float:
     """Largest perpendicular distance (cells) of the path's cells from the start-goal line."""
-    p = np.asarray(path, dtype=np.float64)
-    s = np.asarray(start, dtype=np.float64)
-    d = np.asarray(goal, dtype=np.float64) - s
+    p = check_real_array("path", path, (None, 2), "an (N, 2) array of cells, N >= 1", min_len=1)
+    s = check_real_array("start", start, (2,), "an (x, y) cell")
+    d = check_real_array("goal", goal, (2,), "an (x, y) cell") - s
     n = float(norm(d[0], d[1]))
     if n == 0:
         return 0.0
@@ -229,11 +233,11 @@ def path_deviation(path, start, goal) -> float:
 
 
 def deviation_bucket(dev: float) -> str:
-    return DEVIATION_BUCKETS[0] if dev < 2 else DEVIATION_BUCKETS[1] if dev < 4 else DEVIATION_BUCKETS[2]
+    return DEVIATION_BUCKETS[int(check_number("dev", dev, 0.0) >= 2) + int(dev >= 4)]
 
 
 def new_episode(world: GridWorld, rule: str) -> tuple[Episode, np.ndarray, np.ndarray]:
-    path, cost = astar_with_cost(world.occupancy, world.start, world.goal, rule)
+    path, cost = astar_with_cost(check_instance("world", world, GridWorld).occupancy, world.start, world.goal, rule)
     dist = distance_field(world.occupancy, world.goal, rule)
     ep = Episode(world, cost, len(path) - 1, path_deviation(path, world.start, world.goal))
     return ep, dist, optimal_moves(world.occupancy, world.goal, rule, dist)
@@ -243,7 +247,9 @@ def observe(backends, goals, rays: int = 8) -> dict[str, np.ndarray]:
     """The observation columns (sensor_0..sensor_{rays-1}, distance_to_goal, goal_direction,
     cell_x, cell_y) of each backend's agent (built with that many rays); goal features from its
     cell."""
-    return _observe(Singles(backends), range(len(backends)), goals, rays)
+    backends = check_items("backends", backends, Backend)
+    goals = check_real_array("goals", goals, (len(backends), 2), "one (x, y) goal cell per backend", kinds="iu")
+    return _observe(Singles(backends), range(len(backends)), goals, check_rays(rays))
 
 
 def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig = EvalConfig(),
@@ -256,7 +262,11 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
     backend may derive its noise from them) and ``first_index`` to the policy (see :class:`Policy`).
     ``executor`` (:mod:`gridnav.parallel`, e.g. Ray) runs the worlds in chunks, each chunk in
     lockstep; the episodes are the same."""
-    if executor is not None:
+    policy, worlds = check_policy("policy", policy), check_items("worlds", worlds, GridWorld)
+    config, lockstep = check_instance("config", config, EvalConfig), check_bool("lockstep", lockstep)
+    progress, seed = check_callable("progress", progress), check_seed("seed", seed)
+    first_index = check_int("first_index", first_index, 0)
+    if check_methods("executor", executor, ("imap",), "an executor (gridnav.parallel)", optional=True) is not None:
         return _run_chunks(policy, worlds, config, lockstep, progress, seed, executor, first_index)
     if getattr(policy, "continuous", False) is True:  # velocity commands: the backend's own loop
         drive = backend_spec(config.backend).drive
@@ -268,10 +278,7 @@ def run_episodes(policy: Policy, worlds: Sequence[GridWorld], config: EvalConfig
             progress(len(worlds), len(worlds))
         return episodes
     policy.reset(worlds, config.expert_rule, first_index)
-    if lockstep:
-        groups = [list(range(len(worlds)))]
-    else:
-        groups = [[i] for i in range(len(worlds))]
+    groups = [list(range(len(worlds)))] if lockstep else [[i] for i in range(len(worlds))]
     episodes: list[Episode | None] = [None] * len(worlds)
     done = 0
     for group in groups:
@@ -338,7 +345,6 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
         still = []
         for k, out in zip(active, outcomes):
             ep = eps[k]
-            a = ep.actions[-1]
             ep.statuses.append(out.status)
             ep.trajectory.append(out.trajectory)
             ep.contacts.append(tuple(getattr(out, "contacts", ())))
@@ -348,7 +354,7 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
             ep.positions.append(batch.position(k))
             end = None
             if out.status == "arrived":
-                ep.path_length += float(STEP_LENGTH[a])
+                ep.path_length += float(STEP_LENGTH[ep.actions[-1]])
                 if cell == tuple(ep.world.goal):
                     end = "success"
                 elif window and cell in recent[k][-window:]:
@@ -364,9 +370,7 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
             if end is None:
                 still.append(k)
             else:
-                ep.outcome = end
-                cx, cy = cell
-                ep.final_cost_to_go = float(dists[k][cy, cx])
+                ep.outcome, ep.final_cost_to_go = end, float(dists[k][cell[1], cell[0]])
         active = still
     return eps
 
@@ -387,6 +391,7 @@ def _observe(batch, ks, goals, rays: int) -> dict[str, np.ndarray]:
 def episode_table(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
     """Per-episode arrays: success, spl, soft_spl, collision, loop, timeout, steps, deviation,
     loop_window (the loop rule applied)."""
+    check_items("episodes", episodes, Episode)
     l = np.array([e.optimal_cost for e in episodes])
     p = np.array([e.path_length for e in episodes])
     s = np.array([e.success for e in episodes], dtype=float)
@@ -427,9 +432,10 @@ def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0)
     drawn in blocks of resamples, with the same draws as one (n_boot, n) array; ``n_boot`` 0:
     no intervals (NaN)."""
     n_boot = check_int("n_boot", n_boot, 0, MAX_BOOT)
+    t = check_columns("t", t, ("success", "deviation", *dict.fromkeys(METRICS.values())), ("loop_window",))
     n = len(t["success"])
     out: dict = {"episodes": n}
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed("seed", seed))
     boots = {name: np.empty(n_boot) for name in METRICS}
     if n:
         rows = max(2, BOOT_BLOCK // n // 2 * 2)  # an even count of resamples per block
@@ -438,12 +444,10 @@ def summarize_table(t: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0)
             for name, col in METRICS.items():
                 boots[name][lo:lo + len(idx)] = t[col][idx].mean(axis=1)
     for name, col in METRICS.items():
-        v = t[col]
-        out[name] = float(v.mean()) if n else math.nan
+        out[name] = float(t[col].mean()) if n else math.nan
         b = boots[name] if n and n_boot else np.array([math.nan])
         out[name + "_ci"] = [float(np.percentile(b, 2.5)), float(np.percentile(b, 97.5))]
-    buckets = {}
-    dev = t["deviation"]
+    buckets, dev = {}, t["deviation"]
     names = np.where(dev < 2, 0, np.where(dev < 4, 1, 2))  # as deviation_bucket
     for k, b in enumerate(DEVIATION_BUCKETS):
         sel = names == k
@@ -463,7 +467,8 @@ EVAL_CHUNK_CELLS = 400_000
 
 def eval_chunk(world_config: WorldConfig, worlds: int) -> int:
     """Worlds per lockstep chunk: :data:`EVAL_CHUNK_CELLS` cells' worth (at least 1)."""
-    return max(1, min(worlds, EVAL_CHUNK_CELLS // (world_config.size * world_config.size)))
+    size = check_instance("world_config", world_config, WorldConfig).size
+    return max(1, min(check_int("worlds", worlds, 1, MAX_RUNS), EVAL_CHUNK_CELLS // (size * size)))
 
 
 def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: int = 1000, seed: int = 0,
@@ -474,15 +479,15 @@ def evaluate(policy: Policy, world_config: WorldConfig = WorldConfig(), worlds: 
     lockstep chunks of :func:`eval_chunk` worlds; with ``keep_episodes`` False only each
     episode's 9 summary values are kept (72 bytes a world) and the episode list is empty.
     ``executor``: each chunk's worlds run elsewhere in sub-chunks (see :func:`run_episodes`)."""
-    check_int("worlds", worlds, 1)
-    if not keep_episodes:  # nothing reads the sub-step trace: a backend's batch may run the chunk
+    policy, config = check_policy("policy", policy), check_instance("config", config, EvalConfig)
+    progress, seed = check_callable("progress", progress), check_seed("seed", seed)
+    if not check_bool("keep_episodes", keep_episodes):  # no sub-step trace read: a backend's batch may run the chunk
         config = replace(config, trace=False)
     chunk = eval_chunk(world_config, worlds)
     table: dict[str, list] = {}
     kept: list[Episode] = []
     for lo in range(0, worlds, chunk):
-        hi = min(lo + chunk, worlds)
-        ws = [generate_world(world_config, eval_rng(seed, i)) for i in range(lo, hi)]
+        ws = [generate_world(world_config, eval_rng(seed, i)) for i in range(lo, min(lo + chunk, worlds))]
         step = None if progress is None else (lambda d, _n, lo=lo: progress(lo + d, worlds))
         episodes = run_episodes(policy, ws, config, progress=step, seed=seed, executor=executor, first_index=lo)
         for k, v in episode_table(episodes).items():

@@ -53,8 +53,8 @@ def feature_matrix(table, name: str, rays: int | None = None) -> np.ndarray:
     holding sensor_0..sensor_{n-1} (n = 8, 16 or 32, read from the table), distance_to_goal and
     goal_direction. ``rays``: the ray count the caller expects (a model's); a table with another
     count is refused (FeatureSetMismatchError), never silently cut."""
-    check_feature_set(name)
-    missing = [c for c in NEEDED_COLUMNS if c not in table]
+    needed = NEEDED_COLUMNS + [c for c in check_feature_set(name) if c.startswith("map_")]  # egomap's own
+    missing = [c for c in needed if c not in table]
     if missing:
         raise DatasetError(f"data: missing columns needed by feature set {name!r}: {', '.join(missing)}")
     try:

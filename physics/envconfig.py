@@ -10,7 +10,7 @@ import numpy as np
 
 from gridnav.errors import ConfigError
 from gridnav.envs.config import GridNavConfig, split_env_kwargs
-from gridnav.validate import check_bool, check_number
+from gridnav.validate import MAX_SEED, as_array, brief, check_bool, check_int, check_number
 
 from .config import PhysicsConfig
 
@@ -59,13 +59,13 @@ class PhysicsNavConfig:
             try:
                 phys = PhysicsConfig(**phys)
             except TypeError as e:
-                raise ConfigError("physics", sorted(phys), "fields of physics.PhysicsConfig") from e
+                raise ConfigError("physics", brief(list(phys)), "fields of physics.PhysicsConfig") from e
         elif not isinstance(phys, PhysicsConfig):
             raise ConfigError("physics", type(phys).__name__, "a physics.PhysicsConfig, a dict of its fields or None")
         allowed = CONTINUOUS_FIELDS if continuous else ()
         for k in rest:
             if k not in allowed:
-                raise ConfigError(k, rest[k], "a keyword argument of GridNavConfig, physics"
+                raise ConfigError(k, brief(rest[k]), "a keyword argument of GridNavConfig, physics"
                                   + (", " + ", ".join(CONTINUOUS_FIELDS) if continuous else
                                      f" ({', '.join(CONTINUOUS_FIELDS)}: continuous env only)"))
         return cls(GridNavConfig(**grid_kw), phys, continuous, **rest)
@@ -106,6 +106,46 @@ class PhysicsNavConfig:
         """Continuous env: cost of one command, ``step_cost`` per world unit the agent could
         cover at ``max_speed`` in a control period (so full speed costs what the grid's moves do)."""
         return self.grid.step_cost * self.physics.max_speed * self.control_period
+
+
+def _velocities(actions, n: int, unused=None) -> np.ndarray | None:
+    """``actions`` as (n, 2) float64 commands clipped to [-1, 1], or None when they are not n
+    pairs of finite integers or floats (bools, strings and objects are refused, never converted);
+    where ``unused`` is True (an env resetting this step) any number is taken, and read as 0."""
+    a = as_array(actions)
+    if a.size != 2 * n or a.dtype.kind not in "iuf":
+        return None
+    a = a.astype(np.float64).reshape(n, 2)
+    if unused is not None and unused.any():
+        a[unused] = 0.0
+    return np.clip(a, -1.0, 1.0) if np.isfinite(a).all() else None
+
+
+def check_velocity(action) -> np.ndarray:
+    """The continuous env's ``action`` as a (2,) float64 command in [-1, 1] (clipped)."""
+    a = _velocities(action, 1)
+    if a is None:
+        raise ConfigError("action", brief(action), "a finite (vx, vy) pair in [-1, 1] (times max_speed)")
+    return a[0]
+
+
+def check_velocities(actions, n: int, unused: np.ndarray | None = None) -> np.ndarray:
+    """A continuous vector env's ``actions`` as (n, 2) float64 commands in [-1, 1] (clipped), one
+    pair per env (any numbers for an env where ``unused`` is True: one resetting this step)."""
+    a = _velocities(actions, n, unused)
+    if a is None:
+        raise ConfigError("actions", brief(actions),
+                          f"{n} finite (vx, vy) pairs in [-1, 1] (times max_speed), one per env")
+    return a
+
+
+def check_noise_option(noise) -> tuple[int, int]:
+    """A physics env's ``reset(options={"noise": (seed, index)})``: two non-negative integers,
+    the evaluation seed (at most MAX_SEED) and the world index of ``noise_streams``."""
+    if not isinstance(noise, (tuple, list)) or len(noise) != 2:
+        raise ConfigError("options['noise']", brief(noise), "a (seed, index) pair of non-negative integers")
+    return (check_int("options['noise'] seed", noise[0], 0, MAX_SEED),
+            check_int("options['noise'] index", noise[1], 0))
 
 
 def cost_to_go(dist: np.ndarray, occupancy: np.ndarray, position) -> float:

@@ -22,14 +22,15 @@ import numpy as np
 from gymnasium import spaces
 
 from gridnav.errors import ConfigError, ResetNeeded
-from gridnav.envs.config import check_move, check_reset_options
+from gridnav.envs.config import check_move, check_render_mode, check_reset_options, check_reset_seed
 from gridnav.envs.grid_env import observe, step_reward
 from gridnav.envs.render import top_down
 from gridnav.envs.worlds import draw_world_index, env_pool, world_tables
 from gridnav.features import feature_matrix
 from gridnav.sensors import goal_features
 
-from .envconfig import CONTINUOUS_FIELDS, INFO_KEYS, NOISE_KEYS, PhysicsNavConfig, cost_to_go  # noqa: F401
+from .envconfig import (CONTINUOUS_FIELDS, INFO_KEYS, NOISE_KEYS, PhysicsNavConfig, check_noise_option,  # noqa: F401
+                        check_velocity, cost_to_go)
 from .vector import PhysicsNavContinuousVectorEnv, PhysicsNavVectorEnv  # noqa: F401  (the entry points)
 from .world import PhysicsWorld, noise_streams
 
@@ -88,9 +89,7 @@ class PhysicsNavEnv(gym.Env):
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         self.config = PhysicsNavConfig.from_kwargs(kwargs, self.continuous)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError("render_mode", render_mode, "None or rgb_array")
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         g = self.config.grid
         self.action_space = (spaces.Box(-1.0, 1.0, (2,), dtype=np.float32) if self.continuous
                              else spaces.Discrete(8))
@@ -155,8 +154,8 @@ class PhysicsNavEnv(gym.Env):
 
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        options = check_reset_options(options)
+        super().reset(seed=check_reset_seed(seed))
+        options = check_reset_options(options, ("world", "noise"))
         g = self.config.grid
         world = options.get("world")
         if world is None:
@@ -170,7 +169,7 @@ class PhysicsNavEnv(gym.Env):
             self._tables = world_tables(world, g.diagonal, g.rays)
         key = int(self.np_random.integers(NOISE_KEYS))
         if "noise" in options:
-            key, index = (int(v) for v in options["noise"])
+            key, index = check_noise_option(options["noise"])
         else:
             index = max(self.world_index, 0)
         sensor_rng, actuation_rng = noise_streams(key, index)
@@ -186,10 +185,7 @@ class PhysicsNavEnv(gym.Env):
             raise ResetNeeded("step() before reset(): call reset() first")
         cfg, g, pw, t = self.config, self.config.grid, self.physics_world, self._tables
         if self.continuous:
-            a = np.asarray(action, dtype=np.float64).reshape(-1)
-            if a.shape != (2,) or not np.all(np.isfinite(a)):
-                raise ConfigError("action", action, "a finite (vx, vy) pair in [-1, 1] (times max_speed)")
-            a = np.clip(a, -1.0, 1.0)
+            a = check_velocity(action)
             p0 = pw.position
             d0 = cost_to_go(t.dist, t.world.occupancy, p0)
             res = pw.drive(a * cfg.physics.max_speed, cfg.control_period)

@@ -11,9 +11,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from gridnav.directions import rule_code
-from gridnav.errors import ConfigError, ResetNeeded
-from gridnav.envs.config import check_moves, check_num_envs, with_time_limit
-from gridnav.envs.grid_vector import reset_args
+from gridnav.errors import ResetNeeded
+from gridnav.envs.config import check_moves, check_num_envs, check_render_mode, reset_args, with_time_limit
 from gridnav.envs.render import top_down
 from gridnav.envs.world_batch import WorldSlots
 from gridnav.envs.worlds import draw_world_index, shared_pool
@@ -21,7 +20,7 @@ from gridnav.features import feature_matrix
 from gridnav.sensors import goal_features
 
 from .batched import BatchedSpace
-from .envconfig import INFO_KEYS, NOISE_KEYS, PhysicsNavConfig
+from .envconfig import INFO_KEYS, NOISE_KEYS, PhysicsNavConfig, check_velocities
 from .lockstep import COLLISION, costs_to_go, drive_outcome, move_rewards, optimal_actions, patches, py_hypots
 from .world import noise_streams
 
@@ -55,9 +54,7 @@ class PhysicsNavVectorEnv(VectorEnv):
                  **kwargs):
         self.config = cfg = PhysicsNavConfig.from_kwargs(with_time_limit(kwargs, max_episode_steps), self.continuous)
         self.num_envs = n = check_num_envs(num_envs, cfg.grid)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError("render_mode", render_mode, "None or rgb_array")
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         g = cfg.grid
         self.single_action_space = (spaces.Box(-1.0, 1.0, (2,), dtype=np.float32) if self.continuous
                                     else spaces.Discrete(8))
@@ -173,17 +170,9 @@ class PhysicsNavVectorEnv(VectorEnv):
         return out
 
     def _actions(self, actions, moving: np.ndarray) -> np.ndarray:
-        n = self.num_envs
-        if not self.continuous:
-            a = np.asarray(actions)
-            if a.size == n and not moving.all():
-                a = np.where(moving, a.reshape(n), 0)  # a resetting env's action is unused
-            return check_moves(a, n)
-        a = np.asarray(actions, dtype=np.float64)
-        if a.size != 2 * n or not np.isfinite(a.reshape(n, 2)[moving]).all():
-            raise ConfigError("actions", np.asarray(actions).tolist(),
-                              f"{n} finite (vx, vy) pairs in [-1, 1] (times max_speed), one per env")
-        return np.clip(a.reshape(n, 2), -1.0, 1.0)
+        """The step's actions, checked as the scalar envs check theirs (a resetting env's is unused)."""
+        check = check_velocities if self.continuous else check_moves
+        return check(actions, self.num_envs, ~moving)
 
     def _move(self, acts: np.ndarray, moving: np.ndarray) -> None:
         """The 8 moves (PhysicsNavEnv.step): the controller in lockstep, the grid env's reward."""
@@ -234,12 +223,12 @@ class PhysicsNavVectorEnv(VectorEnv):
         self._info["collision"][idx] = False
         self._info["sim_time"][idx] = 0.0
         self._autoreset[mask] = False
-        self._started = True
+        self._started = self._started or all(r is not None for r in self._rngs)  # every env reset once
         return self._obs.copy(), self._infos()
 
     def step(self, actions):
         if not self._started:
-            raise ResetNeeded("step() before reset(): call reset() first")
+            raise ResetNeeded("step() before reset() of every env: call reset() first")
         resetting = self._autoreset
         moving = ~resetting
         acts = self._actions(actions, moving)

@@ -109,7 +109,9 @@ def test_which_policies_are_memoryless():
     from gridnav.policies import Bug2Policy, MappingPolicy
     from gridnav.rl.policy import RLPolicy
 
-    assert is_memoryless(ExpertPolicy()) and is_memoryless(ModelPolicy(None, "dist+dir", "m"))
+    from sklearn.dummy import DummyClassifier
+
+    assert is_memoryless(ExpertPolicy()) and is_memoryless(ModelPolicy(DummyClassifier(), "dist+dir", "m"))
     assert RLPolicy.memoryless is True
     for cls in (RandomPolicy, Bug2Policy, MappingPolicy, GRUPolicy, MapFeaturePolicy, Mixture):
         assert cls.memoryless is False, cls

@@ -14,11 +14,12 @@ from ..errors import ConfigError
 from ..features import FEATURE_SETS, feature_columns
 from ..maps import GridMap, load_map
 from ..sensors import check_rays
-from ..validate import MAX_SIZE, check_choice, check_int, check_number
+from ..validate import MAX_SIZE, as_array, brief, check_choice, check_int, check_number
 from ..world import GridWorld, WorldConfig
 
-OBSERVATIONS = tuple(FEATURE_SETS) + ("patch",)
-"""Values of ``features``: a paper feature set, or ``patch`` (egocentric occupancy + goal)."""
+OBSERVATIONS = tuple(k for k, cols in FEATURE_SETS.items() if not any(c.startswith("map_") for c in cols)) + ("patch",)
+"""Values of ``features``: a paper feature set (not ``egomap``, whose map columns a policy builds
+from its history), or ``patch`` (egocentric occupancy + goal)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,15 @@ class GridNavConfig:
     side (:attr:`side`). None: random square worlds. Scalar environments only: the vector
     environments refuse it (:func:`check_num_envs`)."""
 
+    @classmethod
+    def from_kwargs(cls, kwargs: dict) -> "GridNavConfig":
+        """The config of a grid environment's keyword arguments (ConfigError naming one it does
+        not take, as the physics environments' :meth:`physics.envs.PhysicsNavConfig.from_kwargs`)."""
+        for k, v in kwargs.items():
+            if k not in grid_fields():
+                raise ConfigError(k, brief(v), "a keyword argument of GridNavConfig: " + ", ".join(grid_fields()))
+        return cls(**kwargs)
+
     def __post_init__(self):
         if self.map is not None:
             if isinstance(self.map, (str, Path)):
@@ -100,13 +110,16 @@ class GridNavConfig:
         if self.shaping_gamma is not None:
             check_number("shaping_gamma", self.shaping_gamma, 0.0, 1.0)
         if not isinstance(self.end_on_collision, (bool, np.bool_)):
-            raise ConfigError("end_on_collision", self.end_on_collision, "True or False")
+            raise ConfigError("end_on_collision", brief(self.end_on_collision), "True or False")
         if self.max_steps is not None:
             check_int("max_steps", self.max_steps, 1)
+        check_rays(self.rays)  # before max_worlds reads it
         check_int("num_worlds", self.num_worlds, 0, max_worlds(self.side, self.rays))
         check_int("world_seed", self.world_seed, 0)
-        check_rays(self.rays)
-        self.world_config  # validates the world fields (ConfigError names the field)
+        if self.map is None:
+            self.world_config  # validates the world fields (ConfigError names the field)
+        else:  # the world fields are unused; the least distance is bounded by the map's own diagonal
+            check_number("min_distance", self.min_distance, 0.0, math.hypot(self.map.height - 1, self.map.width - 1))
 
     @property
     def world_config(self) -> WorldConfig:
@@ -206,13 +219,16 @@ def with_time_limit(kwargs: dict, max_episode_steps: int | None) -> dict:
 _MOVES = "an integer in [0, 7], one of the 8 moves (" + " ".join(NAMES) + ")"
 
 
-def _integer_moves(actions, n: int) -> np.ndarray | None:
+def _integer_moves(actions, n: int, unused=None) -> np.ndarray | None:
     """``actions`` as (n,) int64 moves 0..7, or None when they are not (a float, a string, a
-    bool or another count is refused, never rounded)."""
-    a = np.asarray(actions)
+    bool or another count is refused, never rounded). Where ``unused`` is True (an env resetting
+    this step) any integer is taken, and read as 0."""
+    a = as_array(actions)
     if a.size != n or a.dtype.kind not in "iu":
         return None
     a = a.reshape(n).astype(np.int64, copy=False)
+    if unused is not None and unused.any():
+        a = np.where(unused, 0, a)
     return None if (a.view(np.uint64) > 7).any() else a  # a negative move is a huge unsigned one
 
 
@@ -221,25 +237,66 @@ def check_move(action) -> int:
     one element)."""
     a = _integer_moves(action, 1)
     if a is None:
-        raise ConfigError("action", action, _MOVES)
+        raise ConfigError("action", brief(action), _MOVES)
     return int(a[0])
 
 
-def check_moves(actions, n: int) -> np.ndarray:
-    """``actions`` as (n,) int64 moves of a vector env, one integer 0..7 per env."""
-    a = _integer_moves(actions, n)
+def check_moves(actions, n: int, unused: np.ndarray | None = None) -> np.ndarray:
+    """``actions`` as (n,) int64 moves of a vector env, one integer 0..7 per env (any integer for
+    an env where ``unused`` is True: one resetting this step, whose action is ignored)."""
+    a = _integer_moves(actions, n, unused)
     if a is None:
-        raise ConfigError("actions", np.asarray(actions).tolist(), f"{n} integers in [0, 7] (one per env)")
+        raise ConfigError("actions", brief(actions), f"{n} integers in [0, 7] (one per env)")
     return a
 
 
-def check_reset_options(options) -> dict:
-    """``reset``'s ``options``: None or a dict, whose ``world`` (if given) is a GridWorld."""
+def check_render_mode(render_mode) -> str | None:
+    """An environment's ``render_mode``: None or ``rgb_array`` (scalar and vector alike)."""
+    if render_mode is not None and render_mode != "rgb_array":
+        raise ConfigError("render_mode", brief(render_mode), "None or rgb_array")
+    return render_mode
+
+
+def check_reset_seed(seed) -> int | None:
+    """A scalar env's ``reset(seed=)``: None (fresh entropy) or a non-negative integer (a numpy
+    one too), as a Python int."""
+    return None if seed is None else check_int("seed", seed, 0)
+
+
+def check_reset_options(options, keys: tuple[str, ...] = ("world",)) -> dict:
+    """``reset``'s ``options``: None or a dict of some of ``keys`` (a scalar env's: ``world``, a
+    GridWorld; the physics envs add ``noise``), whose ``world`` (if given) is a GridWorld."""
     if options is None:
         return {}
+    want = "None or a dict of " + ", ".join(map(repr, keys))
     if not isinstance(options, dict):
-        raise ConfigError("options", type(options).__name__, "None or a dict (e.g. {'world': a GridWorld})")
+        raise ConfigError("options", type(options).__name__, want)
+    for k in options:
+        if k not in keys:
+            raise ConfigError("options", f"a dict with key {brief(k)!r}", want)
     world = options.get("world")
     if world is not None and not isinstance(world, GridWorld):
         raise ConfigError("options['world']", type(world).__name__, "a GridWorld")
     return options
+
+
+def reset_args(n: int, seed, options) -> tuple[list, np.ndarray]:
+    """A vector env's ``reset(seed=, options=)`` as (per-env seeds, reset mask): None (fresh
+    entropy), an int (env i seeded ``seed + i``) or a list of ``n`` ints or Nones (one each);
+    ``options`` None or a dict whose ``reset_mask`` (an (n,) bool array, True: reset that env)
+    picks the envs (a vector env takes no ``world``: make a scalar env to play a given world)."""
+    if isinstance(seed, np.ndarray) and seed.ndim == 1:
+        seed = seed.tolist()
+    if seed is None or isinstance(seed, (list, tuple)):
+        seeds = [None] * n if seed is None else [check_reset_seed(s) for s in seed]
+        if len(seeds) != n:
+            raise ConfigError("seed", f"a list of {len(seeds)} seeds", f"None, an integer or {n} seeds (one per env)")
+    else:
+        first = check_reset_seed(seed)
+        seeds = [first + i for i in range(n)]
+    mask = np.ones(n, dtype=np.bool_)
+    if check_reset_options(options, ("reset_mask",)).get("reset_mask") is not None:
+        mask = as_array(options["reset_mask"])
+        if mask.dtype != np.bool_ or mask.shape != (n,):
+            raise ConfigError("options['reset_mask']", brief(options["reset_mask"]), f"a bool array of shape ({n},)")
+    return seeds, mask

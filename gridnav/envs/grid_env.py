@@ -10,7 +10,7 @@ from ..backend import GridBackend
 from ..directions import STEP_LENGTH, rule_code
 from ..errors import ConfigError, ResetNeeded
 from ..legality import observation_legal_moves
-from .config import GridNavConfig, check_move, check_reset_options
+from .config import GridNavConfig, check_move, check_render_mode, check_reset_options, check_reset_seed
 from .render import top_down
 from .reward import reward
 from .worlds import PATCH_GOAL_FEATURES, WorldTables, draw_world_index, env_pool, goal_table, world_tables
@@ -107,13 +107,11 @@ class GridNavEnv(gym.Env):
     @classmethod
     def check_kwargs(cls, kwargs: dict) -> None:
         """ConfigError for bad keyword arguments, without building a world."""
-        GridNavConfig(**kwargs)
+        GridNavConfig.from_kwargs(kwargs)
 
     def __init__(self, render_mode: str | None = None, **kwargs):
-        self.config = GridNavConfig(**kwargs)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError("render_mode", render_mode, "None or rgb_array")
-        self.render_mode = render_mode
+        self.config = GridNavConfig.from_kwargs(kwargs)
+        self.render_mode = check_render_mode(render_mode)
         self.action_space = spaces.Discrete(8)
         low, high = self.config.obs_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -143,7 +141,7 @@ class GridNavEnv(gym.Env):
 
     # -- API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=check_reset_seed(seed))
         world = check_reset_options(options).get("world")
         if world is None:
             self.world_index = draw_world_index(self.np_random, self.config.num_worlds)

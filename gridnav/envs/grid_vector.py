@@ -29,7 +29,7 @@ from ..directions import DX, DY, STEP_LENGTH, rule_code
 from ..errors import ResetNeeded
 from ..expert import legal, optimal_mask_at
 from ..world import GridWorld
-from .config import GridNavConfig, check_moves, check_num_envs, with_time_limit
+from .config import GridNavConfig, check_moves, check_num_envs, check_render_mode, reset_args, with_time_limit
 from .render import top_down
 from .reward import reward
 from .world_batch import WorldSlots, ray_arrays, read_rays
@@ -154,22 +154,6 @@ def _patch_kernel(widx, cell, occ, goal, gtab, half, obs, success):
         success[i] = x == goal[w, 0] and y == goal[w, 1]
 
 
-def reset_args(n: int, seed, options) -> tuple[list, np.ndarray]:
-    """A vector env's ``reset(seed=, options=)`` as (per-env seeds, reset mask): an int seeds env i
-    with ``seed + i``, a list gives one seed each, ``options["reset_mask"]`` picks the envs."""
-    if seed is None:
-        seeds = [None] * n
-    elif isinstance(seed, (int, np.integer)):
-        seeds = [int(seed) + i for i in range(n)]
-    else:
-        seeds = list(seed)
-        if len(seeds) != n:
-            raise ValueError(f"seed: expected {n} seeds, got {len(seeds)}")
-    mask = np.ones(n, dtype=np.bool_)
-    if options and "reset_mask" in options:
-        mask = np.asarray(options["reset_mask"], dtype=np.bool_)
-    return seeds, mask
-
 class GridNavVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~gridnav.envs.grid_env.GridNavEnv` stepped together
     (same keyword arguments; see that class for actions, observations, rewards and ends).
@@ -182,9 +166,9 @@ class GridNavVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None,
                  **kwargs):
-        self.config = cfg = GridNavConfig(**with_time_limit(kwargs, max_episode_steps))
+        self.config = cfg = GridNavConfig.from_kwargs(with_time_limit(kwargs, max_episode_steps))
         self.num_envs = check_num_envs(num_envs, cfg)
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         self.single_action_space = spaces.Discrete(8)
         low, high = cfg.obs_bounds()
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -205,7 +189,8 @@ class GridNavVectorEnv(VectorEnv):
         self._worlds: list[GridWorld | None] = [None] * n
         self._live = np.zeros(n, dtype=np.bool_)
         self.world_indices = np.zeros(n, dtype=np.int64)
-        self._widx = np.arange(n, dtype=np.int64)
+        # slot of each env: its own (fresh worlds), else its world's (0 until its first reset)
+        self._widx = np.arange(n, dtype=np.int64) if self._pool is None else np.zeros(n, dtype=np.int64)
         self.cells = np.zeros((n, 2), dtype=np.int64)
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
@@ -284,18 +269,15 @@ class GridNavVectorEnv(VectorEnv):
         self._reset_envs(idx)
         self._autoreset[mask] = False
         self._collision[mask] = False
-        self._started = True
+        self._started = bool(self._live.all())  # every env reset at least once
         self._observe()
         return self._obs.copy(), self._infos()
 
     def step(self, actions):
         if not self._started:
-            raise ResetNeeded("step() before reset(): call reset() first")
+            raise ResetNeeded("step() before reset() of every env: call reset() first")
         resetting = self._autoreset
-        acts = np.asarray(actions)
-        if acts.size == self.num_envs and resetting.any():
-            acts = np.where(resetting, 0, acts.reshape(self.num_envs))  # a resetting env's action is unused
-        acts = check_moves(acts, self.num_envs)
+        acts = check_moves(actions, self.num_envs, resetting)  # a resetting env's action is unused
         idx = np.flatnonzero(resetting)
         if idx.size:
             self._reset_envs(idx)
