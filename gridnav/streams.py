@@ -15,4 +15,8 @@ NOISE_STREAM = 0x6E6F6973
 ACTUATION_STREAM = 0x616374
 """\"act\": the actuation noise of the fidelity study's replays (gridnav.experiments.fidelity)."""
 
-STREAMS = {"eval": EVAL_STREAM, "envs": ENV_STREAM, "nois": NOISE_STREAM, "act": ACTUATION_STREAM}
+MINARI_STREAM = 0x6D696E61
+"""\"mina\": the reset seed of episode i of a Minari export (gridnav.minari_data.episode_seed)."""
+
+STREAMS = {"eval": EVAL_STREAM, "envs": ENV_STREAM, "nois": NOISE_STREAM, "act": ACTUATION_STREAM,
+           "mina": MINARI_STREAM}
