@@ -1,8 +1,9 @@
 """Atomic file writes (nothing half-written is ever left at the destination), output path checks,
-and the one conversion of values to JSON."""
+one writer per output (an advisory lock beside it), and the one conversion of values to JSON."""
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import logging
@@ -10,14 +11,16 @@ import math
 import os
 import re
 import shutil
+import time
 import uuid
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
 
 from .errors import OutputPathError
 from .interrupts import check, deferred
+from .reading import read_bytes
 
 log = logging.getLogger(__name__)
 
@@ -92,32 +95,52 @@ def check_out_path(path, suffix: str | tuple[str, ...] = "", flag: str = "out", 
     return p
 
 
+def _overlap(out: Path, inp: Path) -> str | None:
+    """How output ``out`` meets input ``inp``: "is", "lies inside", "holds", or None (apart)."""
+    if _same(out, inp):
+        return "is"
+    if _inside(out, inp):
+        return "lies inside"
+    return "holds" if _inside(inp, out) else None
+
+
+def _not_the_working_folder(p: Path, flag: str) -> None:
+    """OutputPathError if folder ``p`` is the working folder or one of its parents."""
+    try:
+        cwd = Path.cwd().resolve()
+    except OSError:  # the working folder was removed: nothing to protect
+        return
+    r = p.resolve()
+    if r == cwd or r in cwd.parents:
+        what = "the working folder" if r == cwd else f"a parent of the working folder ({str(cwd)!r})"
+        raise OutputPathError(f"{flag}: {str(p)!r} is {what}; give a folder of its own")
+
+
 def check_out_dir(path, flag: str = "out", inputs=(), replaced: bool = False) -> Path:
     """``path`` as a Path, if a command may create or fill a folder there: OutputPathError if it
-    exists as anything but a folder (a symlink to a folder may be filled, never replaced), or
-    is an input of the command or an input folder (or lies inside one); with ``replaced`` (the
-    folder is replaced as a whole, as a model folder is) also when an input lies inside it."""
+    exists as anything but a folder, is a dangling symlink, is the working folder or a parent of
+    it, or is, lies inside or holds one of ``inputs`` (the command's input files and folders);
+    with ``replaced`` (the folder is replaced as a whole, as a model folder is) also when it is a
+    symlink (a link to a folder is fine to fill, not to replace)."""
     p = Path(path)
     if utf8_name(p):
         raise OutputPathError(f"{flag}: {utf8_name(p)}")
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{flag}: {str(p)!r} exists and is not a folder")
-    if p.is_symlink() and (replaced or not p.exists()):  # a link to a folder is fine to fill, not to replace
-        raise OutputPathError(f"{flag}: {str(p)!r} is a symlink; give a folder or a new path")
+    if p.is_symlink() and (replaced or not p.exists()):
+        raise OutputPathError(f"{flag}: {str(p)!r} is a symlink" + (" (the folder is replaced whole)" if replaced else "")
+                              + "; give a folder or a new path")
     for parent in p.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise OutputPathError(f"{flag}: {str(parent)!r} is a file, so {str(p)!r} cannot be created")
             break
+    _not_the_working_folder(p, flag)
     for inp in inputs:
-        if inp is None:
-            continue
-        inp = Path(inp)
-        if inp.exists() and (_same(p, inp) or (inp.is_dir() and _inside(p, inp))):
-            raise OutputPathError(f"{flag}: {str(p)!r} is or lies inside {str(inp)!r}, an input of this command")
-        if replaced and p.exists() and _inside(inp, p):
-            raise OutputPathError(f"{flag}: {str(p)!r} holds {str(inp)!r}, an input of this command; "
-                                  "replacing the folder would delete it")
+        how = None if inp is None else _overlap(p, Path(inp))
+        if how is not None:
+            why = "replacing the folder would delete it" if how == "holds" and replaced else "give a folder apart from them"
+            raise OutputPathError(f"{flag}: {str(p)!r} {how} {str(inp)!r}, an input of this command; {why}")
     return p
 
 
@@ -253,15 +276,17 @@ JSON_MAX_DEPTH = 64
 
 
 def read_json(path, error: type[Exception], what: str, owner: str):
-    """The parsed contents of the JSON file ``path`` (a ``what`` of a ``owner`` folder), at most
-    :data:`JSON_MAX_BYTES` and :data:`JSON_MAX_DEPTH` deep (both checked before parsing);
-    ``error`` (one line naming the file) when it is missing, unreadable, not UTF-8, not JSON, too
-    large or too deep."""
+    """The parsed contents of the JSON file ``path`` (a ``what`` of a ``owner`` folder): a
+    regular file (:mod:`gridnav.reading`: no FIFO or device is opened), at most
+    :data:`JSON_MAX_BYTES` counted as it is read and :data:`JSON_MAX_DEPTH` deep (both checked
+    before parsing); ``error`` (one line naming the file) when it is missing, not a regular
+    file, unreadable, not UTF-8, not JSON, too large or too deep."""
     path = Path(path)
+    if not os.path.exists(path):
+        raise error(f"{owner}: {str(path)!r} is not a readable {what} (FileNotFoundError)")
+    raw = read_bytes(path, owner, error, JSON_MAX_BYTES)  # a regular file only, its bytes capped as read
     try:
-        if path.stat().st_size > JSON_MAX_BYTES:
-            raise error(f"{owner}: {str(path)!r} is larger than {JSON_MAX_BYTES} bytes; not a gridnav {what}")
-        text = path.read_text(encoding="utf-8")
+        text = raw.decode("utf-8")
         if _nesting_exceeds(text):
             raise error(f"{owner}: {str(path)!r} is nested deeper than {JSON_MAX_DEPTH}; not a gridnav {what}")
         return json.loads(text)
@@ -362,3 +387,110 @@ def file_set(folder):
                 os.replace(f, folder / f.name)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def lock_path(path) -> Path:
+    """The lock file of output ``path``: ``.{name}.lock`` beside the path it resolves to (a link
+    and its target share one; a long name is hashed as in :func:`temp_name`)."""
+    p = Path(path).resolve()
+    return p.parent / f"{_temp_stem(p)}.lock"
+
+
+def is_lock_name(name: str) -> bool:
+    """Whether ``name`` is an output's lock file (:func:`lock_path`), which no folder check
+    counts as content: one left by a killed writer is harmless."""
+    return len(name) > 6 and name.startswith(".") and name.endswith(".lock")
+
+
+def _make_folders(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; those this call created, outermost first."""
+    missing = [f for f in (folder, *folder.parents) if not f.exists()]
+    made = []
+    for f in reversed(missing):
+        with suppress(FileExistsError):  # another run made it meanwhile
+            f.mkdir()
+            made.append(f)
+    return made
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+class _Lock:
+    """The advisory lock of one output: ``flock`` on its lock file (dropped by the kernel when
+    the process dies), the holder's pid and start time written in it for a refusal's line."""
+
+    def __init__(self, path, flag: str):
+        self.path, self.flag, self.file, self.fd, self.made = Path(path), flag, lock_path(path), None, []
+
+    def acquire(self) -> "_Lock":
+        try:
+            while self.fd is None:
+                self.made += _make_folders(self.file.parent)
+                try:
+                    fd = os.open(self.file, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+                except FileNotFoundError:
+                    if self.file.parent.is_dir():
+                        raise
+                    continue  # its folder was removed meanwhile (by a refused run that made it): make it again
+                self.fd = self._lock(fd)
+        except OSError as exc:  # read-only, permission denied, held: name the output, not the lock
+            self.release()
+            for f in reversed(self.made):  # the folders made for the lock file, unless another run came
+                with suppress(OSError):
+                    f.rmdir()
+            raise exc if isinstance(exc, OutputPathError) else OSError(exc.errno, exc.strerror, str(self.path)) from None
+        return self
+
+    def _lock(self, fd: int) -> int | None:
+        """``fd``, locked and still the file at :attr:`file` (None: its last holder removed it
+        meanwhile, to try again); OutputPathError when another process holds it."""
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid, _, start = os.pread(fd, 64, 0).decode("ascii", "replace").partition(" ")
+            os.close(fd)
+            since = f", since {time.strftime('%H:%M:%S', time.localtime(int(start)))}" if start.strip().isdigit() else ""
+            raise OutputPathError(f"{self.flag}: {str(self.path)!r} is being written by another gridnav run (pid "
+                                  f"{pid if pid.isdigit() else 'not yet written'}{since}); wait for it to end or "
+                                  "give another path") from None
+        except OSError as exc:  # a file system without flock: go on unlocked, and say so
+            log.warning("%s: cannot be locked against a second writer (%s)", self.path, exc.strerror or exc)
+        if not _same_file(fd, self.file):
+            os.close(fd)
+            return None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {int(time.time())}\n".encode(), 0)
+        return fd
+
+    def release(self) -> None:
+        with deferred():  # an interrupt cannot leave the file behind
+            fd, self.fd = self.fd, None
+            if fd is not None:
+                with suppress(OSError):
+                    if _same_file(fd, self.file):
+                        self.file.unlink()
+                os.close(fd)
+
+
+@contextmanager
+def output_lock(paths, flag: str = "out"):
+    """Hold the lock of every output in ``paths`` (None skipped) for the block, one writer per
+    output: a path another process holds is an OutputPathError naming it and that process's
+    pid, at once (the parent folders made for its lock file removed again). Released, the lock
+    files removed, however the block ends; a killed writer's lock file is taken over (its flock
+    died with it). Yields the lock files."""
+    locks: list[_Lock] = []
+    try:
+        for p in paths:
+            if p is not None:
+                locks.append(_Lock(p, flag).acquire())
+        yield [lock.file for lock in locks]
+    finally:
+        for lock in reversed(locks):
+            lock.release()

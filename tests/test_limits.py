@@ -192,7 +192,7 @@ def test_a_killed_generate_is_cleaned_by_the_next_run(tmp_path):
     time.sleep(0.5)
     os.killpg(p.pid, signal.SIGKILL)  # as a power loss would: no cleanup at all
     p.wait()
-    (partial,) = tmp_path.iterdir()
+    (partial,) = [f for f in tmp_path.iterdir() if f.name != ".d.parquet.lock"]  # its lock file stays too, unheld
     assert partial.name.startswith(f".d.parquet.{p.pid}.")
     rc, err = _gridnav("generate", "--runs", 20, "--out", out)
     assert rc == 0

@@ -506,3 +506,14 @@ def test_help_and_the_example(tmp_path):
     lines = r.stdout.splitlines()
     assert lines[0].startswith("30 episodes, ") and "rows" in lines[1] and lines[-1].startswith("closed-loop success")
     assert (tmp_path / "mds" / "gridnav" / "GridNav-expert-v0" / "data" / "metadata.json").is_file()
+
+
+def test_train_never_writes_its_model_into_the_minari_dataset_it_reads(mds, capsys):
+    rc = main(["minari", "--env", GRID_ENV_ID, "--episodes", "5", "--policy", "expert", "--name", NAME])
+    assert rc == 0
+    folder = mds / NAME
+    before = _files(folder)
+    for out in (folder / "m", folder, mds):  # inside it, the folder itself, a folder holding it
+        rc, _, err = run_main(capsys, "train", "--data", f"minari:{NAME}", "--model", "logreg", "--out", out)
+        assert rc == 2 and err.count("\n") == 1 and "an input of this command" in err, err
+    assert _files(folder) == before

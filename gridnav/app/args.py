@@ -7,11 +7,14 @@ import argparse
 import math
 import os
 import sys
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
+from contextvars import ContextVar
 from dataclasses import replace
 from pathlib import Path
 
 from ..errors import GridnavError
+from ..files import check_out_dir, check_out_path, is_lock_name, output_lock
+from ..maps import load_map, load_scenarios, ros_image
 from ..validate import MAX_MODEL_SEED, MAX_SEED, MAX_SIZE
 
 
@@ -190,27 +193,74 @@ def out_file(text: str) -> Path:
     return Path(text)
 
 
+def _say_notes(notes) -> None:
+    for line in notes:
+        print(f"gridnav: note: {line}", file=sys.stderr)
+
+
+def read_map(path):
+    """:func:`gridnav.maps.load_map` of ``path``, its notes (text ignored after a MovingAI map's
+    rows) printed on stderr."""
+    gmap = load_map(path)
+    _say_notes(gmap.notes)
+    return gmap
+
+
+def read_scenarios(path):
+    """:func:`gridnav.maps.load_scenarios` of ``path``, its notes printed on stderr."""
+    scens = load_scenarios(path)
+    _say_notes(scens.notes)
+    return scens
+
+
 def _inputs(inputs) -> list[Path]:
-    """The input paths of a command that are files or folders (``expert``/``random`` are not)."""
-    return [Path(p) for p in inputs if p is not None and str(p) not in ("expert", "random")]
+    """The input paths of a command (a policy given by kind, such as ``expert``, is none), with
+    the image that a ROS map's YAML names."""
+    paths = [Path(p) for p in inputs if p is not None and not (isinstance(p, str) and p in POLICY_KINDS)]
+    return paths + [image for p in paths if (image := ros_image(p)) is not None]
 
 
-def check_out_folder(path: Path, flag: str = "--out", inputs=()) -> None:
-    """Refuse an output folder that exists as something else than a folder, is a symlink, or is
-    (or lies inside) an input of the command."""
-    from ..files import check_out_dir
+_HELD: ContextVar[ExitStack | None] = ContextVar("gridnav_outputs_held", default=None)
 
-    check_out_dir(path, flag=flag, inputs=_inputs(inputs))
+
+@contextmanager
+def outputs_held():
+    """One command's scope: each output that the checks below pass is locked at once (one writer
+    per output, :func:`gridnav.files.output_lock`) and stays locked until the scope ends, after
+    the command's last rename, however it ends. Outside a scope the checks lock nothing."""
+    with ExitStack() as stack:
+        token = _HELD.set(stack)
+        try:
+            yield
+        finally:
+            _HELD.reset(token)
+
+
+def _hold(path: Path, flag: str) -> None:
+    stack = _HELD.get()
+    if stack is not None:
+        stack.enter_context(output_lock([path], flag))
+
+
+def _entries(path: Path) -> list:
+    """The entries of folder ``path`` that are content (lock files are not); [] if none."""
+    return [e for e in os.scandir(path) if not is_lock_name(e.name)] if path.is_dir() else []
+
+
+def check_out_folder(path: Path, flag: str = "--out", inputs=(), replaced: bool = False) -> None:
+    """Refuse an output folder that exists as something else than a folder, is a dangling symlink
+    (or with ``replaced``, the folder replaced whole, any symlink), is the working folder or a
+    parent of it, or is, holds or lies inside an input of the command; then lock it."""
+    check_out_dir(path, flag=flag, inputs=_inputs(inputs), replaced=replaced)
+    _hold(path, flag)
 
 
 def check_run_folder(path: Path, force: bool, flag: str = "--out", inputs=()) -> None:
     """Refuse an output folder that one run fills whole (its files, models and report belong
     together) when it already holds files, unless ``force``: the command then replaces it whole
-    when it has finished. Also :func:`check_out_folder`'s checks."""
-    from ..files import check_out_dir
-
-    check_out_dir(path, flag=flag, inputs=_inputs(inputs), replaced=True)
-    if not force and path.is_dir() and next(path.iterdir(), None) is not None:
+    when it has finished. Also :func:`check_out_folder`'s checks, as a folder replaced whole."""
+    check_out_folder(path, flag, inputs, replaced=True)
+    if not force and _entries(path):
         raise UsageError(f"{flag}: {str(path)!r} already holds files (another run's output?); give a new or "
                          "empty folder, or --force to replace it whole")
 
@@ -220,39 +270,37 @@ def check_report_folder(path: Path, own: tuple[str, ...], force: bool, flag: str
     """Refuse a report's output folder that holds anything but that report's own files
     (``own``: another kind of output, such as a model or a dataset, would be mixed with it),
     unless ``force``; True when the command must then replace the folder whole (a re-run over
-    the report's own files replaces them together). ``subfolders``: folders inside it are not
-    counted (``reports/`` holds the tables and, by the documented layout, other reports in
-    ``reports/eda/`` and the like; a folder does not make ``path`` load as something else).
-    Also :func:`check_out_folder`'s checks."""
+    the report's own files replaces them together), which a symlink refuses. ``subfolders``:
+    folders inside it are not counted (``reports/`` holds the tables and, by the documented
+    layout, other reports in ``reports/eda/`` and the like). Also :func:`check_out_folder`'s checks."""
     check_out_folder(path, flag, inputs)
     staging = lambda name: name.startswith(".files.") and name.endswith(".part")  # noqa: E731 (file_set's)
     skip = lambda e: e.name in own or staging(e.name) or (subfolders and e.is_dir() and not e.is_symlink())  # noqa: E731
-    foreign = sorted(e.name for e in path.iterdir() if not skip(e)) if path.is_dir() else []
+    foreign = sorted(e.name for e in _entries(path) if not skip(e))
     if foreign and not force:
         raise UsageError(f"{flag}: {str(path)!r} holds {foreign[0]!r}, which is not this report's; give a new "
                          "folder, or --force to replace it whole")
+    if foreign:
+        check_out_dir(path, flag=flag, replaced=True)
     return bool(foreign)
 
 
 def check_out_file(path: Path | None, flag: str, suffix: str | tuple[str, ...] = "", inputs=()) -> None:
     """Refuse, before any work, an output file path that is not a regular file or a new path,
-    ends in ``/``, has another suffix than the format written, or is an input of the command
-    (see :func:`gridnav.files.check_out_path`)."""
+    ends in ``/``, has another suffix than the format written, or is (or lies inside) an input
+    of the command (see :func:`gridnav.files.check_out_path`); then lock it."""
     if path is not None:
-        from ..files import check_out_path
-
         check_out_path(path, suffix=suffix, flag=flag, inputs=_inputs(inputs))
+        _hold(path, flag)
 
 
 def check_model_out(path: Path, inputs=()) -> None:
     """Refuse a model folder path that is a file, or a non-empty folder holding no gridnav model,
     or one that holds (or is, or lies inside) an input: saving replaces the whole folder."""
-    from ..files import check_out_dir
-
     if path.exists() and not path.is_dir():
         raise UsageError(f"--out: {str(path)!r} is a file; give a folder for the model")
-    check_out_dir(path, flag="--out", inputs=_inputs(inputs), replaced=True)
-    if path.is_dir() and any(path.iterdir()) and not (path / "manifest.json").is_file():
+    check_out_folder(path, "--out", inputs, replaced=True)
+    if _entries(path) and not (path / "manifest.json").is_file():
         raise UsageError(f"--out: {str(path)!r} is not empty and holds no gridnav model; refusing to overwrite it")
 
 

@@ -3,8 +3,9 @@
 Every subcommand has a ``parser_<name>`` function that declares its flags and a ``cmd_<name>``
 handler, in the module of its concept (:mod:`.data`, :mod:`.learning`, :mod:`.rollouts`,
 :mod:`.studies`, :mod:`.demo`, :mod:`.rl`). Library errors (GridnavError) and bad flags become one line on
-stderr and exit status 2; heavy modules (torch, pymunk, rerun, cv2) are imported inside the
-command that needs them.
+stderr and exit status 2; each output a command writes is locked from its check until the
+command ends (one writer per output, :func:`.args.outputs_held`); heavy modules (torch, pymunk,
+rerun, cv2) are imported inside the command that needs them.
 """
 
 from __future__ import annotations
@@ -19,14 +20,16 @@ from typing import NoReturn
 
 from .. import interrupts
 from ..errors import ConfigError, GridnavError
-from . import data, demo, learning, rl, rollouts, studies
-from .args import Parser, Progress, UsageError, dataset_config_from_args, load_policy  # noqa: F401 (public)
+from . import data, demo, learning, minari_cmd, rl, rollouts, studies
+from .args import (  # noqa: F401 (public)
+    Parser, Progress, UsageError, dataset_config_from_args, load_policy, outputs_held,
+)
 from .reports import describe_dataset, deviation_table, metrics_table  # noqa: F401 (public)
 
 COMMANDS = {
     "generate": data, "world": data, "info": data, "evaluate": rollouts, "dagger": learning, "demo": demo,
     "record": rollouts, "video": rollouts, "fidelity": studies, "train": learning, "score": learning,
-    "reproduce": studies, "eda": studies, "rl": rl,
+    "reproduce": studies, "eda": studies, "rl": rl, "minari": minari_cmd,
 }
 """Subcommand -> the module holding its ``parser_<name>`` and ``cmd_<name>`` (help order)."""
 
@@ -79,7 +82,8 @@ def _os_error(exc: OSError) -> str:
 def _run(argv) -> int:
     try:
         args = build_parser().parse_args(argv)
-        rc = getattr(COMMANDS[args.command], f"cmd_{args.command}")(args)
+        with outputs_held():  # the outputs its checks lock, released once it has ended
+            rc = getattr(COMMANDS[args.command], f"cmd_{args.command}")(args)
         interrupts.check()  # an interrupt whose exception something swallowed
         return rc
     except (GridnavError, ConfigError) as exc:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .args import (
     Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, dataset_config_from_args, default_distance,
-    executor_from_args, int_in, number_in, out_file, probability, runs, seed, size, walls, workers,
+    executor_from_args, int_in, number_in, out_file, probability, read_map, runs, seed, size, walls, workers,
 )
 from .reports import describe_dataset
 
@@ -46,7 +46,7 @@ def _map_config(args):
     from dataclasses import replace
 
     from ..dataset import DatasetMap
-    from ..maps import MapSampler, load_map
+    from ..maps import MapSampler
 
     given = next((f for f in MAP_UNUSED if getattr(args, f, None) is not None), None)
     if given is not None:
@@ -55,7 +55,7 @@ def _map_config(args):
         raise UsageError("--format: a dataset on a map is Parquet (its metadata records the map; CSV has none)")
     least, args.min_distance = args.min_distance, None
     config = dataset_config_from_args(args)
-    gmap = load_map(args.map)
+    gmap = read_map(args.map)
     MapSampler(gmap, config.world.diagonal)  # a map without two connected free cells fails now
     return replace(config, map=DatasetMap.of(gmap, least))
 
@@ -65,8 +65,7 @@ def cmd_generate(args) -> int:
 
     config = _map_config(args) if args.map is not None else dataset_config_from_args(args)
     formats = {"parquet": ".parquet", "csv": ".csv"}
-    check_out_file(args.out, "--out", formats.get(args.format, (".parquet", ".csv")),
-                   inputs=[args.map] if args.map is not None else ())
+    check_out_file(args.out, "--out", formats.get(args.format, (".parquet", ".csv")), inputs=[args.map])
     progress = Progress("generate")
     t0 = time.perf_counter()
     try:
@@ -104,9 +103,9 @@ def cmd_world(args) -> int:
     config = WorldConfig(size=args.size, obstacle_prob=args.obstacle_prob, wall_count=args.walls,
                          diagonal=args.diagonal, min_start_goal_distance=default_distance(args.size))
     if args.map is not None:
-        from ..maps import draw_world, load_map
+        from ..maps import draw_world
 
-        world = draw_world(load_map(args.map), np.random.default_rng(args.seed), config.diagonal)
+        world = draw_world(read_map(args.map), np.random.default_rng(args.seed), config.diagonal)
     else:
         world = generate_world(config, np.random.default_rng(args.seed))
     path = expert_path(world, args.expert, config.diagonal)

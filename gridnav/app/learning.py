@@ -9,14 +9,17 @@ from pathlib import Path
 
 from .args import (
     UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_run_folder, executor_from_args, int_in,
-    model_params, model_seed, number_in, out_file, register_backends, runs, trainable_split, walls, workers, worlds,
+    model_params, model_seed, number_in, out_file, read_map, register_backends, runs, trainable_split, walls, workers,
+    worlds,
 )
 from .reports import dagger_report, write_dagger_report
 
 
 def parser_train(sub):
     p = sub.add_parser("train", help="train one classifier on a dataset, score it, save it")
-    p.add_argument("--data", required=True, type=Path, help="a dataset file from `gridnav generate`")
+    p.add_argument("--data", required=True, type=Path, help="a dataset file from `gridnav generate`, or minari:NAME, "
+                   "a Minari dataset of gridnav/GridNav-v0 (from `gridnav minari`; found as Minari finds it, under "
+                   "$MINARI_DATASETS_PATH, else ~/.minari/datasets)")
     p.add_argument("--model", required=True, help="rf, xgb, logreg, svm, nb, knn or mlp")
     p.add_argument("--features", default="dist+dir", help="dist, dist+dir (default) or dist+dir-sincos")
     p.add_argument("--split", default="row", help="row (the paper's protocol, default) or world (by run_id)")
@@ -32,16 +35,17 @@ def parser_train(sub):
 def cmd_train(args) -> int:
     import json
 
-    from ..dataset import dataset_config, load_dataset
+    from ..dataset import dataset_config
     from ..experiments.training import TrainConfig, train_and_score
     from ..files import write_text_atomic
     from ..models import save_model
 
     config = TrainConfig(model=args.model, features=args.features, split=args.split, seed=args.seed,
                          test_size=args.test_size, stratify=args.stratify, params=model_params(args.model, args.param))
-    check_model_out(args.out, inputs=[args.data])
-    check_out_file(args.json, "--json", ".json", inputs=[args.data, args.out])
-    df = load_dataset(args.data)
+    data = _data_input(args.data)
+    check_model_out(args.out, inputs=[data])
+    check_out_file(args.json, "--json", ".json", inputs=[data, args.out])
+    df = _training_table(args.data)
     split = trainable_split(df, config, args.data)
     print(f"training {config.model} on {len(df):,} rows of {args.data} ({config.features}, {config.split} split, "
           f"seed {config.seed})", file=sys.stderr)
@@ -59,6 +63,33 @@ def cmd_train(args) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps({**summary, "data": str(args.data), "out": str(path)}, indent=2) + "\n")
     return 0
+
+
+MINARI_PREFIX = "minari:"
+"""``--data minari:NAME``: the Minari dataset NAME (:mod:`gridnav.minari_data`)."""
+
+
+def _data_input(data: Path) -> Path:
+    """The file or folder ``--data`` reads (a Minari dataset's folder for ``minari:NAME``), which
+    no output may be, hold or lie inside."""
+    if not str(data).startswith(MINARI_PREFIX):
+        return data
+    from ..minari_data import check_dataset_id, dataset_path
+
+    return dataset_path(check_dataset_id(str(data)[len(MINARI_PREFIX):], "--data"))
+
+
+def _training_table(data: Path):
+    """The table ``--data`` names: a dataset file, or a Minari dataset's rows
+    (:func:`gridnav.minari_data.to_table`)."""
+    from ..dataset import load_dataset
+
+    if not str(data).startswith(MINARI_PREFIX):
+        return load_dataset(data)
+    from ..minari_data import check_dataset_id, load, to_table
+
+    name = check_dataset_id(str(data)[len(MINARI_PREFIX):], "--data")
+    return to_table(load(name))
 
 
 def parser_score(sub):
@@ -184,9 +215,9 @@ def cmd_dagger(args) -> int:
         if args.walls:
             raise UsageError("--walls: not used with --map (the map is every world)")
         from ..dataset import DatasetMap
-        from ..maps import MapSampler, load_map
+        from ..maps import MapSampler
 
-        gmap = load_map(args.map)
+        gmap = read_map(args.map)
         dmap = DatasetMap.of(gmap)
     learner = _dagger_learner(args, memory)
     register_backends()

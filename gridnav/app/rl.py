@@ -39,8 +39,9 @@ def parser_rl(sub):
 
 
 def check_policy_out(path: Path) -> None:
-    """Refuse an --out that is a file, or a non-empty folder that holds no gridnav RL policy."""
-    check_out_folder(path)
+    """Refuse an --out that is a file, a symlink (the folder is replaced whole), or a non-empty
+    folder that holds no gridnav RL policy."""
+    check_out_folder(path, replaced=True)
     if path.is_dir() and any(path.iterdir()) and not (path / "policy.json").is_file():
         raise UsageError(f"--out: {str(path)!r} is not empty and holds no gridnav RL policy; refusing to overwrite it")
     for parent in path.parents:

@@ -11,7 +11,7 @@ from pathlib import Path
 from ..validate import MIN_DT
 from .args import (
     Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
-    check_report_folder, executor_from_args, int_in, model_seed, number_in, out_file, runs, workers,
+    check_report_folder, executor_from_args, int_in, model_seed, number_in, out_file, read_map, runs, workers,
 )
 
 
@@ -104,22 +104,16 @@ def _fidelity_map(args):
     --map``'s first world), connected under no-corner-cut and so under both rules the report
     compares."""
     from ..evaluate import eval_rng
-    from ..maps import draw_world, load_map
+    from ..maps import draw_world
+    from ..reading import read_text
     from ..world import GridWorld
 
     path = args.map
-    if not path.is_file():
-        raise UsageError(f"--map: {str(path)!r} is not a regular file")
     if path.suffix.lower() not in (".map", ".yaml", ".yml", ".png", ".pgm"):  # an ASCII map (load_map's rule)
-        if path.stat().st_size > 10**7:
-            raise UsageError(f"--map: {str(path)!r} is an ASCII map of more than 10 MB")
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise UsageError(f"--map: cannot read {str(path)!r} ({type(exc).__name__})") from None
+        text = read_text(path, "--map", UsageError, 10**7)
         if "S" in text or "G" in text:
             return GridWorld.from_ascii(text)
-    return draw_world(load_map(path), eval_rng(args.seed if args.seed is not None else 0, 0), "no-corner-cut")
+    return draw_world(read_map(path), eval_rng(args.seed if args.seed is not None else 0, 0), "no-corner-cut")
 
 
 def cmd_fidelity(args) -> int:
@@ -219,7 +213,7 @@ def cmd_reproduce(args) -> int:
     if split not in ("row", "world", "both"):
         raise UsageError(f"--split: {split!r} is not row, world or both")
     splits = ("row", "world") if split == "both" else (split,)
-    replace_whole = check_report_folder(args.out, rp.REPORT_FILES, args.force, subfolders=True)
+    replace_whole = check_report_folder(args.out, rp.REPORT_FILES, args.force, inputs=[args.data_dir], subfolders=True)
     check_out_folder(args.data_dir, "--data-dir")
     if args.models and args.table == "table4":
         raise UsageError("--models: only with table3 (table4 is the MLP)")
