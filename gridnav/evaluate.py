@@ -17,13 +17,12 @@ import numpy as np
 
 from .backend import Backend, Singles, backend_spec, ensure_registered
 from .backend import make_backend as _make_backend
-from .directions import DIAGONAL_RULES, STEP_LENGTH, closest_to_bearing
+from .directions import DIAGONAL_RULES, STEP_LENGTH
 from .errors import ConfigError
 from .expert import astar_with_cost, distance_field, optimal_moves
-from .features import feature_matrix
 from .interrupts import check as check_interrupt
-from .models import predict_model
 from .parallel import chunk_bounds
+from .policies.basic import ExpertPolicy, ModelPolicy, RandomPolicy  # noqa: F401 (public)
 from .policy import Policy
 from .portable import norm
 from .sensors import check_rays, goal_features
@@ -46,64 +45,6 @@ def eval_rng(seed: int, index: int, stream: int = EVAL_STREAM) -> np.random.Gene
 def eval_worlds(config: WorldConfig, n: int, seed: int, stream: int = EVAL_STREAM) -> list[GridWorld]:
     """``n`` fresh worlds for evaluation (or any use that must not reuse training worlds)."""
     return [generate_world(config, eval_rng(seed, i, stream)) for i in range(check_int("n", n, 0, MAX_RUNS))]
-
-
-# ----------------------------------------------------------------------------- policies
-
-class ExpertPolicy(Policy):
-    """The A* expert: at every cell, an optimal move from the goal distance field (the one
-    closest in bearing to the goal, ties to the lower index) under the backend's rule.
-
-    Memoryless: its move is a fixed function of the cell (the distance field is the world's,
-    computed at reset, not a record of the episode); it never re-enters a cell on the grid."""
-
-    name = "expert"
-    memoryless = True
-
-    def reset(self, worlds, diagonal, first_index=0):
-        self._moves = [optimal_moves(w.occupancy, w.goal, diagonal) for w in worlds]
-
-    def act(self, obs, episodes):
-        x, y = np.asarray(obs["cell_x"], dtype=np.int64), np.asarray(obs["cell_y"], dtype=np.int64)
-        masks = np.array([self._moves[e][y[k], x[k]] for k, e in enumerate(episodes)], dtype=np.int64)
-        return closest_to_bearing(masks, obs["goal_direction"]).astype(np.int64)
-
-
-class RandomPolicy(Policy):
-    """Uniform random moves; episode i draws from its own stream, so batching cannot change it.
-
-    Not memoryless in the loop rule's sense: the move is a fresh draw, not a function of the
-    observation, so a revisited cell does not mean the same move again (a revisit proves no
-    cycle, and the step cap ends its episodes)."""
-
-    name = "random"
-    memoryless = False
-
-    def __init__(self, seed: int = 0):
-        self.seed = check_seed("seed", seed)
-
-    def reset(self, worlds, diagonal, first_index: int = 0):
-        self._rngs = [np.random.default_rng([self.seed, first_index + i]) for i in range(len(worlds))]
-
-    def act(self, obs, episodes):
-        return np.array([self._rngs[e].integers(8) for e in episodes], dtype=np.int64)
-
-
-class ModelPolicy(Policy):
-    """A fitted classifier with its feature set: one ``predict`` per step for all rows.
-    Memoryless (the feature sets of :mod:`gridnav.features` are functions of the current
-    observation; the history-based ``egomap`` runs in :class:`gridnav.mapfeatures.MapFeaturePolicy`)."""
-
-    memoryless = True
-
-    def __init__(self, model, feature_set: str | None = None, name: str | None = None):
-        self.model = check_methods("model", model, ("predict",), "a fitted model (with predict)")
-        self.feature_set = getattr(model, "feature_set", None) if feature_set is None else feature_set  # checked on use
-        self.name = getattr(model, "model_name", "model") if name is None else name
-
-    def act(self, obs, episodes):
-        X = feature_matrix(obs, self.feature_set, getattr(self.model, "rays", None))  # a loaded model's own ray count
-        return np.asarray(predict_model(self.model, X), dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- episodes
@@ -334,12 +275,12 @@ def _run_group(policy, worlds, ids, config, seed=0, first_index=0):
     active = list(range(len(ids)))
     while active:
         obs = _observe(batch, active, [eps[k].world.goal for k in active], config.rays)
+        obs["optimal_moves"] = np.array([masks[k][eps[k].cells[-1][::-1]] for k in active], dtype=np.int64)
         actions = np.asarray(policy.act(obs, np.array([ids[k] for k in active], dtype=np.int64)))
         for row, k in enumerate(active):
             ep, a = eps[k], int(actions[row])
-            x, y = ep.cells[-1]
             ep.actions.append(a)
-            ep.optimal.append(int(masks[k][y, x]))
+            ep.optimal.append(int(obs["optimal_moves"][row]))
             ep.sensors.append(np.array([obs[f"sensor_{i}"][row] for i in range(config.rays)]))
         outcomes = batch.step(active, [int(a) for a in actions])
         still = []

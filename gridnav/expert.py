@@ -62,7 +62,7 @@ class Workspace:
     def __init__(self, ncell: int):
         cap = 8 * ncell + 1  # at most one entry per improving relaxation, plus the goal
         self.g = np.empty(ncell)
-        self.parent = np.empty(ncell, dtype=np.int64)
+        self.parent = np.empty(ncell, dtype=np.int32)  # a cell index (ncell < 2^31: gridnav.maps.MAX_CELLS)
         self.closed = np.empty(ncell, dtype=np.bool_)
         self.kf = np.empty(cap)
         self.kg = np.empty(cap)

@@ -44,7 +44,7 @@ from .expert import _DX, _DY, legal
 from .mapimages import MAX_CELLS, MAX_SIDE, bad as _bad, check_size as _check_size, image_path, \
     occupancy_values, read_pixels, ros_fields
 from .reading import check_regular, read_text, regular_problem
-from .validate import MAX_ATTEMPTS, check_bool, check_grid, check_int, check_number
+from .validate import MAX_ATTEMPTS, check_bool, check_cell_inside, check_grid, check_int, check_number
 from .world import GridWorld
 
 MAP_MAX_BYTES = 2**27
@@ -327,18 +327,32 @@ class MapSampler:
             raise ConfigError("gmap.occupancy", f"a grid of {occ.size} cells", f"at most {MAX_CELLS} cells")
         rule = rule_code(diagonal)
         self.gmap, self.diagonal = gmap, diagonal
-        ys, xs = np.nonzero(~occ)
-        if not len(xs):
+        flat = np.flatnonzero(~occ).astype(np.int32)  # the free cells, y * w + x ascending (< MAX_CELLS)
+        if not len(flat):
             raise _bad(gmap.path, "has no free cell")
-        labels = np.empty(occ.size, dtype=np.int64)
-        _components(occ, rule, labels, np.empty(occ.size, dtype=np.int64))
-        lab = labels[ys * occ.shape[1] + xs]
+        labels = np.empty(occ.size, dtype=np.int32)
+        _components(occ, rule, labels, np.empty(occ.size, dtype=np.int32))
+        lab = labels[flat]
+        del labels
         if np.bincount(lab).max() < 2:
             raise _bad(gmap.path, f"has no start and goal: no two free cells are connected under diagonal rule "
                                   f"{diagonal!r}")
-        self._xs, self._ys, self._lab = xs, ys, lab
-        self._order = np.argsort(lab, kind="stable")  # each component's cells, in free-cell order
+        self._flat, self._lab = flat, lab  # 12 bytes a free cell with the order below
+        self._order = np.argsort(lab, kind="stable").astype(np.int32)  # each component's cells, in free-cell order
         self._first = np.searchsorted(lab[self._order], np.arange(lab.max() + 2))
+
+    def reaches(self, start, goal) -> bool:
+        """Whether cells ``start`` and ``goal`` ((x, y) pairs inside the map) are both free and
+        connected under the rule."""
+        h, w = self.gmap.occupancy.shape
+        ks = []
+        for name, cell in (("start", start), ("goal", goal)):
+            x, y = check_cell_inside(name, cell, (h, w))
+            k = int(np.searchsorted(self._flat, y * w + x))
+            if k == len(self._flat) or self._flat[k] != y * w + x:
+                return False
+            ks.append(k)
+        return bool(self._lab[ks[0]] == self._lab[ks[1]])
 
     def default_distance(self) -> float:
         """:func:`default_distance` of the map."""
@@ -353,16 +367,17 @@ class MapSampler:
         rng = _generator(rng)
         least = self.default_distance() if min_distance is None else check_number("min_distance", min_distance, 0.0)
         max_attempts = check_int("max_attempts", max_attempts, 1, MAX_ATTEMPTS)
-        xs, ys = self._xs, self._ys
+        flat, w = self._flat, self.gmap.occupancy.shape[1]
         for _ in range(max_attempts):
-            k = int(rng.integers(len(xs)))
-            gx, gy = int(xs[k]), int(ys[k])
+            k = int(rng.integers(len(flat)))
+            gy, gx = divmod(int(flat[k]), w)
             members = self._order[self._first[self._lab[k]]:self._first[self._lab[k] + 1]]
-            d2 = (xs[members] - gx) ** 2 + (ys[members] - gy) ** 2
+            my, mx = np.divmod(flat[members].astype(np.int64), w)
+            d2 = (mx - gx) ** 2 + (my - gy) ** 2
             ok = members[(d2 >= least * least) & (d2 > 0)]
             if len(ok):
-                j = ok[int(rng.integers(len(ok)))]
-                return (int(xs[j]), int(ys[j])), (gx, gy)
+                y, x = divmod(int(flat[ok[int(rng.integers(len(ok)))]]), w)
+                return (x, y), (gx, gy)
         raise _bad(self.gmap.path, f"gave no start and goal {least:g} cells apart and connected in {max_attempts} draws")
 
 

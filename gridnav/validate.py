@@ -89,8 +89,8 @@ def check_grid(field: str, value) -> np.ndarray:
     return occ
 
 
-def check_cell(field: str, value, occ: np.ndarray) -> tuple[int, int]:
-    """``value`` as a free (x, y) cell of the grid ``occ`` (``occ[y, x]`` False)."""
+def check_cell_inside(field: str, value, shape: tuple[int, int]) -> tuple[int, int]:
+    """``value`` as an (x, y) cell of a grid of ``shape`` (height, width)."""
     try:
         x, y = value
         if not all(isinstance(v, (Integral, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in (x, y)):
@@ -98,9 +98,15 @@ def check_cell(field: str, value, occ: np.ndarray) -> tuple[int, int]:
     except (TypeError, ValueError):
         raise ConfigError(field, brief(value), "an (x, y) pair of integers") from None
     x, y = int(x), int(y)
-    h, w = occ.shape
+    h, w = shape
     if not (0 <= x < w and 0 <= y < h):
         raise ConfigError(field, (x, y), f"a cell inside the {w}x{h} grid, not outside it")
+    return x, y
+
+
+def check_cell(field: str, value, occ: np.ndarray) -> tuple[int, int]:
+    """``value`` as a free (x, y) cell of the grid ``occ`` (``occ[y, x]`` False)."""
+    x, y = check_cell_inside(field, value, occ.shape)
     if occ[y, x]:
         raise ConfigError(field, (x, y), "a free cell, not a blocked one")
     return x, y

@@ -5,6 +5,7 @@ the collision slop."""
 
 from __future__ import annotations
 
+import json
 import math
 from fractions import Fraction
 from pathlib import Path
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 import physics  # noqa: F401  (registers the physics backend)
+from gridnav.app.cli import main
 from gridnav.errors import ConfigError
 from gridnav.evaluate import EvalConfig, ExpertPolicy, eval_rng, run_episodes
 from gridnav.inflation import MAX_RADIUS, InflatedWorld, inflate
@@ -20,7 +22,8 @@ from gridnav.maps import GridMap, MapSampler, load_map
 from gridnav.world import GridWorld
 from physics import PhysicsConfig, PhysicsWorld
 
-FLAT = Path(__file__).resolve().parent / "data" / "ros" / "flat.yaml"
+ROS = Path(__file__).resolve().parent / "data" / "ros"
+FLAT = ROS / "flat.yaml"
 
 
 def _square_distance(px, py, ox, oy):
@@ -155,3 +158,47 @@ def test_the_physics_envs_refuse_a_disc_wider_than_their_raw_cells():
     for env_id in ("gridnav/PhysicsNav-v0", "gridnav/PhysicsNavContinuous-v0"):
         with pytest.raises(ConfigError, match="agent_radius"):
             gym.make(env_id, physics={"agent_radius": 0.7})
+
+
+@pytest.mark.parametrize("radius_m", ["0.105", "0.3"])
+def test_evaluate_a_turtlebot_sized_disc_on_a_ros_map_in_physics(radius_m, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    rc = main(["evaluate", "--policy", "expert", "--map", str(FLAT), "--backend", "physics", "--agent-radius-m",
+               radius_m, "--worlds", "100", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    r = json.loads(out.read_text())
+    assert r["episodes"] == 100 and r["agent_radius"] == pytest.approx(float(radius_m) / 0.05)
+    assert r["success_rate"] >= 0.98 and r["collision_rate"] == 0.0
+    assert "the map inflated by" in text and r["inflation_radius"] == pytest.approx(r["agent_radius"] + 0.02)
+
+
+def test_scenarios_cut_off_by_the_inflation_are_counted_not_dropped(tmp_path, capsys):
+    # office.yaml: 24 x 14 cells at 0.05 m; a 0.06 m disc (1.2 cells) blocks every cell beside a wall
+    scen = tmp_path / "office.scen"
+    scen.write_text("version 1\n"
+                    "0\toffice.yaml\t24\t14\t2\t2\t5\t10\t9.0\n"     # open floor to open floor
+                    "0\toffice.yaml\t24\t14\t1\t1\t5\t10\t10.0\n"    # a start beside two walls
+                    "0\toffice.yaml\t24\t14\t3\t3\t20\t6\t20.0\n")   # through the door
+    out = tmp_path / "r.json"
+    for backend in ("grid", "physics"):
+        rc = main(["evaluate", "--policy", "expert", "--map", str(ROS / "office.yaml"), "--scen", str(scen),
+                   "--scen-any-map", "--backend", backend, "--agent-radius-m", "0.06", "--json", str(out)])
+        text = capsys.readouterr().out
+        assert rc == 0
+        r = json.loads(out.read_text())
+        assert r["episodes"] == 2 and r["unreachable_inflated"] == 1 and r["success_rate"] == 1.0, r
+        assert "1 scenarios not run" in text
+    rc = main(["evaluate", "--policy", "expert", "--map", str(ROS / "office.yaml"), "--scen", str(scen),
+               "--scen-any-map", "--agent-radius-m", "0.5"])  # 10 cells: nothing is left
+    assert rc == 2 and "once inflated by the agent's radius (10 cells)" in capsys.readouterr().err
+
+
+def test_agent_radius_m_needs_a_map_with_a_resolution_and_a_bounded_radius(capsys):
+    arena = Path(__file__).resolve().parent / "data" / "movingai" / "arena.map"
+    for argv, want in (([str(arena), "--agent-radius-m", "0.2"], "without a resolution"),
+                       ([str(FLAT), "--agent-radius-m", "3.3"], "must lie in"),
+                       ([str(FLAT), "--agent-radius-m", "0.001", "--backend", "physics"], "above the collision slop")):
+        rc = main(["evaluate", "--policy", "expert", "--map", *argv, "--worlds", "2"])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and want in err, err

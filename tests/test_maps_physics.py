@@ -119,12 +119,10 @@ def test_agent_radius_in_metres_on_a_ros_map(tmp_path, capsys, metres, cells):
 
 BAD = [
     ("movingai", ["--agent-radius-m", "0.1"], "without a resolution"),
-    ("ros", ["--agent-radius-m", "0.2"], "4 cells at 0.05 m per cell"),    # wider than a corridor
-    ("ros", ["--agent-radius-m", "0.0245"], "0.49 cells"),  # settled 0.02 off centre it would touch a wall
-    ("ros", ["--agent-radius-m", "0.001"], "(0.03, 0.48] cells"),  # under the collision slop
+    ("ros", ["--agent-radius-m", "3.3"], "66 cells at 0.05 m per cell"),    # over the inflation's bound
+    ("ros", ["--agent-radius-m", "0.001"], "(0.03, 64] cells"),  # under the collision slop
     ("ros", ["--agent-radius-m", "-1"], "--agent-radius-m"),
-    ("ros", ["--agent-radius-m", "0.015", "--backend", "grid"], "only with --map and --backend physics"),
-    (None, ["--agent-radius-m", "0.015"], "only with --map and --backend physics"),
+    (None, ["--agent-radius-m", "0.015"], "only with --map"),
     ("ros", ["--backend", "pymunk"], "backend"),
 ]
 

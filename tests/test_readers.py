@@ -535,3 +535,18 @@ def test_a_copied_map_folder_reads_the_same(tmp_path):
     m = load_map(tmp_path / "ros" / "office.yaml")
     assert (m.width, m.height, m.resolution, m.origin) == (24, 14, 0.05, (-0.6, -0.35, 0.0))
     assert int(m.occupancy.sum()) == 2 * 24 + 2 * 12 + 8 + 9 + 16
+
+
+def test_the_commands_say_what_they_ignored_after_a_map_and_its_scenarios(tmp_path, capsys):
+    from gridnav.app.cli import main
+
+    data = ROOT / "tests" / "data" / "movingai"
+    citation = "\nThe map and its scenarios are from the MovingAI benchmarks.\nPlease cite: N. Sturtevant, 2012.\n"
+    m, s = tmp_path / "arena.map", tmp_path / "arena.map.scen"
+    m.write_text((data / "arena.map").read_text() + citation)
+    s.write_text((data / "arena.map.scen").read_text() + citation)
+    rc = main(["evaluate", "--policy", "expert", "--map", str(m), "--scen", str(s)])
+    out, err = capsys.readouterr()
+    assert rc == 0 and "130 scenarios" in out
+    notes = [ln for ln in err.splitlines() if ln.startswith("gridnav: note: ") and "text after" in ln]
+    assert len(notes) == 2 and "arena.map'" in notes[0] and "arena.map.scen'" in notes[1], err

@@ -11,7 +11,7 @@ from pathlib import Path
 from ..backend import backend_spec
 from .args import (
     Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window,
-    number_in, out_file, policy_rays, register_backends, seed, walls, worlds,
+    number_in, out_file, policy_rays, read_map, read_scenarios, register_backends, seed, walls, worlds,
 )
 from .reports import evaluation_report, loop_rule, results_tables
 
@@ -27,11 +27,16 @@ def parser_evaluate(sub):
     p.add_argument("--walls", type=walls, default=0)
     p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): --worlds "
                    "starts and goals drawn on it, or with --scen one episode per scenario (grid or physics backend)")
-    p.add_argument("--scen", type=Path, help="a MovingAI .scen file of problems on --map")
+    p.add_argument("--scen", type=Path, help="a MovingAI .scen file of problems on --map (its map name, the "
+                   "second field, must be --map's file name)")
+    p.add_argument("--scen-any-map", action="store_true",
+                   help="with --scen: run its scenarios even if the file names another map than --map's")
     p.add_argument("--agent-radius-m", type=number_in(0.0, 1e6, lo_open=True), metavar="R",
-                   help="with --map of a ROS map and --backend physics: the agent's radius in metres, "
-                        "R / resolution cells, in (slop, 0.5 - settle tolerance]: 0.03 to 0.48 cells by default")
-    p.add_argument("--episodes-out", type=out_file, help="with --scen: one row per episode (.csv or .parquet)")
+                   help="with --map of a ROS map: the agent's radius in metres, R / resolution cells, above the "
+                        "physics collision slop (0.03 cells) and at most 64 cells; the map is inflated by it (a "
+                        "cell within R of an obstacle is blocked for the centre), the physics disc meets the raw map")
+    p.add_argument("--episodes-out", type=out_file, help="with --map: one row per episode (.csv or .parquet), "
+                   "written as the episodes finish")
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
     p.add_argument("--loop-window", type=loop_window, default=5,
                    help="memoryless policies only: re-entering one of the last N cells ends the episode "
@@ -54,11 +59,14 @@ def cmd_evaluate(args) -> int:
 
     check_out_file(args.out, "--out", ".md", inputs=[args.policy, args.map, args.scen])
     check_out_file(args.json, "--json", ".json", inputs=[args.policy, args.out, args.map, args.scen])
-    check_out_file(args.episodes_out, "--episodes-out", (".csv", ".parquet"), inputs=[args.policy, args.map, args.scen])
+    check_out_file(args.episodes_out, "--episodes-out", (".csv", ".parquet"),
+                   inputs=[args.policy, args.out, args.json, args.map, args.scen])
     if (args.scen is not None or args.episodes_out) and args.map is None:
         raise UsageError("--scen, --episodes-out: only with --map")
-    if args.agent_radius_m is not None and (args.map is None or args.backend != "physics"):
-        raise UsageError("--agent-radius-m: only with --map and --backend physics")
+    if args.agent_radius_m is not None and args.map is None:
+        raise UsageError("--agent-radius-m: only with --map")
+    if args.scen_any_map and args.scen is None:
+        raise UsageError("--scen-any-map: only with --scen")
     if args.diagonal is None:
         args.diagonal = "no-corner-cut" if args.scen is not None else "free"
         if args.scen is not None:
@@ -101,97 +109,118 @@ def _evaluate_on_map(args, policy) -> int:
     """``evaluate --map M``: ``--worlds`` episodes between starts and goals drawn on the map
     (world i from the evaluation stream ``eval_rng(seed, i)``), or with ``--scen S`` one episode
     per scenario and the count of those whose optimal length here differs from the file's by
-    more than 1e-4; ``--episodes-out``: one row per episode."""
+    more than the scenario's tolerance; ``--episodes-out``: one row per episode, written as the
+    chunks of :func:`gridnav.mapeval.evaluate_map` finish."""
     import json
+    from contextlib import nullcontext
 
-    import numpy as np
-    import pandas as pd
+    from ..evaluate import EvalConfig
+    from ..files import write_text_atomic
+    from ..mapeval import episode_rows_file, evaluate_map
 
-    from ..evaluate import EvalConfig, eval_rng, run_episodes, summarize
-    from ..files import AtomicFile, write_text_atomic
-    from ..maps import draw_world, load_map, load_scenarios
-    from ..world import GridWorld
-
-    gmap = load_map(args.map)
+    gmap = read_map(args.map)
     options = _map_physics(args, gmap, _trained_physics(policy)) if args.backend == "physics" else None
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
                         loop_window=args.loop_window, rays=policy_rays(policy, args.rays), options=options,
                         trace=False)  # summaries and per-episode rows only
-    if args.scen is None:
-        scens = None
-        worlds = [draw_world(gmap, eval_rng(args.seed, i), config.expert_rule) for i in range(args.worlds)]
-    else:
-        scens = load_scenarios(args.scen)
-        if not scens:
-            raise UsageError(f"--scen: {str(args.scen)!r} holds no scenario")
-        bad = next((s for s in scens if (s.width, s.height) != (gmap.width, gmap.height)), None)
-        if bad is not None:
-            raise UsageError(f"--scen: a scenario of a {bad.width} x {bad.height} map, but --map is "
-                             f"{gmap.width} x {gmap.height}")
-        worlds = [GridWorld(gmap.occupancy, s.start, s.goal) for s in scens]
+    radius = _agent_radius(args, gmap, 0.0 if options is None else options.slop)
+    # the map is inflated by the radius, and for the physics disc by its settle tolerance too (it
+    # comes to rest up to that far off a cell centre)
+    inflation = radius + options.settle_tolerance if radius and options is not None else radius
+    scens = None if args.scen is None else _map_scenarios(args, gmap)
     progress = Progress("evaluate", "episode")
     t0 = time.perf_counter()
     try:
-        episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
+        with executor_from_args(args) as executor, \
+                (episode_rows_file(args.episodes_out) if args.episodes_out else nullcontext()) as rows:
+            result = evaluate_map(policy, gmap, config, worlds=None if scens else args.worlds, scenarios=scens,
+                                  seed=args.seed, executor=executor, progress=progress, rows=rows,
+                                  agent_radius=inflation)
     finally:
         progress.close()
     wall = time.perf_counter() - t0
-    summary = summarize(episodes, seed=args.seed)
-    if scens is not None:
-        summary["reference_mismatches"] = sum(abs(e.optimal_cost - s.length) > 1e-4 for e, s in zip(episodes, scens))
-    label = f"{policy.name} ({args.backend}) on {args.map.name}"
-    text = results_tables({label: summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
-    print(text)
-    radius = f", agent radius {options.agent_radius:g} cells" if options is not None else ""
-    print(f"{len(worlds)} episodes on {gmap.width} x {gmap.height} cells ({args.backend}{radius}) in {wall:.2f} s")
-    if scens is not None:
-        print(f"{len(scens)} scenarios; optimal length differs from the file's (> 1e-4) in "
-              f"{summary['reference_mismatches']}")
-    if args.episodes_out:
-        rows = pd.DataFrame({"start_x": [w.start[0] for w in worlds], "start_y": [w.start[1] for w in worlds],
-                             "goal_x": [w.goal[0] for w in worlds], "goal_y": [w.goal[1] for w in worlds],
-                             "outcome": [e.outcome for e in episodes], "steps": [e.steps for e in episodes],
-                             "path_length": [e.path_length for e in episodes],
-                             "optimal_length": [e.optimal_cost for e in episodes],
-                             "reference_length": [s.length for s in scens] if scens else np.nan})
-        with AtomicFile(args.episodes_out, args.episodes_out.suffix) as tmp:
-            rows.to_csv(tmp, index=False) if args.episodes_out.suffix.lower() == ".csv" else rows.to_parquet(tmp)
+    summary = {**result.summary, **({} if result.reference is None else result.reference.record())}
+    text = _map_report(args, policy, gmap, (radius, inflation), summary, result, wall)
     if args.out:
         write_text_atomic(args.out, text + "\n")
     if args.json:
         record = {"policy": args.policy, "map": str(args.map), "scen": None if scens is None else str(args.scen),
                   "backend": args.backend, "diagonal": config.expert_rule, "wall_seconds": wall,
+                  "chunk_worlds": result.chunk,
                   **({"agent_radius": options.agent_radius} if options is not None else {}),
+                  **({"agent_radius": radius, "inflation_radius": inflation, "unreachable_inflated": result.unreachable}
+                     if radius else {}),
                   "seed": args.seed, **summary}
         write_text_atomic(args.json, json.dumps(record, indent=2))
     return 0
 
 
+def _map_scenarios(args, gmap) -> list:
+    """The scenarios of ``--scen``, refused in one line when there are none, or when they name
+    another map than ``--map``'s file (unless ``--scen-any-map``); :func:`gridnav.mapeval.evaluate_map`
+    checks their size against the map's."""
+    from ..maps import scenario_map_mismatch
+
+    scens = read_scenarios(args.scen)
+    if not scens:
+        raise UsageError(f"--scen: {str(args.scen)!r} holds no scenario")
+    other = None if args.scen_any_map else scenario_map_mismatch(scens, args.map)
+    if other is not None:
+        raise UsageError(f"--scen: {other} (--map's file); --scen-any-map runs them on it anyway")
+    return scens
+
+
+def _map_report(args, policy, gmap, radius, summary, result, wall) -> str:
+    """Print the tables and the closing lines of ``evaluate --map`` (``radius``: the agent's and the
+    map's inflation, cells); returns the tables' text (``--out``)."""
+    label = f"{policy.name} ({args.backend}) on {args.map.name}"
+    text = results_tables({label: summary}) + "\n\n" + loop_rule(summary.get("loop_window", 0))
+    print(text)
+    agent = f", agent radius {radius[0]:g} cells, the map inflated by {radius[1]:g}" if radius[0] else ""
+    print(f"{summary['episodes']} episodes on {gmap.width} x {gmap.height} cells ({args.backend}{agent}) in "
+          f"{wall:.2f} s ({summary['episodes'] / max(wall, 1e-9):.1f} a second, {result.chunk} at a time)")
+    ref = result.reference
+    if ref is not None:
+        tol = f"{ref.tolerance_min:g}"
+        tol += "" if ref.tolerance_max == ref.tolerance_min else f" to {ref.tolerance_max:g}"
+        print(f"{ref.scenarios} scenarios; optimal length differs from the file's by more than its tolerance "
+              f"({tol}) in {ref.mismatches}; largest difference {ref.max_difference:.2g}")
+    if result.unreachable:
+        print(f"{result.unreachable} scenarios not run: their start or goal is blocked or cut off once the map is "
+              f"inflated by the agent's radius")
+    return text
+
+
+def _agent_radius(args, gmap, slop: float) -> float:
+    """``--agent-radius-m R`` in cells (R / the map's resolution; 0 when not given): UsageError
+    when the map has no resolution (only a ROS map's YAML gives one) or the radius is not above
+    the collision ``slop`` or over gridnav.inflation.MAX_RADIUS cells."""
+    from ..inflation import MAX_RADIUS
+
+    if args.agent_radius_m is None:
+        return 0.0
+    if gmap.resolution is None:
+        raise UsageError(f"--agent-radius-m: {str(args.map)!r} is a {gmap.source} map without a resolution "
+                         "(only a ROS map's YAML gives metres per cell)")
+    r, res = args.agent_radius_m / gmap.resolution, gmap.resolution
+    if not slop < r <= MAX_RADIUS:
+        raise UsageError(f"--agent-radius-m: {args.agent_radius_m:g} m is {r:g} cells at {res:g} m per cell; the "
+                         f"radius must lie in ({slop:g}, {MAX_RADIUS:g}] cells (above the collision slop), i.e. "
+                         f"({slop * res:g}, {MAX_RADIUS * res:g}] m on this map")
+    return r
+
+
 def _map_physics(args, gmap, trained):
     """The physics.PhysicsConfig of ``evaluate --map --backend physics``: the policy's own
-    (``trained``; None: the defaults), with ``--agent-radius-m R`` its radius R / resolution
-    cells. The agent moves from cell centre to cell centre through corridors one cell wide and
-    settles up to ``settle_tolerance`` off a centre, so the radius must lie in
-    (slop, 0.5 - settle_tolerance] cells (0.03 to 0.48 by default); UsageError otherwise, or
-    when the map has no resolution (only a ROS map has one)."""
+    (``trained``; None: the defaults), with ``--agent-radius-m R`` a disc of R / resolution
+    cells (:func:`_agent_radius`), which moves on the map inflated by it."""
     from dataclasses import replace
 
     from physics import PhysicsConfig
 
     config = PhysicsConfig() if trained is None else trained
-    if args.agent_radius_m is None:
-        return config
-    if gmap.resolution is None:
-        raise UsageError(f"--agent-radius-m: {str(args.map)!r} is a {gmap.source} map without a resolution "
-                         "(only a ROS map's YAML gives metres per cell)")
-    r, res = args.agent_radius_m / gmap.resolution, gmap.resolution
-    most = 0.5 - config.settle_tolerance
-    if not config.slop < r <= most:
-        raise UsageError(f"--agent-radius-m: {args.agent_radius_m:g} m is {r:g} cells at {res:g} m per cell; the "
-                         f"agent moves through one-cell corridors and needs a radius in ({config.slop:g}, {most:g}] "
-                         f"cells (above the collision slop, half a cell less the settle tolerance), i.e. "
-                         f"({config.slop * res:g}, {most * res:g}] m on this map")
-    return replace(config, agent_radius=r)
+    r = _agent_radius(args, gmap, config.slop)
+    return config if not r else replace(config, agent_radius=r)
 
 
 def _trained_physics(policy):
@@ -228,9 +257,7 @@ def _rollout_map(args):
         return None
     if args.walls:
         raise UsageError("--walls: the worlds of --map are the map's own; give one or the other")
-    from ..maps import load_map
-
-    return load_map(args.map)
+    return read_map(args.map)
 
 
 def _map_world(gmap, seed: int, i: int, rule: str):
@@ -336,9 +363,8 @@ def cmd_record(args) -> int:
     from viz.record import RecordConfig, record_episodes
 
     from ..evaluate import EvalConfig
-    from ..files import check_out_path
 
-    check_out_path(args.out, ".rrd", "--out", inputs=_policy_input(args))
+    check_out_file(args.out, "--out", ".rrd", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)  # bad values fail before any work
     rconfig = RecordConfig(layout=args.layout)
     gmap = _rollout_map(args)
@@ -374,9 +400,8 @@ def cmd_video(args) -> int:
     from viz.video import VideoConfig, write_video
 
     from ..evaluate import EvalConfig
-    from ..files import check_out_path
 
-    check_out_path(args.out, ".mp4", "--out", inputs=_policy_input(args))
+    check_out_file(args.out, "--out", ".mp4", inputs=_policy_input(args))
     EvalConfig(backend=args.backend, diagonal=args.diagonal)
     width = args.width if args.width is not None else (960 if args.view == "both" else 640)
     vconfig = VideoConfig(view=args.view, width=width, height=args.height, fps=args.fps,
