@@ -275,3 +275,19 @@ def test_real_maps_example_runs_headless_with_tiny_settings():
     rows = {tuple(ln.split()[:2]): ln.split() for ln in lines[2:]}
     assert set(rows) == {("expert", "grid"), ("mapping", "grid"), ("expert", "physics")}
     assert rows[("expert", "physics")][3] == "1.000" and rows[("expert", "grid")][6] == "3/3"
+
+
+def test_fidelity_of_a_map_dataset_takes_its_map_beside_data(tmp_path, capsys):
+    arena = ROOT / "tests" / "data" / "movingai" / "arena.map"
+    d = tmp_path / "d.parquet"
+    assert _run(capsys, "generate", "--map", arena, "--runs", 8, "--out", d)[0] == 0
+    rc, _, err = _run(capsys, "fidelity", "--data", d, "--out", tmp_path / "r0", "--closed-loop-worlds", 0)
+    assert rc == 2 and "give that map (the CLI: --map" in err
+    rc, out, err = _run(capsys, "fidelity", "--data", d, "--map", arena, "--out", tmp_path / "r", "--closed-loop-worlds", 0)
+    assert rc == 0 and (tmp_path / "r" / "report.md").is_file(), err
+    other = tmp_path / "other.map"
+    other.write_text("type octile\nheight 3\nwidth 4\nmap\n....\n....\n....\n")
+    rc, _, err = _run(capsys, "fidelity", "--data", d, "--map", other, "--out", tmp_path / "r2", "--closed-loop-worlds", 0)
+    assert rc == 2 and err.count("\n") == 1 and not (tmp_path / "r2").exists()
+    rc, _, err = _run(capsys, "fidelity", "--out", tmp_path / "r3")
+    assert rc == 2 and "one of --preset, --data" in err

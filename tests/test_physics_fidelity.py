@@ -284,7 +284,7 @@ BAD_MAPS = {"ragged": "S..\n..\n..G\n", "unknown": "S.x\n...\n..G\n", "no-start"
     ("preset", ["--preset", "paper-1m"], "preset"),
     ("runs-with-map", ["--runs", "3"], "--runs"),
     ("missing-map", ["--map", "nope.txt"], "--map"),
-    ("no-source", [], "one of the arguments"),
+    ("no-source", [], "one of --preset, --data"),
 ])
 def test_cli_fidelity_bad_input(tmp_path, capsys, case, args, needle):
     out, js = tmp_path / "rep", tmp_path / "f.json"

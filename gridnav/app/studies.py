@@ -70,12 +70,13 @@ def _report_place(out: Path, replace_whole: bool):
 
 def parser_fidelity(sub):
     p = sub.add_parser("fidelity", help="grid vs physics: sensor agreement, the expert in physics, label changes")
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()  # and --map: one of the three, or --data with --map
     src.add_argument("--preset", help="paper-3k, paper-10k or paper-10k-3walls (generated in memory)")
     src.add_argument("--data", type=Path, help="a Parquet dataset written by `gridnav generate`")
-    src.add_argument("--map", type=Path, help="a map file: an ASCII map (# blocked, . free, S start, G goal; north up) "
-                     "or any other map gridnav reads (MovingAI .map, ROS .yaml, .png/.pgm; an ASCII map without "
-                     "S and G too), whose start and goal are drawn by --seed (connected under both rules)")
+    p.add_argument("--map", type=Path, help="a map file: an ASCII map (# blocked, . free, S start, G goal; north up) "
+                   "or any other map gridnav reads (MovingAI .map, ROS .yaml, .png/.pgm; an ASCII map without "
+                   "S and G too), whose start and goal are drawn by --seed (connected under both rules); with "
+                   "--data, the map a map dataset's runs lie on")
     p.add_argument("--runs", type=runs, help="with --preset: only this many runs")
     p.add_argument("--seed", type=model_seed, help="with --preset: the dataset seed; with --map: the start and goal's "
                    "draw (when the map has no S and G); it also seeds sampling, noise and the closed loop's models")
@@ -121,9 +122,11 @@ def cmd_fidelity(args) -> int:
 
     from ..experiments import fidelity
 
-    from ..dataset import load_dataset
-
+    from ..dataset import dataset_config, load_dataset, with_map
     from ..experiments.fidelity_output import REPORT_FILES
+
+    if (args.preset, args.data, args.map) == (None, None, None) or (args.preset is not None and args.map is not None):
+        raise UsageError("one of --preset, --data (with --map for a map dataset) or --map is required")
 
     replace_whole = check_report_folder(args.out, REPORT_FILES, args.force, inputs=[args.data, args.map])
     if replace_whole and args.json is not None and args.out.resolve() in args.json.resolve().parents:
@@ -151,12 +154,14 @@ def cmd_fidelity(args) -> int:
                                          worlds=args.closed_loop_worlds, **noise)
     fcfg = fidelity.FidelityConfig(physics=pcfg, samples_per_move=args.samples_per_move,
                                   seed=args.seed if args.seed is not None else 0, closed_loop=loop)
-    if args.map is not None:
-        source, label = _fidelity_map(args), f"map {args.map}"
-    elif args.data is not None:
+    if args.data is not None:
         source, label = load_dataset(args.data), f"dataset {args.data}"
         if len(source) == 0:
             raise UsageError(f"--data: {str(args.data)!r} has no rows; the report needs at least one run")
+        if args.map is not None or (dataset_config(source) is not None and dataset_config(source).map is not None):
+            source = (source, with_map(dataset_config(source), None if args.map is None else read_map(args.map)))
+    elif args.map is not None:
+        source, label = _fidelity_map(args), f"map {args.map}"
     else:
         config = dataset_config_from_args(args)
         source, label = config, f"preset {args.preset} ({config.runs} runs, seed {config.seed})"

@@ -206,8 +206,9 @@ def compute_fidelity(episodes: Iterable[Episode], config: FidelityConfig | None 
 # ----------------------------------------------------------------------------- sources
 
 def source_episodes(source):
-    """(episodes iterator, total, description) for a DatasetConfig, a dataset DataFrame or a
-    GridWorld (its ``free`` A* path is the labelled run)."""
+    """(episodes iterator, total, description) for a DatasetConfig, a dataset DataFrame, a
+    (DataFrame, DatasetConfig) pair (a map dataset with its map attached:
+    :func:`gridnav.dataset.with_map`) or a GridWorld (its ``free`` A* path is the labelled run)."""
     if isinstance(source, GridWorld):
         try:
             ep = world_episode(source, "free")
@@ -217,6 +218,10 @@ def source_episodes(source):
     if isinstance(source, DatasetConfig):
         df = generate_dataset(source)
         return dataset_episodes(df, source), source.runs, {"kind": "dataset", "config": source.to_dict()}
+    if isinstance(source, tuple):  # a dataset with its config (a map dataset's, its map attached)
+        source, cfg = source
+        runs = int(source["run_id"].nunique())
+        return dataset_episodes(source, cfg), runs, {"kind": "dataset", "config": cfg.to_dict()}
     if isinstance(source, pd.DataFrame):
         cfg = dataset_config(source)
         runs = int(source["run_id"].nunique())
@@ -241,6 +246,8 @@ def run_fidelity(source, config: FidelityConfig | None = None, progress: Progres
         world = None
         if isinstance(source, DatasetConfig):
             world = source.world
+        elif isinstance(source, tuple):
+            world = source[1].world
         elif isinstance(source, pd.DataFrame) and dataset_config(source) is not None:
             world = dataset_config(source).world
         step = None if progress is None else (lambda done, _n: progress(result.runs + done, result.runs + extra))
