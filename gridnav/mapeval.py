@@ -156,8 +156,8 @@ def _check_request(gmap: GridMap, worlds, scenarios) -> int:
     return len(scenarios)
 
 
-class _Worlds:
-    """The worlds of a map evaluation: on the map itself, or for an agent of ``radius`` cells on
+class MapWorlds:
+    """The worlds of a map evaluation (and of ``gridnav record/video --map``): on the map itself, or for an agent of ``radius`` cells on
     the map inflated by it (:class:`gridnav.inflation.InflatedWorld`: the expert, the grid
     backend and the drawing use the inflated grid, a physics disc meets the raw map)."""
 
@@ -209,7 +209,7 @@ def iter_map_episodes(policy: Policy, gmap: GridMap, config: EvalConfig = EvalCo
     _check_request(gmap, worlds, scenarios)
     if not isinstance(config, EvalConfig):
         raise ConfigError("config", type(config).__name__, "a gridnav.evaluate.EvalConfig")
-    made = _Worlds(gmap, config.expert_rule, agent_radius, scenarios is None)
+    made = MapWorlds(gmap, config.expert_rule, agent_radius, scenarios is None)
     if scenarios is not None:
         scenarios = made.runnable(scenarios)
     pairs = made.draw(worlds, seed) if scenarios is None else None

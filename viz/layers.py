@@ -1,7 +1,8 @@
 """The static layers of a frame, drawn once per episode with OpenCV: the top-down map (floor,
-grid, obstacles and walls, the expert's path, start and goal) and the 3D scene (the same on the
-floor, then unit cubes and the fence along the world's edge, faces shaded by a fixed light, in
-depth order) with its depth map, which the per-frame layers are depth tested against."""
+grid, an inflated map's added cells in a lighter tint, obstacles and walls, the expert's path,
+start and goal) and the 3D scene (the same on the floor, then unit cubes and the fence along the
+world's edge, faces shaded by a fixed light, in depth order) with its depth map, which the
+per-frame layers are depth tested against."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import numpy as np
 
 from .camera import Camera, TopDown
 from .raster import surface_depth
-from .scene import COLORS, Track, bgr
+from .scene import COLORS, Track, bgr, raw_obstacles
 
 LIGHT = np.array([-0.45, -0.30, 0.84]) / np.linalg.norm([-0.45, -0.30, 0.84])
 """Unit vector toward the light (world frame): from the south-west, high up."""
@@ -75,7 +76,7 @@ def _circle_pts(cx, cy, r, n=32):
 def _face_list(track: Track, eye) -> list[tuple[float, int, np.ndarray, np.ndarray, tuple]]:
     """Visible cube faces as (cube distance, axis, (4, 3) corners, normal, base colour),
     cubes far to near, faces of one cube in any order (a cube's visible faces never overlap)."""
-    occ = track.episode.world.occupancy
+    occ = raw_obstacles(track.episode.world)  # the cubes' own cells (an inflated map's raw obstacles)
     h, w = occ.shape
     ex, ey, ez = eye
     out = []
@@ -187,6 +188,12 @@ def static_3d(track: Track, cam: Camera) -> Layer3D:
     if segs and px >= GRID_MIN_PX:
         uv, _ = cam.project(np.array(segs, float).reshape(-1, 3))
         _polylines(img, uv.reshape(-1, 2, 2), bgr(COLORS["grid"]))
+    if len(track.inflated):  # an inflated map's added cells: tiles on the floor
+        corners = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+        tiles = np.column_stack([track.inflated, np.zeros(len(track.inflated))])[:, None, :] + corners[None]
+        quads = np.rint(cam.project(tiles.reshape(-1, 3))[0] * 16).astype(np.int32).reshape(-1, 4, 2)
+        for q in quads:
+            cv2.fillConvexPoly(img, q, bgr(COLORS["inflated"]), cv2.LINE_8, 4)
     _polyline(img, fuv, bgr(COLORS["border"]), 2, closed=True)
     path = np.column_stack([track.expert_path + 0.5, np.full(len(track.expert_path), 0.005)])
     if len(path) > 1:
@@ -238,6 +245,11 @@ def static_topdown(track: Track, td: TopDown, width: int, height: int) -> np.nda
     segs = [[[x, 0], [x, H]] for x in range(1, W)] + [[[0, y], [W, y]] for y in range(1, H)]
     if segs and s >= GRID_MIN_PX:
         _polylines(img, td.project(np.array(segs, float).reshape(-1, 2)).reshape(-1, 2, 2), bgr(COLORS["grid"]))
+    if len(track.inflated):  # an inflated map's added cells, under the raw obstacles' colour
+        c = td.project(track.inflated + np.array([0, 1]))
+        quads = np.rint((c[:, None, :] + np.array([[0, 0], [s, 0], [s, s], [0, s]])) * 16).astype(np.int32)
+        for q in quads:
+            cv2.fillConvexPoly(img, q, bgr(COLORS["inflated"]), cv2.LINE_8, 4)
     if len(track.obstacles):  # one projection for all cells (a map has tens of thousands)
         c = td.project(track.obstacles + np.array([0, 1]))
         quads = np.rint((c[:, None, :] + np.array([[0, 0], [s, 0], [s, s], [0, s]])) * 16).astype(np.int32)

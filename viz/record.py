@@ -10,6 +10,10 @@ when each has its own file); world frame RIGHT_HAND_Z_UP, one cell = one unit::
     world/obstacles      Boxes3D, static: one unit cube per blocked cell (x, y) centred at
                          (x + .5, y + .5, .5); single obstacles and wall cells (class 1 / 2)
                          in their own colours
+    world/inflated       Boxes3D, static, on an inflated map only (gridnav.inflation.InflatedWorld):
+                         a flat translucent tile on each cell the inflation blocks for the
+                         agent's centre that the raw map has free; world/obstacles then holds
+                         the raw map's cells
     world/start          Points3D, static
     world/goal           Points3D, static
     expert/path          LineStrips3D, static: the expert's A* path
@@ -68,6 +72,10 @@ idiom for trails: at any time the view draws every piece logged so far. A view o
 shows them with latest-at semantics (the newest piece alone) until it is given that range."""
 TRAIL_Z = 0.02
 """Height of the trail above the floor, world units."""
+INFLATED_Z = 0.005
+"""Half the thickness of the inflated map's tiles (``world/inflated``), world units: flat on the floor."""
+INFLATED_ALPHA = 150
+"""Opacity of those tiles (of 255)."""
 CONTACT_Z = 0.1
 """Height of the contact markers, world units (above the floor, below the sphere's centre)."""
 RAY_RADIUS = 0.025
@@ -173,6 +181,11 @@ def _static_world(rec, track: Track, prefix: str) -> None:
     rec.log(j("world/obstacles"), rr.Boxes3D(
         centers=np.column_stack([cells + 0.5, np.full(len(cells), 0.5)]), half_sizes=[[0.5, 0.5, 0.5]],
         colors=colors, fill_mode="solid", class_ids=np.where(track.is_wall, 2, 1)), static=True)
+    if len(track.inflated):  # an inflated map: the cells it adds, flat translucent tiles on the floor
+        tiles = track.inflated.astype(np.float64)
+        rec.log(j("world/inflated"), rr.Boxes3D(
+            centers=np.column_stack([tiles + 0.5, np.full(len(tiles), INFLATED_Z)]), half_sizes=[[0.5, 0.5, INFLATED_Z]],
+            colors=[_rgba(COLORS["inflated"], INFLATED_ALPHA)], fill_mode="solid"), static=True)
     rec.log(j("world"), rr.AnnotationContext([(1, "obstacle", tuple(COLORS["obstacle"])), (2, "wall", tuple(COLORS["wall"]))]),
             static=True)
     for key, cell in (("start", world.start), ("goal", world.goal)):

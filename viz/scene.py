@@ -5,6 +5,10 @@ Units are world units (one cell = 1), times are seconds. An episode of T steps h
 states (the start, then the position after each move); state ``s < T`` is where move ``s``
 was chosen from, so its grid readings are the ones the policy saw on the grid backend.
 
+* **Inflated maps** (gridnav.inflation.InflatedWorld): the obstacles drawn are the raw map's
+  (``obstacles``); the cells the inflation adds (blocked for the centre in ``occupancy``, free
+  in the raw map) are drawn apart, in :data:`COLORS` ``inflated``; the grid rays read
+  ``occupancy``, what the grid backend reads.
 * **Wall cells**: a blocked cell that lies in a straight horizontal or vertical run of at
   least :data:`WALL_RUN` blocked cells (the generator's shortest wall is 3); every other
   blocked cell is a single obstacle.
@@ -56,6 +60,7 @@ COLORS = {
     "rim": (168, 163, 152),          # the low fence along the world's edge (3D view)
     "obstacle": (72, 112, 168),      # single obstacles: steel blue
     "wall": (168, 84, 58),           # walls: brick
+    "inflated": (168, 183, 200),     # an inflated map's added cells: the obstacle blue, lightened
     "start": (46, 160, 76),
     "goal": (236, 176, 24),
     "agent": (122, 62, 178),         # purple
@@ -109,6 +114,23 @@ def blocked_cells(occupancy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([xs, ys], axis=1), wall_mask(occupancy)[ys, xs]
 
 
+def raw_obstacles(world) -> np.ndarray:
+    """The obstacles a world's map holds: an inflated world's raw ``obstacles``
+    (gridnav.inflation.InflatedWorld), else its ``occupancy``."""
+    raw = getattr(world, "obstacles", None)
+    return world.occupancy if raw is None else raw
+
+
+def inflated_cells(world) -> np.ndarray:
+    """(K, 2) (x, y) cells, row-major, that an inflated world blocks for the agent's centre
+    (``occupancy``) although its raw map has them free (``obstacles``); none for other worlds."""
+    raw = getattr(world, "obstacles", None)
+    if raw is None:
+        return np.zeros((0, 2), dtype=np.int64)
+    ys, xs = np.nonzero(world.occupancy & ~raw)
+    return np.stack([xs, ys], axis=1).astype(np.int64)
+
+
 @dataclass
 class RaySet:
     """Eight rays at each of S states."""
@@ -139,14 +161,15 @@ def _twin(world, cfg):
     """A physics.PhysicsWorld of ``world``'s occupancy under ``cfg`` for casting rays from given
     points (its agent, start and goal play no part): the last one, if its occupancy and config
     are the same."""
-    occ = world.occupancy
+    grids = (world.occupancy, raw_obstacles(world))  # where the centre may stand, what the boxes are built of
+    same = lambda o, g: o.shape == g.shape and (o is g or np.array_equal(o, g))  # noqa: E731
     if _TWIN:
-        o, c, pw = _TWIN[0]
-        if c == cfg and o.shape == occ.shape and (o is occ or np.array_equal(o, occ)):
+        os_, c, pw = _TWIN[0]
+        if c == cfg and all(same(o, g) for o, g in zip(os_, grids)):
             return pw
     sensor_rng, actuation_rng = physics.noise_streams(0, 0)
     pw = physics.PhysicsWorld(world, cfg, rng=sensor_rng, actuation_rng=actuation_rng)
-    _TWIN[:] = [(occ, cfg, pw)]
+    _TWIN[:] = [(grids, cfg, pw)]
     return pw
 
 
@@ -223,6 +246,9 @@ class Track:
     """(C,) when each contact began, seconds from the episode's start."""
     contact_step: np.ndarray | None = None
     """(C,) the move during which each contact began."""
+    inflated: np.ndarray | None = None
+    """(K, 2) cells of an inflated map blocked for the centre but free in the raw map
+    (:func:`inflated_cells`; ``obstacles`` then holds the raw map's cells). None: none."""
 
     def __post_init__(self):
         if self.trail is None:
@@ -233,6 +259,8 @@ class Track:
             self.contact_impulse = np.zeros(0)
             self.contact_time = np.zeros(0)
             self.contact_step = np.zeros(0, np.int64)
+        if self.inflated is None:
+            self.inflated = np.zeros((0, 2), np.int64)
 
     def trail_until(self, step: int) -> np.ndarray:
         """The continuous path from the start to state ``step``."""
@@ -385,14 +413,15 @@ def build_track(episode, backend: str = "grid", expert_rule: str = "free", physi
         disagree = np.abs(grid.readings - phys.readings) > disagree_tol
     else:
         disagree = np.zeros_like(grid.readings, dtype=bool)
-    obstacles, is_wall = blocked_cells(world.occupancy)
+    obstacles, is_wall = blocked_cells(raw_obstacles(world))  # the grid rays read world.occupancy
     path = np.asarray(astar(world.occupancy, world.start, world.goal, expert_rule), dtype=np.int64).reshape(-1, 2)
     cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
     trail, trail_end = _trail(episode, positions, backend, subs, sub_k)
     c_pts, c_imp, c_t, c_k = _contacts(episode, times)
     return Track(episode, backend, radius, positions, cells, times,
                  cat(subs, (0, 2)), cat(sub_t, (0,)), cat(sub_k, (0,)).astype(np.int64),
-                 grid, phys, disagree, path, obstacles, is_wall, trail, trail_end, c_pts, c_imp, c_t, c_k)
+                 grid, phys, disagree, path, obstacles, is_wall, trail, trail_end, c_pts, c_imp, c_t, c_k,
+                 inflated_cells(world))
 
 
 def build_tracks(episodes, config=None, with_physics: bool = True, disagree_tol: float = DISAGREE_TOL) -> list[Track]:

@@ -1,8 +1,8 @@
 """A picture of what a recording holds, without the Rerun viewer (which needs a display).
 
 :func:`recording_frame` reads one episode back from an .rrd with Rerun's own reader
-(``rerun.chunk.RrdReader``): the obstacles and their classes, start, goal, the expert's path,
-the agent's position and both ray sets at one step. It rebuilds the scene from those values
+(``rerun.chunk.RrdReader``): the obstacles and their classes, an inflated map's added cells,
+start, goal, the expert's path, the agent's position and both ray sets at one step. It rebuilds the scene from those values
 alone and draws it with the video's 3D renderer, so the picture shows the recording's contents,
 not the episode the recording was made from.
 """
@@ -88,10 +88,14 @@ def recorded_track(path, episode: int | None = 0) -> Track:
     cyan = int.from_bytes(bytes([*COLORS["disagree"], 255]), "big")
     disagree = next(iter(colours.values())) == cyan
     world = GridWorld(occ, start, goal)
+    inflated = None
+    if "world/inflated" in e:  # an inflated map's added cells
+        tiles = np.array(_static(e["world/inflated"], "Boxes3D:centers"), dtype=np.float64).reshape(-1, 3)
+        inflated = np.floor(tiles[:, :2]).astype(np.int64)
     return Track(_Recorded(world), "physics" if "physics" in sets else "grid", radius, positions,
                  np.floor(positions).astype(np.int64), np.zeros(len(steps)), np.zeros((0, 2)), np.zeros(0),
                  np.zeros(0, np.int64), sets.get("grid"), sets.get("physics"), disagree,
-                 np.floor(path_pts[:, :2]).astype(np.int64), cells, classes == 2)
+                 np.floor(path_pts[:, :2]).astype(np.int64), cells, classes == 2, inflated=inflated)
 
 
 def recording_frame(path, episode: int | None = 0, step: int = 0, width: int = 640, height: int = 480,

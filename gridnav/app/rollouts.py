@@ -31,10 +31,7 @@ def parser_evaluate(sub):
                    "second field, must be --map's file name)")
     p.add_argument("--scen-any-map", action="store_true",
                    help="with --scen: run its scenarios even if the file names another map than --map's")
-    p.add_argument("--agent-radius-m", type=number_in(0.0, 1e6, lo_open=True), metavar="R",
-                   help="with --map of a ROS map: the agent's radius in metres, R / resolution cells, above the "
-                        "physics collision slop (0.03 cells) and at most 64 cells; the map is inflated by it (a "
-                        "cell within R of an obstacle is blocked for the centre), the physics disc meets the raw map")
+    add_agent_radius_flag(p)
     p.add_argument("--episodes-out", type=out_file, help="with --map: one row per episode (.csv or .parquet), "
                    "written as the episodes finish")
     p.add_argument("--on-collision", default="end", help="end (default, as the paper) or stay")
@@ -63,8 +60,7 @@ def cmd_evaluate(args) -> int:
                    inputs=[args.policy, args.out, args.json, args.map, args.scen])
     if (args.scen is not None or args.episodes_out) and args.map is None:
         raise UsageError("--scen, --episodes-out: only with --map")
-    if args.agent_radius_m is not None and args.map is None:
-        raise UsageError("--agent-radius-m: only with --map")
+    check_agent_radius_map(args)
     if args.scen_any_map and args.scen is None:
         raise UsageError("--scen-any-map: only with --scen")
     if args.diagonal is None:
@@ -119,14 +115,10 @@ def _evaluate_on_map(args, policy) -> int:
     from ..mapeval import episode_rows_file, evaluate_map
 
     gmap = read_map(args.map)
-    options = _map_physics(args, gmap, _trained_physics(policy)) if args.backend == "physics" else None
+    options, radius, inflation = _map_agent(args, gmap, policy, always=True)
     config = EvalConfig(backend=args.backend, diagonal=args.diagonal, on_collision=args.on_collision,
                         loop_window=args.loop_window, rays=policy_rays(policy, args.rays), options=options,
                         trace=False)  # summaries and per-episode rows only
-    radius = _agent_radius(args, gmap, 0.0 if options is None else options.slop)
-    # the map is inflated by the radius, and for the physics disc by its settle tolerance too (it
-    # comes to rest up to that far off a cell centre)
-    inflation = radius + options.settle_tolerance if radius and options is not None else radius
     scens = None if args.scen is None else _map_scenarios(args, gmap)
     progress = Progress("evaluate", "episode")
     t0 = time.perf_counter()
@@ -191,6 +183,34 @@ def _map_report(args, policy, gmap, radius, summary, result, wall) -> str:
     return text
 
 
+def add_agent_radius_flag(p) -> None:
+    """``--agent-radius-m R`` (evaluate, record, video): the agent's radius in metres."""
+    p.add_argument("--agent-radius-m", type=number_in(0.0, 1e6, lo_open=True), metavar="R",
+                   help="with --map of a ROS map: the agent's radius in metres, R / resolution cells, above the "
+                        "physics collision slop (0.03 cells) and at most 64 cells; the map is inflated by it (a "
+                        "cell within R of an obstacle is blocked for the centre), the physics disc meets the raw map")
+
+
+def check_agent_radius_map(args) -> None:
+    """``--agent-radius-m`` is refused in one line without ``--map``."""
+    if args.agent_radius_m is not None and args.map is None:
+        raise UsageError("--agent-radius-m: only with --map")
+
+
+def _map_agent(args, gmap, policy, always: bool = False):
+    """(physics options, agent radius, inflation radius) of a command on ``gmap``: with
+    ``--backend physics`` the policy's own PhysicsConfig (:func:`_trained_physics`) with the disc
+    of ``--agent-radius-m`` (:func:`_map_physics`; without the flag, None unless ``always``);
+    the radius in cells (:func:`_agent_radius`, 0: a point) and what the map is inflated by: the
+    radius, and for the physics disc its settle tolerance too (it comes to rest up to that far off
+    a cell centre)."""
+    disc = args.backend == "physics" and (always or args.agent_radius_m is not None)
+    options = _map_physics(args, gmap, _trained_physics(policy)) if disc else None
+    radius = _agent_radius(args, gmap, 0.0 if options is None else options.slop)
+    inflation = radius + options.settle_tolerance if radius and options is not None else radius
+    return options, radius, inflation
+
+
 def _agent_radius(args, gmap, slop: float) -> float:
     """``--agent-radius-m R`` in cells (R / the map's resolution; 0 when not given): UsageError
     when the map has no resolution (only a ROS map's YAML gives one) or the radius is not above
@@ -243,6 +263,7 @@ def _rollout_flags(p, episodes: int, most: int = 10**5):
     p.add_argument("--diagonal", default="free", help="grid rule: free (default) or no-corner-cut")
     p.add_argument("--map", type=Path, help="a map file (MovingAI .map, ROS .yaml, .png/.pgm, ASCII): the "
                    "episodes' starts and goals are drawn on it by --seed (not with --walls)")
+    add_agent_radius_flag(p)
 
 
 def _policy_input(args) -> list:
@@ -253,6 +274,7 @@ def _policy_input(args) -> list:
 def _rollout_map(args):
     """The ``--map`` of ``record``/``video`` as a :class:`gridnav.maps.GridMap` (None without
     one), read before any work: a bad file is one MapError line."""
+    check_agent_radius_map(args)
     if args.map is None:
         return None
     if args.walls:
@@ -260,18 +282,31 @@ def _rollout_map(args):
     return read_map(args.map)
 
 
-def _map_world(gmap, seed: int, i: int, rule: str):
-    """Episode ``i``'s world on ``gmap``: a start and goal drawn by ``eval_rng(seed, i)``,
-    connected under ``rule`` (as ``evaluate --map``)."""
-    from ..evaluate import eval_rng
-    from ..maps import draw_world
+def _map_setup(args, gmap, policy):
+    """(EvalConfig, world of episode i) of ``record``/``video`` on ``gmap``: episode i's start and
+    goal drawn by ``eval_rng(seed, i)`` as ``evaluate --map`` draws them
+    (:class:`gridnav.mapeval.MapWorlds`); with ``--agent-radius-m`` on the map inflated as
+    evaluate inflates it (:func:`_map_agent`), the worlds :class:`gridnav.inflation.InflatedWorld`s
+    and the physics disc of that radius."""
+    from ..evaluate import EvalConfig
+    from ..mapeval import MapWorlds
 
-    return draw_world(gmap, eval_rng(seed, i), rule)
+    options, _, inflation = _map_agent(args, gmap, policy)
+    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None),  # viz draws 8
+                        options=options)
+    made = MapWorlds(gmap, config.expert_rule, inflation, drawn=True)
+    pairs = made.draw(args.episodes, args.seed)
+    return config, lambda i: made.world((int(pairs[i, 0]), int(pairs[i, 1])), (int(pairs[i, 2]), int(pairs[i, 3])))
 
 
-def _on_map(gmap) -> str:
-    """', on NAME (W x H)' for the summary line of a command run on a map; '' without one."""
-    return "" if gmap is None else f", on {gmap.path.name} ({gmap.width} x {gmap.height})"
+def _on_map(gmap, args=None) -> str:
+    """', on NAME (W x H)' for the summary line of a command run on a map (and the agent's
+    radius in cells when ``args`` give one); '' without one."""
+    if gmap is None:
+        return ""
+    r = "" if args is None or args.agent_radius_m is None else \
+        f", agent radius {args.agent_radius_m / gmap.resolution:g} cells"
+    return f", on {gmap.path.name} ({gmap.width} x {gmap.height}{r})"
 
 
 def _rollouts(args, gmap=None):
@@ -284,11 +319,12 @@ def _rollouts(args, gmap=None):
 
     register_backends()
     policy = load_policy(args.policy, args.seed)
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
     if gmap is None:
+        config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8
         worlds = eval_worlds(WorldConfig(wall_count=args.walls, diagonal=config.expert_rule), args.episodes, args.seed)
     else:
-        worlds = [_map_world(gmap, args.seed, i, config.expert_rule) for i in range(args.episodes)]
+        config, world_of = _map_setup(args, gmap, policy)
+        worlds = [world_of(i) for i in range(args.episodes)]
     progress = Progress("episodes", "episode")
     try:
         episodes = run_episodes(policy, worlds, config, progress=progress, seed=args.seed)
@@ -313,14 +349,14 @@ def _track_stream(args, counts, gmap=None):
 
     register_backends()
     policy = load_policy(args.policy, args.seed)
-    config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8 of them
-    wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
     if gmap is None:
+        config = EvalConfig(backend=args.backend, diagonal=args.diagonal, rays=policy_rays(policy, None))  # viz draws 8
+        wc = WorldConfig(wall_count=args.walls, diagonal=config.expert_rule)
         chunk = min(RECORD_CHUNK, eval_chunk(wc, args.episodes))
         world_of = lambda i: generate_world(wc, eval_rng(args.seed, i))  # noqa: E731
     else:
+        config, world_of = _map_setup(args, gmap, policy)
         chunk = max(1, min(RECORD_CHUNK, args.episodes, EVAL_CHUNK_CELLS // (gmap.width * gmap.height)))
-        world_of = lambda i: _map_world(gmap, args.seed, i, config.expert_rule)  # noqa: E731
 
     def tracks():
         for lo in range(0, args.episodes, chunk):
@@ -377,7 +413,7 @@ def cmd_record(args) -> int:
     finally:
         progress.close()
     size = sum(f.stat().st_size for f in files)
-    print(f"{_n_episodes(args.episodes)} ({name}, {args.backend}{_on_map(gmap)}): {_outcomes(counts)}; "
+    print(f"{_n_episodes(args.episodes)} ({name}, {args.backend}{_on_map(gmap, args)}): {_outcomes(counts)}; "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.2f} s")
     for f in files:
         print(f"-> {f}   (open with: rerun {f})")
@@ -415,7 +451,7 @@ def cmd_video(args) -> int:
     finally:
         progress.close()
     dt = time.perf_counter() - t0
-    print(f"{_n_episodes(tracks)} ({name}, {args.backend}{_on_map(gmap)}): {_outcomes(tracks)}; {info.frames} frames "
+    print(f"{_n_episodes(tracks)} ({name}, {args.backend}{_on_map(gmap, args)}): {_outcomes(tracks)}; {info.frames} frames "
           f"{info.width}x{info.height} at {info.fps:g} fps ({info.codec}) in {dt:.2f} s -> {info.path}")
     return 0
 
