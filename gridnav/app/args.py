@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..errors import GridnavError
 from ..files import check_out_dir, check_out_path, is_lock_name, output_lock
-from ..maps import load_map, load_scenarios, ros_image
+from ..maps import ros_image
 from ..validate import MAX_MODEL_SEED, MAX_SEED, MAX_SIZE
 
 
@@ -191,26 +191,6 @@ def out_file(text: str) -> Path:
     if not text or text.endswith(("/", os.sep)):
         raise argparse.ArgumentTypeError(f"{text!r} ends in '/', so it names a folder; give a file path")
     return Path(text)
-
-
-def _say_notes(notes) -> None:
-    for line in notes:
-        print(f"gridnav: note: {line}", file=sys.stderr)
-
-
-def read_map(path):
-    """:func:`gridnav.maps.load_map` of ``path``, its notes (text ignored after a MovingAI map's
-    rows) printed on stderr."""
-    gmap = load_map(path)
-    _say_notes(gmap.notes)
-    return gmap
-
-
-def read_scenarios(path):
-    """:func:`gridnav.maps.load_scenarios` of ``path``, its notes printed on stderr."""
-    scens = load_scenarios(path)
-    _say_notes(scens.notes)
-    return scens
 
 
 def _inputs(inputs) -> list[Path]:

@@ -7,8 +7,9 @@ from pathlib import Path
 
 from .args import (
     Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, dataset_config_from_args, default_distance,
-    executor_from_args, int_in, number_in, out_file, probability, read_map, runs, seed, size, walls, workers,
+    executor_from_args, int_in, number_in, out_file, probability, runs, seed, size, walls, workers,
 )
+from .mapfiles import read_map
 from .reports import describe_dataset
 
 

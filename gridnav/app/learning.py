@@ -9,9 +9,10 @@ from pathlib import Path
 
 from .args import (
     UsageError, add_ray_flag, add_rays_flag, check_model_out, check_out_file, check_run_folder, executor_from_args, int_in,
-    model_params, model_seed, number_in, out_file, read_map, register_backends, runs, trainable_split, walls, workers,
+    model_params, model_seed, number_in, out_file, register_backends, runs, trainable_split, walls, workers,
     worlds,
 )
+from .mapfiles import read_map
 from .reports import dagger_report, write_dagger_report
 
 

@@ -11,8 +11,9 @@ from pathlib import Path
 from ..backend import backend_spec
 from .args import (
     Progress, UsageError, add_ray_flag, add_rays_flag, check_out_file, executor_from_args, int_in, load_policy, loop_window,
-    number_in, out_file, policy_rays, read_map, read_scenarios, register_backends, seed, walls, worlds,
+    number_in, out_file, policy_rays, register_backends, seed, walls, worlds,
 )
+from .mapfiles import read_map, read_scenarios
 from .reports import evaluation_report, loop_rule, results_tables
 
 

@@ -11,8 +11,9 @@ from pathlib import Path
 from ..validate import MIN_DT
 from .args import (
     Progress, UsageError, add_ray_flag, check_out_file, check_out_folder, dataset_config_from_args,
-    check_report_folder, executor_from_args, int_in, model_seed, number_in, out_file, read_map, runs, workers,
+    check_report_folder, executor_from_args, int_in, model_seed, number_in, out_file, runs, workers,
 )
+from .mapfiles import read_map
 
 
 _PHYSICS_FLAGS = {  # argparse dest -> (physics.PhysicsConfig field, parser with the flag's range, help without the default)
