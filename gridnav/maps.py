@@ -36,11 +36,10 @@ from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from .directions import rule_code
 from .errors import ConfigError, MapError
-from .expert import _DX, _DY, legal
+from .mapcells import component_order, components, far_cell, free_cells
 from .mapimages import MAX_CELLS, MAX_SIDE, bad as _bad, check_size as _check_size, image_path, \
     occupancy_values, read_pixels, ros_fields
 from .reading import check_regular, read_text, regular_problem
@@ -277,37 +276,6 @@ def occupancy_sha256(occupancy) -> str:
     return hashlib.sha256(check_grid("occupancy", occupancy).view(np.uint8).tobytes()).hexdigest()
 
 
-@njit(cache=True)
-def _components(occ, rule, labels, stack):
-    """Label every free cell (``labels[y*w + x]``) with its connected component under move rule
-    ``rule`` (-1 at blocked cells): a cell reaches another iff they share a label, the moves of
-    both rules being symmetric. Returns the number of components."""
-    h, w = occ.shape
-    for c in range(h * w):
-        labels[c] = -1
-    n = 0
-    for c0 in range(h * w):
-        if labels[c0] >= 0 or occ[c0 // w, c0 % w]:
-            continue
-        labels[c0] = n
-        stack[0] = c0
-        top = 1
-        while top > 0:
-            top -= 1
-            u = stack[top]
-            ux = u % w
-            uy = u // w
-            for i in range(8):
-                if legal(occ, ux, uy, i, rule):
-                    v = (uy + _DY[i]) * w + ux + _DX[i]
-                    if labels[v] < 0:
-                        labels[v] = n
-                        stack[top] = v
-                        top += 1
-        n += 1
-    return n
-
-
 def default_distance(gmap: GridMap) -> float:
     """The least start-goal distance on ``gmap`` when none is given: a quarter of its shorter side, in cells."""
     gmap = _gridmap(gmap)
@@ -327,19 +295,19 @@ class MapSampler:
             raise ConfigError("gmap.occupancy", f"a grid of {occ.size} cells", f"at most {MAX_CELLS} cells")
         rule = rule_code(diagonal)
         self.gmap, self.diagonal = gmap, diagonal
-        flat = np.flatnonzero(~occ).astype(np.int32)  # the free cells, y * w + x ascending (< MAX_CELLS)
+        flat = free_cells(occ)  # the free cells, y * w + x ascending, int32 (< MAX_CELLS)
         if not len(flat):
             raise _bad(gmap.path, "has no free cell")
         labels = np.empty(occ.size, dtype=np.int32)
-        _components(occ, rule, labels, np.empty(occ.size, dtype=np.int32))
+        count = components(occ, rule, labels, np.empty(occ.size, dtype=np.int32))
         lab = labels[flat]
         del labels
-        if np.bincount(lab).max() < 2:
+        # each component's cells, in free-cell order: order[first[c]:first[c + 1]]
+        self._order, self._first = component_order(lab, count)
+        if np.diff(self._first).max() < 2:
             raise _bad(gmap.path, f"has no start and goal: no two free cells are connected under diagonal rule "
                                   f"{diagonal!r}")
-        self._flat, self._lab = flat, lab  # 12 bytes a free cell with the order below
-        self._order = np.argsort(lab, kind="stable").astype(np.int32)  # each component's cells, in free-cell order
-        self._first = np.searchsorted(lab[self._order], np.arange(lab.max() + 2))
+        self._flat, self._lab = flat, lab  # with the order, 12 bytes a free cell
 
     def reaches(self, start, goal) -> bool:
         """Whether cells ``start`` and ``goal`` ((x, y) pairs inside the map) are both free and
@@ -372,11 +340,9 @@ class MapSampler:
             k = int(rng.integers(len(flat)))
             gy, gx = divmod(int(flat[k]), w)
             members = self._order[self._first[self._lab[k]]:self._first[self._lab[k] + 1]]
-            my, mx = np.divmod(flat[members].astype(np.int64), w)
-            d2 = (mx - gx) ** 2 + (my - gy) ** 2
-            ok = members[(d2 >= least * least) & (d2 > 0)]
-            if len(ok):
-                y, x = divmod(int(flat[ok[int(rng.integers(len(ok)))]]), w)
+            far = far_cell(flat, members, w, gx, gy, least * least, -1)  # how many lie far enough
+            if far:
+                y, x = divmod(int(far_cell(flat, members, w, gx, gy, least * least, int(rng.integers(far)))), w)
                 return (x, y), (gx, gy)
         raise _bad(self.gmap.path, f"gave no start and goal {least:g} cells apart and connected in {max_attempts} draws")
 
