@@ -54,15 +54,22 @@ def _exiting(pid: int) -> bool:
     return fields[0] in ("Z", "X", "x") or bool(int(fields[6]) & PF_EXITING)
 
 
-def _child_setup():  # Ctrl-C must reach Python even if our own parent ignores SIGINT
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+@pytest.fixture(autouse=True)
+def _sigint_reaches_the_children():
+    """Ctrl-C must reach the children even if this process inherited SIGINT ignored: with a
+    handler here, exec gives each child the default action (an ignored signal would stay
+    ignored). Set here, not in a ``preexec_fn``, which may deadlock a child forked while
+    another thread holds a lock (``_run_all`` starts children from two threads)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
 
 
 def _seconds_from_main_to_exit(argv) -> float:
     """How long an unsignalled run of ``gridnav argv`` takes from its ``main`` to its exit."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", *map(str, argv)], cwd=ROOT, env=env,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_child_setup)
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while not _catches_sigterm(p.pid) and p.poll() is None:
         time.sleep(0.005)
     t0 = time.monotonic()
@@ -75,7 +82,7 @@ def _trial(argv, delay: float) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", *map(str, argv)], cwd=ROOT, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True, preexec_fn=_child_setup)
+                         start_new_session=True)
     deadline = time.monotonic() + 120
     while not _catches_sigterm(p.pid) and p.poll() is None and time.monotonic() < deadline:
         time.sleep(0.005)
@@ -181,7 +188,7 @@ def test_a_signal_in_the_programs_last_moment_exits_130_with_the_complete_file(t
     out = tmp_path / "d.parquet"
     argv = [*argv, "--out", out] if argv[0] == "generate" else argv
     p = subprocess.run([sys.executable, "-c", _LATE_SIGNAL, *map(str, argv)], cwd=ROOT, capture_output=True,
-                       text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, preexec_fn=_child_setup, timeout=120)
+                       text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
     assert "late signal" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert p.returncode == 130, (p.returncode, p.stderr)
     if argv[0] == "generate":  # the output was committed before the signal: it stays, whole
@@ -246,7 +253,7 @@ def test_sigint_while_reproduce_trains_in_spawned_workers_exits_130_in_one_line(
             "--out", str(out), "--data-dir", str(data)]
     p = subprocess.Popen([sys.executable, "-m", "gridnav.app.cli", *argv], cwd=ROOT, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True, preexec_fn=_child_setup)
+                         start_new_session=True)
     lines = []
     for line in p.stderr:  # the first finished job: both workers are up and training
         lines.append(line.rstrip("\n"))
