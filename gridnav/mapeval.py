@@ -41,11 +41,10 @@ move, status, the optimal mask), rounded up."""
 MAP_EVAL_BUDGET = 512 * 2**20
 """Bytes of world tables and episode records in flight (:func:`world_bytes` per world). The
 limit it gives, with the process's own ~0.3 GiB (numpy, numba, pandas) and the one world's
-search scratch (gridnav's A*: 17 bytes a cell) on top: peak RSS under 1.5 GiB for the expert on
-the grid with scenarios on any map up to gridnav.maps.MAX_CELLS (2^26 cells: 1,502 MiB
-measured, one world in flight), and with drawn worlds on maps up to 2^24 cells (4,096 x 4,096:
-1,021 MiB), above which the map's sampler (gridnav.maps.MapSampler, ~32 bytes a free cell)
-alone passes it (8,192 x 8,192: 3.1 GiB)."""
+search scratch (gridnav's A*: 13 bytes a cell) on top: peak RSS under 1.5 GiB for the expert on
+the grid, with scenarios or drawn worlds (their starts and goals drawn first, the map's sampler
+freed before the searches), on any map up to gridnav.maps.MAX_CELLS (2^26 cells, one world in
+flight; see docs/reliability.md for the figures)."""
 
 
 def world_bytes(height: int, width: int) -> int:
