@@ -16,6 +16,7 @@ is the fairer figure on a machine shared with other work.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -93,8 +94,11 @@ def bench_presets(n: int, out: Path) -> None:
 
 
 if __name__ == "__main__":
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 100
-    nv = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+    p = argparse.ArgumentParser(description="Timing of recordings and videos (prints figures; not a test).")
+    p.add_argument("episodes", nargs="?", type=int, default=100, help="episodes recorded (default 100)")
+    p.add_argument("video_episodes", nargs="?", type=int, default=20, help="episodes rendered to video (default 20)")
+    args = p.parse_args()
+    n, nv = args.episodes, args.video_episodes
     with tempfile.TemporaryDirectory() as d:
         bench_record(n, Path(d))
         bench_video(nv, Path(d))

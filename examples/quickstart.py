@@ -3,13 +3,15 @@
     .venv/bin/python examples/quickstart.py [RUNS]
 """
 
-import sys
+import argparse
 
 import numpy as np
 
 import gridnav
 
-runs = int(sys.argv[1]) if len(sys.argv) > 1 else 500
+p = argparse.ArgumentParser(description="A random world, its A* path, its sensors, and a small dataset.")
+p.add_argument("runs", nargs="?", type=int, default=500, help="runs of the dataset (default 500)")
+runs = p.parse_args().runs
 
 world = gridnav.generate_world(gridnav.WorldConfig(wall_count=2), np.random.default_rng(7))
 path = gridnav.astar(world.occupancy, world.start, world.goal)

@@ -6,8 +6,8 @@ Headless and quick (seconds). GRIDNAV_EXAMPLE_WIDTH / GRIDNAV_EXAMPLE_HEIGHT set
 size (default 960 x 480); open the recording with ``rerun OUT_DIR/episodes.rrd``.
 """
 
+import argparse
 import os
-import sys
 from pathlib import Path
 
 from gridnav import WorldConfig
@@ -16,8 +16,11 @@ from viz.record import record_episodes
 from viz.scene import build_tracks
 from viz.video import VideoConfig, write_video
 
-out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("runs/example")
-n = int(sys.argv[2]) if len(sys.argv) > 2 else 2
+p = argparse.ArgumentParser(description="Expert episodes on the grid and in physics to a Rerun .rrd and an mp4.")
+p.add_argument("out", nargs="?", type=Path, default=Path("runs/example"), help="output folder (default runs/example)")
+p.add_argument("episodes", nargs="?", type=int, default=2, help="episodes (default 2)")
+args = p.parse_args()
+out, n = args.out, args.episodes
 width = int(os.environ.get("GRIDNAV_EXAMPLE_WIDTH", 960))
 height = int(os.environ.get("GRIDNAV_EXAMPLE_HEIGHT", 480))
 
