@@ -40,13 +40,11 @@ from typing import Callable, Iterator
 
 import numpy as np
 import pandas as pd
-from numba import njit
 
 from ._version import __version__
-from ._rng import pcg64_seeded
 from .errors import ConfigError, DatasetError, OutputPathError, WorldGenerationError
 from .directions import closest_to_bearing_one, rule_code
-from .expert import (_DX, _DY, Workspace, astar, distance_kernel, optimal_mask_at, optimal_moves, search_kernel,
+from .expert import (_DX, _DY, Workspace, astar, distance_kernel, optimal_moves, search_kernel,
                      trace_path)
 from .paper_expert import paper_astar, paper_clean, paper_scratch, paper_search_optimal
 from .datafile import METADATA_KEY, read_dataset
@@ -55,10 +53,10 @@ from .interrupts import check as check_interrupt
 from .maps import GridMap, MapSampler
 from .mapdata import DatasetMap
 from .parallel import local_or
-from .portable import atan2_cw
-from .sensors import bearing, check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
+from .rowkernels import bearing_path, bearing_table, runs_kernel, write_rows
+from .sensors import check_rays, goal_features, ray_counts, ray_readings, ray_vectors, sensor_columns
 from .validate import MAX_RUNS, MAX_SEED, check_choice, check_int
-from .world import GridWorld, WorldConfig, build_from_stream, failure_message, generate_world, kernel_args
+from .world import GridWorld, WorldConfig, failure_message, generate_world, kernel_args
 from .columns import (  # noqa: F401  (the column schema, gridnav/columns.py; its names stay importable from here)
     COLUMN_RULES, COLUMNS, DTYPES, FLOAT_SENSOR, MAX_SIZE, PAPER_COLUMNS, SENSOR_COLUMNS, ColumnRule, column_rules,
     columns, dtypes, frame_rays,
@@ -218,102 +216,6 @@ def expert_path(world, expert: str = "bearing", diagonal: str = "free") -> list[
     return cells
 
 
-@njit(cache=True, inline="always")
-def _bearing_path(occ, g, closed, sx, sy, gx, gy, rule, btab, size, px, py):
-    """Write the bearing expert's path from (sx, sy) to (gx, gy) into ``px, py``; returns its length.
-    The goal bearing is ``btab``'s (see :func:`_bearing_table`), or with an empty ``btab`` the same
-    value computed (:func:`gridnav.portable.atan2_cw`), for grids too large for a table."""
-    x = sx
-    y = sy
-    n = 1
-    px[0] = x
-    py[0] = y
-    while x != gx or y != gy:
-        b = btab[gy - y + size - 1, gx - x + size - 1] if btab.shape[0] else atan2_cw(float(gx - x), float(gy - y))
-        i = closest_to_bearing_one(optimal_mask_at(occ, g, closed, x, y, rule), b)
-        x += _DX[i]
-        y += _DY[i]
-        px[n] = x
-        py[n] = y
-        n += 1
-    return n
-
-
-@njit(cache=True, inline="always")
-def _write_rows(r, n, rows, expert, occ, gx, gy, rule, size, g, closed, pmask, px, py,
-                o_run, o_x, o_y, o_act, o_mask, o_gx, o_gy):
-    """Fill run ``r``'s rows (path ``px[:n], py[:n]`` less the goal) but their sensors; returns the next free row."""
-    for k in range(n - 1):
-        x = px[k]
-        y = py[k]
-        o_run[rows] = r
-        o_x[rows] = x
-        o_y[rows] = y
-        if expert == 0:  # the search computed it (the same function)
-            o_mask[rows] = pmask[y * size + x]
-        else:
-            o_mask[rows] = optimal_mask_at(occ, g, closed, x, y, rule)
-        for i in range(8):
-            if px[k + 1] == x + _DX[i] and py[k + 1] == y + _DY[i]:
-                o_act[rows] = i
-        o_gx[rows] = gx
-        o_gy[rows] = gy
-        rows += 1
-    return rows
-
-
-@njit(cache=True)
-def _runs_kernel(seed, lo, hi, size, prob, walls, wmin, wmax, min_dist, rule, max_attempts,
-                 block_size, expert, btab, vx, vy, g, parent, closed, kf, kg, ks, knode, px, py,
-                 o_run, o_x, o_y, o_sens, o_act, o_mask, o_gx, o_gy, fail):
-    """Generate runs lo..hi-1 into the row buffers (``g .. py``: an :class:`~gridnav.expert.Workspace`)
-    with expert ``expert`` (index into :data:`EXPERTS`; ``btab[dy + size - 1, dx + size - 1]``
-    is :func:`gridnav.sensors.bearing` of (dx, dy), for the bearing expert; ``vx, vy``: the ray
-    vectors when there are more than 8 rays, empty for 8: ``o_sens`` then holds float readings).
-    Returns (next run, rows written): stops early when the buffers are full, or at a run whose
-    world cannot be generated (fail[0] = run, fail[1:3] = attempts failing the distance /
-    connectivity constraint)."""
-    cap = o_run.shape[0]
-    occ = np.empty((size, size), dtype=np.bool_)
-    sg = np.empty(4, dtype=np.int64)
-    block = np.empty(block_size)
-    cell_g, cell_e, ent, hkey, hidx = paper_scratch(size, size)
-    paper_clean(cell_g)
-    pmask = np.empty(size * size, dtype=np.int64)
-    rows = 0
-    for r in range(lo, hi):
-        st = pcg64_seeded(seed, r)
-        if not build_from_stream(st, block, max_attempts, size, prob, walls, wmin, wmax, min_dist, rule, True, occ,
-                                 sg, g, parent, closed, kf, kg, ks, knode, fail):
-            fail[0] = r
-            return r, rows
-        gx = sg[2]
-        gy = sg[3]
-        if expert == 0:  # the paper's forward A*
-            n = paper_search_optimal(occ, sg[0], sg[1], gx, gy, rule, cell_g, cell_e, ent, hkey, hidx,
-                                     px, py, g, closed, pmask)
-        elif expert == 1:  # the bearing-closest optimal move, from the start on
-            n = _bearing_path(occ, g, closed, sg[0], sg[1], gx, gy, rule, btab, size, px, py)
-        else:
-            n = trace_path(parent, sg[1] * size + sg[0], size, px, py)
-        if rows + n - 1 > cap:
-            return r, rows
-        if vx.shape[0]:
-            ray_readings(occ, px[:n - 1], py[:n - 1], vx, vy, o_sens[rows:rows + n - 1])
-        else:
-            ray_counts(occ, px[:n - 1], py[:n - 1], o_sens[rows:rows + n - 1])
-        rows = _write_rows(r, n, rows, expert, occ, gx, gy, rule, size, g, closed, pmask, px, py,
-                           o_run, o_x, o_y, o_act, o_mask, o_gx, o_gy)
-    return hi, rows
-
-
-def _bearing_table(size: int) -> np.ndarray:
-    """``bearing(dx, dy)`` at ``[dy + size - 1, dx + size - 1]`` for |dx|, |dy| < size: the
-    goal_direction column's own values, so the bearing expert sees exactly what the rows hold."""
-    d = np.arange(-(size - 1), size, dtype=np.float64)
-    return np.ascontiguousarray(bearing(d[None, :], d[:, None]))
-
-
 def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     """Rows of runs lo..hi-1 (timestamp left at 0), in run order."""
     if config.map is not None:
@@ -321,7 +223,7 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
     w = config.world
     args = kernel_args(w)
     ws = Workspace(w.size * w.size)
-    btab = _bearing_table(w.size)
+    btab = bearing_table(w.size)
     v = ray_vectors(config.rays) if config.rays != 8 else np.empty((0, 2))
     vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
     parts = []
@@ -333,7 +235,7 @@ def _chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
                    act=np.empty(cap, np.int64),
                    mask=np.empty(cap, np.int64), gx=np.empty(cap, np.int64), gy=np.empty(cap, np.int64))
         fail = np.full(3, -1, dtype=np.int64)
-        nxt, rows = _runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size,
+        nxt, rows = runs_kernel(config.seed, r, hi, *args, w.max_attempts, w.block_size,
                                   EXPERTS.index(config.expert), btab, vx, vy, *ws.arrays(), ws.path_x, ws.path_y, *buf.values(), fail)
         if fail[0] >= 0:
             raise WorldGenerationError(f"run {fail[0]}: " + failure_message(w, int(fail[1]), int(fail[2])))
@@ -386,7 +288,7 @@ def _map_chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
         if expert == 0:
             n = paper_search_optimal(occ, sx, sy, gx, gy, rule, *scratch, px, py, g, reach, pmask)
         elif expert == 1:
-            n = _bearing_path(occ, g, reach, sx, sy, gx, gy, rule, no_table, 0, px, py)
+            n = bearing_path(occ, g, reach, sx, sy, gx, gy, rule, no_table, 0, px, py)
         else:
             search_kernel(occ, sx, sy, gx, gy, rule, False, *ws.arrays())
             n = trace_path(ws.parent, sy * w + sx, w, px, py)
@@ -398,8 +300,8 @@ def _map_chunk_frame(config: DatasetConfig, lo: int, hi: int) -> pd.DataFrame:
             ray_counts(occ, px[:k], py[:k], buf["sens"])
         else:
             ray_readings(occ, px[:k], py[:k], np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), buf["sens"])
-        _write_rows(r, n, 0, expert, occ, gx, gy, rule, w, g, reach, pmask, px, py,
-                    buf["run"], buf["x"], buf["y"], buf["act"], buf["mask"], buf["gx"], buf["gy"])
+        write_rows(r, n, 0, expert, occ, gx, gy, rule, w, g, reach, pmask, px, py,
+                   buf["run"], buf["x"], buf["y"], buf["act"], buf["mask"], buf["gx"], buf["gy"])
         parts.append(buf)
     return _frame(config, parts)
 
