@@ -3,7 +3,7 @@
     PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_physics.py [--worlds 200] [--sensor-worlds 20]
         [--drives 20000] [--repeat 5] [--twin-commit 25daeda]
 
-The kinematic twin is the PhysicsWorld that issue 12 replaced (a kinematic agent moved along
+The kinematic twin is the PhysicsWorld the dynamic one replaced (a kinematic agent moved along
 an analytic path, one swept query per move). It is not kept in the tree: this script loads
 ``physics/world.py`` and ``physics/config.py`` from git at ``--twin-commit`` into a temporary
 package (needs git and the repository's history; skipped with a note otherwise).

@@ -1,6 +1,6 @@
 """The paper's A* expert: the tie-breaking of the paper's published generator, in gridnav's frame.
 
-The rules (issue 10, "The paper's expert, as rules"):
+The rules:
 
 - **Frame.** The paper indexes its grid ``grid[y][x]`` with y growing downward, so its y is
   ``paper_y = (height - 1) - y`` in gridnav's north-up frame. Cells are ordered
