@@ -200,16 +200,24 @@ def check_agent_radius_map(args) -> None:
 
 def _map_agent(args, gmap, policy, always: bool = False):
     """(physics options, agent radius, inflation radius) of a command on ``gmap``: with
-    ``--backend physics`` the policy's own PhysicsConfig (:func:`_trained_physics`) with the disc
-    of ``--agent-radius-m`` (:func:`_map_physics`; without the flag, None unless ``always``);
+    ``--backend physics`` the policy's own PhysicsConfig (:func:`_trained_physics`, else the
+    defaults; without ``--agent-radius-m``, None unless ``always``) with the disc of that radius;
     the radius in cells (:func:`_agent_radius`, 0: a point) and what the map is inflated by: the
     radius, and for the physics disc its settle tolerance too (it comes to rest up to that far off
     a cell centre)."""
-    disc = args.backend == "physics" and (always or args.agent_radius_m is not None)
-    options = _map_physics(args, gmap, _trained_physics(policy)) if disc else None
+    from dataclasses import replace
+
+    options = None
+    if args.backend == "physics" and (always or args.agent_radius_m is not None):
+        from physics import PhysicsConfig
+
+        options = _trained_physics(policy) or PhysicsConfig()
     radius = _agent_radius(args, gmap, 0.0 if options is None else options.slop)
-    inflation = radius + options.settle_tolerance if radius and options is not None else radius
-    return options, radius, inflation
+    if not radius:
+        return options, 0.0, 0.0
+    if options is None:
+        return None, radius, radius
+    return replace(options, agent_radius=radius), radius, radius + options.settle_tolerance
 
 
 def _agent_radius(args, gmap, slop: float) -> float:
@@ -229,19 +237,6 @@ def _agent_radius(args, gmap, slop: float) -> float:
                          f"radius must lie in ({slop:g}, {MAX_RADIUS:g}] cells (above the collision slop), i.e. "
                          f"({slop * res:g}, {MAX_RADIUS * res:g}] m on this map")
     return r
-
-
-def _map_physics(args, gmap, trained):
-    """The physics.PhysicsConfig of ``evaluate --map --backend physics``: the policy's own
-    (``trained``; None: the defaults), with ``--agent-radius-m R`` a disc of R / resolution
-    cells (:func:`_agent_radius`), which moves on the map inflated by it."""
-    from dataclasses import replace
-
-    from physics import PhysicsConfig
-
-    config = PhysicsConfig() if trained is None else trained
-    r = _agent_radius(args, gmap, config.slop)
-    return config if not r else replace(config, agent_radius=r)
 
 
 def _trained_physics(policy):
